@@ -1,0 +1,74 @@
+"""Safety and formation measures of a swarm state, and their summary over a run.
+
+All distances in m, angles in rad. Pairs are counted once. These run at the metric interval, not in
+the hot step, so they use SciPy's ``cKDTree`` directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["Sample", "sample", "swarm_scale"]
+
+
+@dataclass(frozen=True, eq=False)
+class Sample:
+    """Metrics of one state.
+
+    Attributes:
+        min_within: ``[S]`` smallest distance between two members of each swarm (inf if < 2 members).
+        min_across: smallest distance between members of different swarms (inf if one swarm).
+        collisions: number of UAV pairs (any swarms) closer than their collision radius.
+        scale: ``[S]`` largest distance from a member to its swarm's centroid (the swarm scale).
+    """
+
+    min_within: np.ndarray
+    min_across: float
+    collisions: int
+    scale: np.ndarray
+
+
+def swarm_scale(pos: np.ndarray, swarm: np.ndarray, n_swarms: int) -> np.ndarray:
+    """Largest member-to-centroid distance ``[S]`` of each swarm (seed Fig. 5b), 0 for an empty one."""
+    counts = np.bincount(swarm, minlength=n_swarms).astype(float)
+    centroid = np.stack(
+        [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], axis=1
+    ) / np.maximum(counts, 1.0)[:, None]
+    d = np.linalg.norm(pos - centroid[swarm], axis=1)
+    out = np.zeros(n_swarms)
+    np.maximum.at(out, swarm, d)
+    return out
+
+
+def sample(pos: np.ndarray, swarm: np.ndarray, n_swarms: int, collision_radius: np.ndarray) -> Sample:
+    """Metrics of one state: separations, collision count, swarm scale.
+
+    Args:
+        pos: ``[N, 3]`` positions [m]; swarm: ``[N]`` ids in ``[0, n_swarms)``.
+        collision_radius: ``[N]``; a pair (i, j) collides when closer than ``max(R_i, R_j)``.
+    """
+    n = pos.shape[0]
+    min_within = np.full(n_swarms, np.inf)
+    min_across = np.inf
+    tree = cKDTree(pos)
+    for s in range(n_swarms):
+        members = np.flatnonzero(swarm == s)
+        if members.size >= 2:
+            d, _ = cKDTree(pos[members]).query(pos[members], k=2)
+            min_within[s] = float(d[:, 1].min())
+        others = np.flatnonzero(swarm != s)
+        if members.size and others.size and s < n_swarms - 1:
+            d, _ = cKDTree(pos[others]).query(pos[members], k=1)
+            min_across = min(min_across, float(d.min()))
+    rmax = float(collision_radius.max()) if n else 0.0
+    collisions = 0
+    if n >= 2 and rmax > 0:
+        pairs = tree.query_pairs(rmax, output_type="ndarray")
+        if pairs.size:
+            d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            r = np.maximum(collision_radius[pairs[:, 0]], collision_radius[pairs[:, 1]])
+            collisions = int((d < r).sum())
+    return Sample(min_within, min_across, collisions, swarm_scale(pos, swarm, n_swarms))

@@ -1,0 +1,253 @@
+"""Who senses whom: the k nearest UAVs within a radius, as index arrays.
+
+Each UAV senses at most ``k`` members (the nearest ones) within its detection distance. The seed lets a
+UAV sense *every* member within the detection distance; bounding the count by ``k`` (a sensor / datalink
+capacity, as in topological flocking models) keeps one step O(N k) instead of O(N^2) for dense swarms
+and is exact whenever no UAV has more than ``k`` members in range (see docs/model.md).
+
+The compiled search bins UAVs into cubic cells (cell id -> sorted run of UAVs), then visits cells in
+growing Chebyshev shells around each UAV and stops as soon as the k-th candidate is closer than any
+unvisited cell can be. Small swarms use a direct O(N^2) scan. :func:`knn_reference` is the SciPy
+``cKDTree`` oracle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._jit import jit, pjit, prange
+
+__all__ = ["ANY", "OTHER", "SAME", "Neighbors", "knn", "knn_reference"]
+
+#: which UAVs count as neighbours of UAV i: same group, other groups only, or any.
+SAME, OTHER, ANY = 0, 1, 2
+_BRUTE_FORCE_MAX_N = 96
+
+
+@dataclass(frozen=True, eq=False)
+class Neighbors:
+    """The k nearest neighbours of every UAV.
+
+    Attributes:
+        idx: ``[N, k]`` int64 neighbour indices, nearest first (ties by index), -1 padding.
+        dist: ``[N, k]`` distances [m], ``inf`` padding.
+        count: ``[N]`` number of valid entries per row.
+    """
+
+    idx: np.ndarray
+    dist: np.ndarray
+    count: np.ndarray
+
+
+@jit(inline="always")
+def _insert(idx, d2out, i, k, j, d2):
+    """Insert candidate (j, d2) into row i of the sorted top-k (ties broken by smaller index)."""
+    last = k - 1
+    if idx[i, last] >= 0 and (d2 > d2out[i, last] or (d2 == d2out[i, last] and j > idx[i, last])):
+        return
+    m = last
+    while m > 0 and (
+        idx[i, m - 1] < 0
+        or d2 < d2out[i, m - 1]
+        or (d2 == d2out[i, m - 1] and j < idx[i, m - 1])
+    ):
+        idx[i, m] = idx[i, m - 1]
+        d2out[i, m] = d2out[i, m - 1]
+        m -= 1
+    idx[i, m] = j
+    d2out[i, m] = d2
+
+
+@pjit
+def _brute_kernel(pos, group, r2, mode, idx, d2out):
+    n = pos.shape[0]
+    k = idx.shape[1]
+    for i in prange(n):
+        for j in range(n):
+            if j == i:
+                continue
+            if mode == 0 and group[j] != group[i]:
+                continue
+            if mode == 1 and group[j] == group[i]:
+                continue
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            dz = pos[j, 2] - pos[i, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 <= r2[i]:
+                _insert(idx, d2out, i, k, j, d2)
+
+
+@pjit
+def _grid_kernel(
+    spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out
+):
+    # UAVs are visited, and candidates read, in cell order (``spos``, ``sgroup`` are sorted by cell):
+    # the candidates of neighbouring UAVs then share cache lines, which is most of the speed.
+    n = spos.shape[0]
+    k = idx.shape[1]
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    lox, loy, loz = lo[0], lo[1], lo[2]
+    for qi in prange(n):
+        i = order[qi]
+        cx, cy, cz = cell[qi, 0], cell[qi, 1], cell[qi, 2]
+        px, py, pz = spos[qi, 0], spos[qi, 1], spos[qi, 2]
+        rmax = int(math.ceil(radius[qi] / h)) + 1
+        r = 0
+        while True:
+            x0, x1 = max(cx - r, 0), min(cx + r, nx - 1)
+            y0, y1 = max(cy - r, 0), min(cy + r, ny - 1)
+            z0, z1 = max(cz - r, 0), min(cz + r, nz - 1)
+            for a in range(x0, x1 + 1):
+                ea = abs(a - cx) == r
+                for b in range(y0, y1 + 1):
+                    eb = ea or abs(b - cy) == r
+                    for c in range(z0, z1 + 1):
+                        if not (eb or abs(c - cz) == r):
+                            continue  # interior cell: visited in an earlier shell
+                        # skip a cell that cannot hold anything nearer than what we have
+                        gx = max(lox + a * h - px, px - (lox + (a + 1) * h), 0.0)
+                        gy = max(loy + b * h - py, py - (loy + (b + 1) * h), 0.0)
+                        gz = max(loz + c * h - pz, pz - (loz + (c + 1) * h), 0.0)
+                        gap2 = gx * gx + gy * gy + gz * gz
+                        if gap2 > r2[qi] or (idx[i, k - 1] >= 0 and gap2 > d2out[i, k - 1]):
+                            continue
+                        key = (a * ny + b) * nz + c
+                        p = np.searchsorted(ids, key)
+                        if p >= ids.shape[0] or ids[p] != key:
+                            continue
+                        for q in range(starts[p], starts[p + 1]):
+                            if q == qi:
+                                continue
+                            if mode == 0 and sgroup[q] != sgroup[qi]:
+                                continue
+                            if mode == 1 and sgroup[q] == sgroup[qi]:
+                                continue
+                            j = order[q]
+                            dx = spos[q, 0] - spos[qi, 0]
+                            dy = spos[q, 1] - spos[qi, 1]
+                            dz = spos[q, 2] - spos[qi, 2]
+                            d2 = dx * dx + dy * dy + dz * dz
+                            if d2 <= r2[qi]:
+                                _insert(idx, d2out, i, k, j, d2)
+            # anything in shell r+1 or beyond is at least r*h away
+            reach = r * h
+            if idx[i, k - 1] >= 0 and d2out[i, k - 1] <= reach * reach:
+                break
+            if reach > radius[qi] or r >= rmax:
+                break
+            if x0 == 0 and y0 == 0 and z0 == 0 and x1 == nx - 1 and y1 == ny - 1 and z1 == nz - 1:
+                break  # the shell already covers the whole grid
+            r += 1
+
+
+@pjit
+def _sqrt_rows(d2):
+    for i in prange(d2.shape[0]):
+        for m in range(d2.shape[1]):
+            d2[i, m] = math.sqrt(d2[i, m])
+
+
+def _cell_size(pos: np.ndarray, radius: np.ndarray, k: int) -> float:
+    """Cell edge ~ the expected k-NN radius at the swarm's mean density, at most the largest radius."""
+    n = pos.shape[0]
+    span = pos.max(axis=0) - pos.min(axis=0)
+    rmax = float(radius.max())
+    live = span > 1e-9 * max(rmax, 1.0)
+    dim = int(live.sum())
+    if dim == 0:
+        return max(rmax, 1.0)
+    vol = float(np.prod(span[live]))
+    h = (vol * (k + 1) / n) ** (1.0 / dim)
+    return float(min(max(h, rmax / 64.0, 1e-6), max(rmax, 1e-6)))
+
+
+def _validate(pos, group, radius, k):
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"expected positions shaped [N, 3], got {pos.shape}")
+    n = pos.shape[0]
+    group = np.ascontiguousarray(np.broadcast_to(group, (n,)), dtype=np.int64)
+    radius = np.ascontiguousarray(np.broadcast_to(radius, (n,)), dtype=np.float64)
+    if k < 1:
+        raise ValueError(f"expected k >= 1, got {k}")
+    return pos, group, radius
+
+
+def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
+    """k nearest neighbours of every UAV within its radius (compiled).
+
+    Args:
+        pos: ``[N, 3]`` positions [m].
+        group: ``[N]`` group (swarm) id, or a scalar.
+        radius: ``[N]`` search radius per UAV [m], or a scalar; a neighbour at exactly the radius counts.
+        k: neighbours per UAV.
+        mode: ``SAME`` (own group only), ``OTHER`` (other groups only) or ``ANY``.
+    """
+    pos, group, radius = _validate(pos, group, radius, k)
+    n = pos.shape[0]
+    idx = np.full((n, k), -1, dtype=np.int64)
+    d2 = np.full((n, k), np.inf)
+    if n > 1:
+        r2 = radius * radius
+        if n <= _BRUTE_FORCE_MAX_N:
+            _brute_kernel(pos, group, r2, mode, idx, d2)
+        else:
+            h = _cell_size(pos, radius, k)
+            lo = pos.min(axis=0)
+            span_cells = np.floor((pos.max(axis=0) - lo) / h).astype(np.int64) + 1
+            while float(np.prod(span_cells.astype(float))) > 2.0**62:  # keep cell ids in int64
+                h *= 2.0
+                span_cells = np.floor((pos.max(axis=0) - lo) / h).astype(np.int64) + 1
+            cell = np.minimum(np.floor((pos - lo) / h).astype(np.int64), span_cells - 1)
+            key = (cell[:, 0] * span_cells[1] + cell[:, 1]) * span_cells[2] + cell[:, 2]
+            order = np.argsort(key, kind="stable")
+            skey = key[order]
+            spos = np.ascontiguousarray(pos[order])
+            sgroup = np.ascontiguousarray(group[order])
+            scell = np.ascontiguousarray(cell[order])
+            first = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
+            ids = np.ascontiguousarray(skey[first])
+            starts = np.append(first, n).astype(np.int64)
+            _grid_kernel(
+                spos, sgroup, r2[order], radius[order], mode, float(h), lo, scell, ids, starts, order,
+                span_cells,
+                idx, d2,
+            )  # fmt: skip
+        _sqrt_rows(d2)
+    return Neighbors(idx=idx, dist=d2, count=(idx >= 0).sum(axis=1))
+
+
+def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
+    """SciPy ``cKDTree`` oracle of :func:`knn`: one tree per group (or per complement of a group)."""
+    pos, group, radius = _validate(pos, group, radius, k)
+    n = pos.shape[0]
+    idx = np.full((n, k), -1, dtype=np.int64)
+    dist = np.full((n, k), np.inf)
+    groups = [None] if mode == ANY else np.unique(group)
+    for g in groups:
+        if g is None:
+            members, pool = np.arange(n), np.arange(n)
+        elif mode == SAME:
+            members = pool = np.flatnonzero(group == g)
+        else:
+            members, pool = np.flatnonzero(group == g), np.flatnonzero(group != g)
+        if members.size == 0 or pool.size == 0:
+            continue
+        kk = min(k + 1, pool.size)
+        d, j = cKDTree(pos[pool]).query(
+            pos[members], k=kk, distance_upper_bound=float(radius[members].max()) * (1 + 1e-12)
+        )
+        d, j = d.reshape(members.size, kk), j.reshape(members.size, kk)
+        ok = np.isfinite(d)
+        jj = np.where(ok, pool[np.minimum(j, pool.size - 1)], -1)
+        ok &= (jj != members[:, None]) & (d <= radius[members][:, None])
+        rank = np.cumsum(ok, axis=1) - 1
+        rows, cols = np.nonzero(ok & (rank < k))
+        idx[members[rows], rank[rows, cols]] = jj[rows, cols]
+        dist[members[rows], rank[rows, cols]] = d[rows, cols]
+    return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1))

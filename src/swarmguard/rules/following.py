@@ -1,0 +1,60 @@
+"""Following: fly toward two members, the nearest one and one drawn at random (seed eqs 14–17).
+
+The seed gives a desired angle pair for each of the two members; this implementation steers along the
+sum of the two unit line-of-sight vectors, i.e. the bisector of the two lines of sight, so the rule stays
+one desired direction with one weight. With only one of the two available (no member sensed, or a
+swarm of two) it steers toward that one. The random member is ``Sense.partner``, redrawn by the simulator
+every ``follow_redraw`` seconds from the run's seed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import pjit, prange
+from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
+
+__all__ = ["FOLLOWING"]
+
+
+@pjit
+def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active):
+    for i in prange(pos.shape[0]):
+        dx = dy = dz = 0.0
+        for j in (nbr[i, 0], partner[i]):
+            if j < 0 or j == i:
+                continue
+            ex, ey, ez = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+            r = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if r > EPS:
+                dx += ex / r
+                dy += ey / r
+                dz += ez / r
+        out_psi[i], out_gamma[i], out_active[i] = psi[i], gamma[i], False
+        if dx * dx + dy * dy + dz * dz > EPS * EPS:
+            out_psi[i], out_gamma[i] = angles_of(dx, dy, dz)
+            out_active[i] = True
+
+
+def following(s: Sense) -> RuleOutput:
+    n = s.pos.shape[0]
+    out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_))
+    _kernel(s.pos, s.psi, s.gamma, s.mates.idx, s.partner, out.psi, out.gamma, out.active)
+    return out
+
+
+def following_reference(s: Sense) -> RuleOutput:
+    n = s.pos.shape[0]
+    total = np.zeros((n, 3))
+    for j in (s.mates.idx[:, 0], s.partner):
+        ok = (j >= 0) & (j != np.arange(n))
+        e = s.pos[np.maximum(j, 0)] - s.pos
+        r = np.linalg.norm(e, axis=1)
+        ok &= r > EPS
+        total += np.where(ok[:, None], e / np.where(ok, r, 1.0)[:, None], 0.0)
+    return output_from_directions(total, np.ones(n, dtype=bool), s.psi, s.gamma)
+
+
+FOLLOWING = Rule("following", following, following_reference, "seed eqs (14)-(17)")

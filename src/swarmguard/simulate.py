@@ -1,0 +1,248 @@
+"""The simulator loop: sense -> rules -> blend -> act, state in and new state out.
+
+:func:`step` is pure: ``new = step(state, params)``. :func:`simulate` repeats it, records states at the
+chosen interval and samples the metrics; it never prints, it reports progress through a callback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import metrics as _metrics
+from .kinematics import advance, advance_reference, wrap_angle
+from .neighbors import SAME, knn, knn_reference
+from .params import FlightParams
+from .rules import RULES, Rule, Sense, blend, blend_reference
+from .state import SwarmState, velocity
+
+__all__ = ["Run", "draw_partners", "simulate", "step"]
+
+BACKENDS = ("compiled", "reference")
+
+
+def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
+    """For each UAV, a member of its own swarm drawn uniformly among the others (-1 if alone).
+
+    Deterministic in ``(seed, draw)``; vectorised (no loop over UAVs).
+    """
+    n = swarm.shape[0]
+    if n == 0:
+        return np.empty(0, dtype=np.int64)
+    rng = np.random.default_rng([int(seed), 0x5EED, int(draw)])
+    order = np.argsort(swarm, kind="stable")
+    counts = np.bincount(swarm)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n) - starts[swarm[order]]
+    cnt = counts[swarm]
+    pick = np.floor(rng.random(n) * np.maximum(cnt - 1, 1)).astype(np.int64)
+    pick += pick >= rank  # skip oneself
+    partner = order[np.minimum(starts[swarm] + pick, n - 1)]
+    return np.where(cnt > 1, partner, -1).astype(np.int64)
+
+
+def _targets(state: SwarmState, params: FlightParams) -> np.ndarray:
+    """Current homing target ``[N, 3]``; NaN rows for UAVs with no route or past its last waypoint."""
+    wp = state.waypoint
+    if params.waypoints.shape[0] == 0:
+        return np.full((state.n, 3), np.nan)
+    live = (wp >= 0) & (wp <= params.waypoint_last)
+    t = params.waypoints[np.where(live, wp, 0)]
+    return np.where(live[:, None], t, np.nan)
+
+
+def step(
+    state: SwarmState,
+    params: FlightParams,
+    rules: Sequence[Rule] = RULES,
+    backend: str = "compiled",
+) -> SwarmState:
+    """Advance every UAV by one ``params.dt``.
+
+    Args:
+        state: the swarm now.
+        params: per-UAV parameters; ``params.weights`` has one column per rule in ``rules``.
+        rules: the rule table to compose (default: the seed's five).
+        backend: ``"compiled"`` (Numba kernels) or ``"reference"`` (NumPy + cKDTree oracles).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
+    if params.weights.shape != (state.n, len(rules)):
+        raise ValueError(
+            f"expected weights shaped [{state.n}, {len(rules)}], got {params.weights.shape}"
+        )
+    ref = backend == "reference"
+    mates = (knn_reference if ref else knn)(
+        state.pos, state.swarm, params.detection, params.max_neighbors, SAME
+    )
+    target = _targets(state, params)
+    sense = Sense(
+        pos=state.pos,
+        vel=velocity(state.psi, state.gamma),
+        psi=state.psi,
+        gamma=state.gamma,
+        swarm=state.swarm,
+        mates=mates,
+        target=target,
+        partner=state.partner,
+        min_interval=params.min_interval,
+        collision_radius=params.collision_radius,
+    )
+    outs = [(r.reference if ref else r.fn)(sense) for r in rules]
+    psi_k = np.stack([o.psi for o in outs])
+    gamma_k = np.stack([o.gamma for o in outs])
+    active_k = np.stack([o.active for o in outs])
+    ones = np.ones(state.n)
+    gain_k = np.stack([ones if o.gain is None else o.gain for o in outs])
+    dpsi, dgamma = (blend_reference if ref else blend)(
+        psi_k, gamma_k, active_k, gain_k, params.weights, state.psi, state.gamma
+    )
+    pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
+        state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params
+    )
+    waypoint = state.waypoint
+    if params.waypoints.shape[0]:
+        near = np.linalg.norm(np.nan_to_num(target - pos, nan=np.inf), axis=1) < params.capture_radius
+        # past the last waypoint the route is done: homing goes quiet and the swarm flies on
+        waypoint = np.where(near & (waypoint <= params.waypoint_last), waypoint + 1, waypoint)
+    n_step = state.step + 1
+    partner = state.partner
+    if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:
+        partner = draw_partners(state.swarm, params.seed, n_step // params.follow_redraw_steps)
+    return SwarmState(
+        t=state.t + params.dt,
+        step=n_step,
+        pos=pos,
+        psi=psi,
+        gamma=gamma,
+        speed=state.speed,
+        swarm=state.swarm,
+        waypoint=waypoint,
+        partner=partner,
+    )
+
+
+@dataclass(eq=False)
+class Run:
+    """What one simulation produced.
+
+    Attributes:
+        frames_t: ``[F]`` recorded times [s]; frames_pos ``[F, N, 3]``; frames_psi, frames_gamma ``[F, N]``.
+        swarm: ``[N]`` swarm ids; n_swarms: number of swarms.
+        t: ``[T]`` metric sample times [s].
+        min_within: ``[T, S]``; min_across ``[T]``; collisions ``[T]``; scale ``[T, S]`` (see metrics).
+        heading_change: ``[N]`` integrated |psi'| dt per UAV [rad]; path_change: same for gamma.
+        path_length: ``[N]`` distance flown [m].
+        final: the last state.
+    """
+
+    swarm: np.ndarray
+    n_swarms: int
+    frames_t: list = field(default_factory=list)
+    frames_pos: list = field(default_factory=list)
+    frames_psi: list = field(default_factory=list)
+    frames_gamma: list = field(default_factory=list)
+    t: list = field(default_factory=list)
+    min_within: list = field(default_factory=list)
+    min_across: list = field(default_factory=list)
+    collisions: list = field(default_factory=list)
+    scale: list = field(default_factory=list)
+    heading_change: np.ndarray | None = None
+    path_change: np.ndarray | None = None
+    path_length: np.ndarray | None = None
+    final: SwarmState | None = None
+
+    def finish(self) -> Run:
+        """Turn the recorded lists into arrays (called once by :func:`simulate`)."""
+        self.frames_t = np.asarray(self.frames_t, dtype=float)
+        self.frames_pos = np.asarray(self.frames_pos, dtype=float).reshape(-1, self.swarm.size, 3)
+        self.frames_psi = np.asarray(self.frames_psi, dtype=float).reshape(-1, self.swarm.size)
+        self.frames_gamma = np.asarray(self.frames_gamma, dtype=float).reshape(-1, self.swarm.size)
+        self.t = np.asarray(self.t, dtype=float)
+        self.min_within = np.asarray(self.min_within, dtype=float).reshape(-1, self.n_swarms)
+        self.min_across = np.asarray(self.min_across, dtype=float)
+        self.collisions = np.asarray(self.collisions, dtype=np.int64)
+        self.scale = np.asarray(self.scale, dtype=float).reshape(-1, self.n_swarms)
+        return self
+
+    def summary(self) -> dict:
+        """Run-level numbers (JSON-ready): worst separations, collisions, scale, manoeuvre cost."""
+        mw = self.min_within.min(axis=0) if self.min_within.size else np.full(self.n_swarms, np.inf)
+        return {
+            "duration_s": float(self.final.t) if self.final is not None else 0.0,
+            "n_uav": int(self.swarm.size),
+            "n_swarms": int(self.n_swarms),
+            "min_separation_within_m": [_finite(v) for v in mw],
+            "min_separation_across_m": _finite(self.min_across.min()) if self.min_across.size else None,
+            "collision_pair_samples": int(self.collisions.sum()),
+            "max_collision_pairs": int(self.collisions.max()) if self.collisions.size else 0,
+            "final_scale_m": [float(v) for v in self.scale[-1]] if self.scale.size else [],
+            "max_scale_m": [float(v) for v in self.scale.max(axis=0)] if self.scale.size else [],
+            "mean_heading_change_rad": float(np.mean(self.heading_change)),
+            "mean_path_angle_change_rad": float(np.mean(self.path_change)),
+            "mean_path_length_m": float(np.mean(self.path_length)),
+        }
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def simulate(
+    state: SwarmState,
+    params: FlightParams,
+    n_steps: int,
+    record_every: int = 1,
+    metrics_every: int = 1,
+    rules: Sequence[Rule] = RULES,
+    backend: str = "compiled",
+    progress: Callable[[int, int], None] | None = None,
+) -> Run:
+    """Run ``n_steps`` steps from ``state``.
+
+    Args:
+        record_every: record the state every this many steps (and always the first and last).
+        metrics_every: sample the metrics every this many steps (and always the first and last).
+        progress: called as ``progress(steps_done, n_steps)`` about 100 times over the run.
+    """
+    if n_steps < 0 or record_every < 1 or metrics_every < 1:
+        raise ValueError(
+            f"expected n_steps >= 0 and intervals >= 1, got {n_steps}, {record_every}, {metrics_every}"
+        )
+    n_swarms = int(state.swarm.max()) + 1 if state.n else 0
+    run = Run(swarm=state.swarm.copy(), n_swarms=n_swarms)
+    heading = np.zeros(state.n)
+    pathang = np.zeros(state.n)
+    length = np.zeros(state.n)
+    tick = max(1, n_steps // 100)
+
+    def observe(s: SwarmState, k: int) -> None:
+        if k % record_every == 0 or k == n_steps:
+            run.frames_t.append(s.t)
+            run.frames_pos.append(s.pos)
+            run.frames_psi.append(s.psi)
+            run.frames_gamma.append(s.gamma)
+        if k % metrics_every == 0 or k == n_steps:
+            m = _metrics.sample(s.pos, s.swarm, n_swarms, params.collision_radius)
+            run.t.append(s.t)
+            run.min_within.append(m.min_within)
+            run.min_across.append(m.min_across)
+            run.collisions.append(m.collisions)
+            run.scale.append(m.scale)
+
+    observe(state, 0)
+    for k in range(1, n_steps + 1):
+        new = step(state, params, rules, backend)
+        heading += np.abs(wrap_angle(new.psi - state.psi))
+        pathang += np.abs(new.gamma - state.gamma)
+        length += state.speed * params.dt
+        state = new
+        observe(state, k)
+        if progress is not None and (k % tick == 0 or k == n_steps):
+            progress(k, n_steps)
+    run.heading_change, run.path_change, run.path_length = heading, pathang, length
+    run.final = state
+    return run.finish()

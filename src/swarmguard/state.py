@@ -1,0 +1,61 @@
+"""The swarm's state: one frozen record of arrays shaped ``[n_uav, ...]``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+__all__ = ["SwarmState", "velocity"]
+
+
+@dataclass(frozen=True, eq=False)
+class SwarmState:
+    """State of every UAV at one instant.
+
+    Attributes:
+        t: time since start [s].
+        step: number of integration steps taken.
+        pos: positions ``[N, 3]`` in the geographic frame (x east, y north, z up) [m].
+        psi: track deflection (heading) angle ``[N]`` [rad], wrapped to (-pi, pi].
+        gamma: track inclination (flight-path) angle ``[N]`` [rad].
+        speed: flight speed ``[N]`` [m/s] (constant in the seed's model).
+        swarm: swarm id ``[N]`` (int64), 0-based.
+        waypoint: index into ``FlightParams.waypoints`` of each UAV's current homing target ``[N]``,
+            -1 when the swarm has no target.
+        partner: the randomly drawn member each UAV follows (seed, following rule) ``[N]``, -1 if none.
+    """
+
+    t: float
+    step: int
+    pos: np.ndarray
+    psi: np.ndarray
+    gamma: np.ndarray
+    speed: np.ndarray
+    swarm: np.ndarray
+    waypoint: np.ndarray
+    partner: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.pos.shape[0])
+
+    def evolve(self, **changes) -> SwarmState:
+        """A copy with some fields replaced (state in, new state out)."""
+        return replace(self, **changes)
+
+
+def velocity(psi: np.ndarray, gamma: np.ndarray, speed: np.ndarray | float = 1.0) -> np.ndarray:
+    """Velocity vectors ``[N, 3]`` from heading and path angle: seed eqs (1)–(3).
+
+    ``x' = V cos(gamma) cos(psi)``, ``y' = V cos(gamma) sin(psi)``, ``z' = V sin(gamma)``.
+    With the default ``speed=1`` this is the unit direction of flight.
+    """
+    cg = np.cos(gamma)
+    out = np.empty((psi.shape[0], 3))
+    out[:, 0] = cg * np.cos(psi)
+    out[:, 1] = cg * np.sin(psi)
+    out[:, 2] = np.sin(gamma)
+    if not (np.isscalar(speed) and speed == 1.0):
+        out *= np.asarray(speed, dtype=float).reshape(-1, 1)
+    return out
