@@ -32,6 +32,7 @@ __all__ = [
     "builtin_scenarios",
     "load_scenario",
     "parse_scenario",
+    "schedule",
 ]
 
 
@@ -377,3 +378,12 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         **arr,
     )
     return state, params
+
+
+def schedule(sc: Scenario) -> tuple[int, int, int]:
+    """``(n_steps, record_every, metrics_every)`` in steps, from the scenario's times."""
+    sim = sc.simulation
+    n_steps = max(1, round(sim.duration / sim.dt))
+    record_every = max(1, round(sim.record_interval / sim.dt))
+    metrics_every = max(1, round((sim.metrics_interval or sim.dt) / sim.dt))
+    return n_steps, record_every, metrics_every

@@ -1,0 +1,156 @@
+"""The ``swarmguard`` command: parse -> load scenario -> simulate -> write results.
+
+User mistakes (bad scenario, bad option, unwritable output) print one line naming what was wrong and
+exit with status 2; nothing is written in that case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse exits 2 too; keep its wording, add ours
+        self.exit(2, f"swarmguard: error: {message}\n(see: {self.prog} --help)\n")
+
+
+def _positive(kind):
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"expected a value > 0, got {text!r}")
+        return v
+
+    return parse
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="swarmguard", description="UAV-swarm flight and anticollision simulator.")
+    p.add_argument("--version", action="version", version=f"swarmguard {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="simulate a scenario and write a run folder")
+    r.add_argument(
+        "scenario", nargs="?", default="single-swarm",
+        help="built-in scenario name or TOML file (default: single-swarm)",
+    )  # fmt: skip
+    r.add_argument("--out", type=Path, help="run folder to write (default: results/<scenario>)")
+    r.add_argument("--seed", type=_nonneg_int, help="override simulation.seed")
+    r.add_argument("--duration", type=_positive(float), help="override simulation.duration [s]")
+    r.add_argument("--csv", action="store_true", help="also write trajectories.csv")
+    r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    return p
+
+
+def _summary_table(summary: dict, names: list[str]) -> str:
+    rows = [("UAVs", str(summary["n_uav"])), ("simulated", f"{summary['duration_s']:.1f} s")]
+    for name, v in zip(names, summary["min_separation_within_m"], strict=True):
+        rows.append((f"min separation in {name}", "-" if v is None else f"{v:.1f} m"))
+    if summary["min_separation_across_m"] is not None:
+        rows.append(("min separation across swarms", f"{summary['min_separation_across_m']:.1f} m"))
+    rows.append(("collision pair-samples", str(summary["collision_pair_samples"])))
+    for name, v in zip(names, summary["final_scale_m"], strict=True):
+        rows.append((f"final scale of {name}", f"{v:.1f} m"))
+    rows.append(("mean heading change", f"{summary['mean_heading_change_rad']:.2f} rad"))
+    rows.append(("wall time", f"{summary['wall_time_s']:.2f} s"))
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+def _cmd_run(args) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from .io import check_out_dir, write_run
+    from .plots import save_run_figures
+    from .scenario import build, load_scenario, schedule
+    from .simulate import simulate
+
+    overrides = {}
+    if args.seed is not None:
+        overrides["simulation.seed"] = args.seed
+    if args.duration is not None:
+        overrides["simulation.duration"] = args.duration
+    sc = load_scenario(args.scenario, overrides)
+    out = args.out or Path("results") / sc.name
+    check_out_dir(out, args.overwrite)
+    state, params = build(sc)
+    n_steps, record_every, metrics_every = schedule(sc)
+    bar = None if args.quiet else tqdm(
+        total=n_steps, unit="step", delay=1.0, file=sys.stderr, desc=sc.name, leave=False
+    )
+
+    def progress(done: int, total: int) -> None:
+        bar.update(done - bar.n)
+
+    t0 = time.perf_counter()
+    try:
+        run = simulate(
+            state, params, n_steps, record_every, metrics_every,
+            progress=None if bar is None else progress,
+        )  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = {"scenario": sc.name, "seed": sc.simulation.seed, **run.summary()}
+    summary["wall_time_s"] = time.perf_counter() - t0
+    figures = None if args.no_figures else (lambda folder: save_run_figures(folder, run, sc))
+    write_run(out, run, sc, summary, csv=args.csv, overwrite=args.overwrite, figures=figures)
+    if not args.quiet:
+        print(f"{sc.name}: {sc.description}")
+        print(_summary_table(summary, [s.name for s in sc.swarms]))
+        print(f"results: {out}/")
+    return 0
+
+
+def _cmd_scenarios(args) -> int:
+    from .scenario import builtin_scenarios
+
+    items = builtin_scenarios()
+    w = max(len(k) for k in items)
+    for name, desc in items.items():
+        print(f"{name:<{w}}  {desc}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``swarmguard`` command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    from .scenario import ScenarioError
+
+    try:
+        return {"run": _cmd_run, "scenarios": _cmd_scenarios}[args.command](args)
+    except (ScenarioError, FileExistsError) as exc:
+        print(f"swarmguard: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("swarmguard: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
