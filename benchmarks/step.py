@@ -183,6 +183,26 @@ def _cpu_model() -> str:
     return name or platform.machine()
 
 
+def _git_revision() -> str:
+    """Commit of the checkout being measured, ``+dirty`` if it has uncommitted changes."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+        )
+    except OSError:
+        return "unknown"
+    if rev.returncode != 0:
+        return "unknown"
+    return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def machine_info() -> dict:
     import numba
     import scipy
@@ -204,6 +224,7 @@ def machine_info() -> dict:
         "numba": numba.__version__,
         "numba_threads": int(numba.get_num_threads()),
         "loadavg_start": _loadavg(),
+        "git": _git_revision(),
     }
 
 
@@ -279,7 +300,7 @@ def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str
     lines = [
         "# swarmguard step benchmark",
         "",
-        f"- date: {info['date']}",
+        f"- date: {info['date']}; swarmguard checkout {info['git']}",
         f"- machine: {info['cpu']}; {info['uname']}",
         f"- CPUs: {info['cpu_count']} ({info['cpus_usable']} usable); numba threads: "
         f"{info['numba_threads']} (threading layer {layer})",

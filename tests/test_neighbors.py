@@ -129,8 +129,8 @@ def test_knn_matches_oracles_random(seed, n, k, n_groups, mode, planar, scale, s
     rng = np.random.default_rng(seed)
     pos = clustered_positions(rng, n, planar, scale)
     group = rng.integers(0, n_groups, n)
-    radius = float(scale * rng.uniform(0.01, 2.0)) if scalar_radius else scale * rng.uniform(
-        0.0, 1.0, n
+    radius = (
+        float(scale * rng.uniform(0.01, 2.0)) if scalar_radius else scale * rng.uniform(0.0, 1.0, n)
     )
     got = knn(pos, group, radius, k, mode)
     assert_same_neighbors(got, knn_reference(pos, group, radius, k, mode))

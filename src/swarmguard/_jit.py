@@ -2,18 +2,50 @@
 
 Every compiled kernel in the package has a plain NumPy twin (``*_reference``) that the tests use as an
 oracle; the decorators here only fix the compilation flags in one place.
+
+:func:`kernel` compiles a loop over UAVs written with ``prange`` twice: a serial build for small N and a
+parallel build for large N. A parallel launch costs a few µs on an idle machine but can cost 50 µs or
+more when the cores are busy (measured here), which would dominate a 10-UAV step.
 """
 
 from __future__ import annotations
 
 import functools
+import types
 
 import numba
 
-__all__ = ["jit", "pjit", "prange"]
+__all__ = ["PARALLEL_MIN_N", "Kernel", "jit", "kernel", "prange"]
 
-#: serial kernel: on-disk cache so a second process does not recompile, GIL released.
+#: serial helper: on-disk cache so a second process does not recompile, GIL released.
 jit = functools.partial(numba.njit, cache=True, nogil=True)
-#: kernel parallel over UAVs (``prange``); ~4 µs launch cost, so fine from N = 1 up.
-pjit = functools.partial(numba.njit, cache=True, nogil=True, parallel=True)
 prange = numba.prange
+#: below this many UAVs a kernel runs its serial build
+PARALLEL_MIN_N = 2048
+
+
+class Kernel:
+    """A ``prange`` loop compiled serial and parallel; calls pick by the size of the first argument.
+
+    The serial build is compiled from a copy of the function under another qualified name, so the
+    two builds keep separate on-disk cache entries.
+    """
+
+    def __init__(self, fn: types.FunctionType) -> None:
+        twin = types.FunctionType(
+            fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__, fn.__closure__
+        )
+        twin.__qualname__ = fn.__qualname__ + "_serial"
+        twin.__module__ = fn.__module__
+        self.serial = numba.njit(cache=True, nogil=True)(twin)
+        self.parallel = numba.njit(cache=True, nogil=True, parallel=True)(fn)
+        functools.update_wrapper(self, fn)
+
+    def __call__(self, *args):
+        build = self.parallel if args[0].shape[0] >= PARALLEL_MIN_N else self.serial
+        return build(*args)
+
+
+def kernel(fn: types.FunctionType) -> Kernel:
+    """Decorate a loop over UAVs (``for i in prange(n)``) whose first argument has N rows."""
+    return Kernel(fn)

@@ -100,8 +100,10 @@ def _cmd_run(args) -> int:
     check_out_dir(out, args.overwrite)
     state, params = build(sc)
     n_steps, record_every, metrics_every = schedule(sc)
-    bar = None if args.quiet else tqdm(
-        total=n_steps, unit="step", delay=1.0, file=sys.stderr, desc=sc.name, leave=False
+    bar = (
+        None
+        if args.quiet
+        else tqdm(total=n_steps, unit="step", delay=1.0, file=sys.stderr, desc=sc.name, leave=False)
     )
 
     def progress(done: int, total: int) -> None:

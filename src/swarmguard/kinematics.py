@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ._jit import jit, pjit, prange
+from ._jit import jit, kernel, prange
 from .params import GRAVITY
 
 __all__ = [
@@ -69,7 +69,7 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return out - np.pi
 
 
-@pjit
+@kernel
 def _advance_kernel(
     pos, psi, gamma, speed, dpsi, dgamma, k_psi, k_gamma, psi_max, gamma_rate_max, gamma_max, dt,
     planar, out_pos, out_psi, out_gamma, out_rate_psi, out_rate_gamma,

@@ -34,16 +34,21 @@ class Sample:
 def swarm_scale(pos: np.ndarray, swarm: np.ndarray, n_swarms: int) -> np.ndarray:
     """Largest member-to-centroid distance ``[S]`` of each swarm (seed Fig. 5b), 0 for an empty one."""
     counts = np.bincount(swarm, minlength=n_swarms).astype(float)
-    centroid = np.stack(
-        [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], axis=1
-    ) / np.maximum(counts, 1.0)[:, None]
+    centroid = (
+        np.stack(
+            [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], axis=1
+        )
+        / np.maximum(counts, 1.0)[:, None]
+    )
     d = np.linalg.norm(pos - centroid[swarm], axis=1)
     out = np.zeros(n_swarms)
     np.maximum.at(out, swarm, d)
     return out
 
 
-def sample(pos: np.ndarray, swarm: np.ndarray, n_swarms: int, collision_radius: np.ndarray) -> Sample:
+def sample(
+    pos: np.ndarray, swarm: np.ndarray, n_swarms: int, collision_radius: np.ndarray
+) -> Sample:
     """Metrics of one state: separations, collision count, swarm scale.
 
     Args:

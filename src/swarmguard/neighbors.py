@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._jit import jit, pjit, prange
+from ._jit import jit, kernel, prange
 
 __all__ = ["ANY", "OTHER", "SAME", "Neighbors", "knn", "knn_reference"]
 
@@ -51,9 +51,7 @@ def _insert(idx, d2out, i, k, j, d2):
         return
     m = last
     while m > 0 and (
-        idx[i, m - 1] < 0
-        or d2 < d2out[i, m - 1]
-        or (d2 == d2out[i, m - 1] and j < idx[i, m - 1])
+        idx[i, m - 1] < 0 or d2 < d2out[i, m - 1] or (d2 == d2out[i, m - 1] and j < idx[i, m - 1])
     ):
         idx[i, m] = idx[i, m - 1]
         d2out[i, m] = d2out[i, m - 1]
@@ -62,7 +60,7 @@ def _insert(idx, d2out, i, k, j, d2):
     d2out[i, m] = d2
 
 
-@pjit
+@kernel
 def _brute_kernel(pos, group, r2, mode, idx, d2out):
     n = pos.shape[0]
     k = idx.shape[1]
@@ -82,7 +80,7 @@ def _brute_kernel(pos, group, r2, mode, idx, d2out):
                 _insert(idx, d2out, i, k, j, d2)
 
 
-@pjit
+@kernel
 def _grid_kernel(
     spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out
 ):
@@ -96,7 +94,7 @@ def _grid_kernel(
         i = order[qi]
         cx, cy, cz = cell[qi, 0], cell[qi, 1], cell[qi, 2]
         px, py, pz = spos[qi, 0], spos[qi, 1], spos[qi, 2]
-        rmax = int(math.ceil(radius[qi] / h)) + 1
+        rmax = math.ceil(radius[qi] / h) + 1
         r = 0
         while True:
             x0, x1 = max(cx - r, 0), min(cx + r, nx - 1)
@@ -145,7 +143,7 @@ def _grid_kernel(
             r += 1
 
 
-@pjit
+@kernel
 def _sqrt_rows(d2):
     for i in prange(d2.shape[0]):
         for m in range(d2.shape[1]):
@@ -238,14 +236,30 @@ def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
             members, pool = np.flatnonzero(group == g), np.flatnonzero(group != g)
         if members.size == 0 or pool.size == 0:
             continue
-        kk = min(k + 1, pool.size)
-        d, j = cKDTree(pos[pool]).query(
+        # k for the neighbours, +1 for oneself, +1 sentinel that reveals a tie cut at the last slot
+        kk = min(k + 2, pool.size)
+        tree = cKDTree(pos[pool])
+        d, j = tree.query(
             pos[members], k=kk, distance_upper_bound=float(radius[members].max()) * (1 + 1e-12)
         )
         d, j = d.reshape(members.size, kk), j.reshape(members.size, kk)
+        if kk > 1:
+            # the tree cuts a tie at the last slot arbitrarily: widen those rows to the whole tie
+            for row in np.flatnonzero(np.isfinite(d[:, -1]) & (d[:, -1] == d[:, -2])):
+                cand = np.asarray(
+                    tree.query_ball_point(pos[members[row]], d[row, -1]), dtype=np.int64
+                )
+                dc = np.linalg.norm(pos[pool[cand]] - pos[members[row]], axis=1)
+                best = np.lexsort((pool[cand], dc))[:kk]
+                d[row], j[row] = dc[best], cand[best]
         ok = np.isfinite(d)
         jj = np.where(ok, pool[np.minimum(j, pool.size - 1)], -1)
         ok &= (jj != members[:, None]) & (d <= radius[members][:, None])
+        # order each row by (distance, index), the documented tie rule (the tree's order is arbitrary)
+        d = np.where(ok, d, np.inf)
+        jj = np.where(ok, jj, np.iinfo(np.int64).max)
+        order = np.lexsort((jj, d), axis=1)
+        d, jj, ok = (np.take_along_axis(a, order, axis=1) for a in (d, jj, ok))
         rank = np.cumsum(ok, axis=1) - 1
         rows, cols = np.nonzero(ok & (rank < k))
         idx[members[rows], rank[rows, cols]] = jj[rows, cols]

@@ -10,6 +10,7 @@ built-in defaults below (their sources are given in docs/model.md).
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 import tomllib
 from importlib import resources
@@ -57,8 +58,8 @@ class UAVConfig(_Model):
     """Airframe of one swarm's UAVs (seed 2.2). Units: m/s, 1/s, degrees, g, m."""
 
     speed: float = Field(20.0, gt=0)
-    k_psi: float = Field(2.0, gt=0)
-    k_gamma: float = Field(2.0, gt=0)
+    k_psi: float = Field(1.0, gt=0)
+    k_gamma: float = Field(1.0, gt=0)
     max_roll_deg: float = Field(60.0, gt=0, lt=90)
     load_factor_yaw: float = Field(3.0, gt=0)
     load_factor_pitch: float = Field(2.5, gt=1)
@@ -152,7 +153,12 @@ def _expected(err: dict) -> str:
         return "no such key (check the spelling)"
     if kind == "missing":
         return "a value (this key is required)"
-    bounds = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}
+    bounds = {
+        "greater_than": ">",
+        "greater_than_equal": ">=",
+        "less_than": "<",
+        "less_than_equal": "<=",
+    }
     for name, op in bounds.items():
         if kind == name:
             return f"a number {op} {next(iter(ctx.values()))}"
@@ -171,7 +177,9 @@ def _merge_defaults(raw: dict[str, Any], source: str) -> dict[str, Any]:
         raise ScenarioError("defaults", defaults, "a table", source)
     for key in defaults:
         if key not in _SUBTABLES:
-            raise ScenarioError(f"defaults.{key}", defaults[key], f"one of {sorted(_SUBTABLES)}", source)
+            raise ScenarioError(
+                f"defaults.{key}", defaults[key], f"one of {sorted(_SUBTABLES)}", source
+            )
     swarms = raw.get("swarms")
     if isinstance(swarms, list):
         for s in swarms:
@@ -213,7 +221,7 @@ def _check_relations(sc: Scenario, source: str) -> None:
     for i, s in enumerate(sc.swarms):
         d = s.distances
         chain = ["detection", "extended", "evasion", "min_interval", "collision_radius"]
-        for hi, lo in zip(chain, chain[1:], strict=False):
+        for hi, lo in itertools.pairwise(chain):
             if not getattr(d, lo) < getattr(d, hi):
                 raise ScenarioError(
                     f"swarms[{i}].distances.{lo}",
@@ -326,9 +334,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
     for sid, s in enumerate(sc.swarms):
         n, u, d = s.count, s.uav, s.distances
         pos.append(_initial_positions(s, dim, rng))
-        psi.append(
-            np.radians(s.heading_deg + rng.uniform(-1, 1, n) * s.heading_spread_deg)
-        )
+        psi.append(np.radians(s.heading_deg + rng.uniform(-1, 1, n) * s.heading_spread_deg))
         swarm.append(np.full(n, sid, dtype=np.int64))
         first = len(wps)
         wps.extend(list(map(list, s.waypoints)))

@@ -54,6 +54,28 @@ def _targets(state: SwarmState, params: FlightParams) -> np.ndarray:
     return np.where(live[:, None], t, np.nan)
 
 
+def _advance_waypoints(pos, swarm, waypoint, target, params: FlightParams) -> np.ndarray:
+    """A swarm moves on to its next waypoint when its centroid is inside the capture radius.
+
+    The swarm, not each member, captures a waypoint: a member on the edge of a wide formation would
+    otherwise miss it and turn back alone. Past the last waypoint the route is done: homing goes quiet
+    and the swarm flies on as a flock.
+    """
+    if params.waypoints.shape[0] == 0:
+        return waypoint
+    n_swarms = int(swarm.max()) + 1
+    counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
+    centroid = (
+        np.stack(
+            [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], axis=1
+        )
+        / counts[:, None]
+    )
+    gap = np.linalg.norm(np.nan_to_num(target - centroid[swarm], nan=np.inf), axis=1)
+    near = gap < params.capture_radius
+    return np.where(near & (waypoint <= params.waypoint_last), waypoint + 1, waypoint)
+
+
 def step(
     state: SwarmState,
     params: FlightParams,
@@ -103,11 +125,7 @@ def step(
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params
     )
-    waypoint = state.waypoint
-    if params.waypoints.shape[0]:
-        near = np.linalg.norm(np.nan_to_num(target - pos, nan=np.inf), axis=1) < params.capture_radius
-        # past the last waypoint the route is done: homing goes quiet and the swarm flies on
-        waypoint = np.where(near & (waypoint <= params.waypoint_last), waypoint + 1, waypoint)
+    waypoint = _advance_waypoints(pos, state.swarm, state.waypoint, target, params)
     n_step = state.step + 1
     partner = state.partner
     if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:
@@ -176,7 +194,9 @@ class Run:
             "n_uav": int(self.swarm.size),
             "n_swarms": int(self.n_swarms),
             "min_separation_within_m": [_finite(v) for v in mw],
-            "min_separation_across_m": _finite(self.min_across.min()) if self.min_across.size else None,
+            "min_separation_across_m": _finite(self.min_across.min())
+            if self.min_across.size
+            else None,
             "collision_pair_samples": int(self.collisions.sum()),
             "max_collision_pairs": int(self.collisions.max()) if self.collisions.size else 0,
             "final_scale_m": [float(v) for v in self.scale[-1]] if self.scale.size else [],

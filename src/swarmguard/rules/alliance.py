@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import pjit, prange
+from .._jit import kernel, prange
 from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["ALLIANCE"]
 
 
-@pjit
+@kernel
 def _kernel(vel, psi, gamma, nbr, out_psi, out_gamma, out_active):
     for i in prange(vel.shape[0]):
         sx = sy = sz = 0.0

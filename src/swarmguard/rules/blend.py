@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import pjit, prange
+from .._jit import kernel, prange
 from ..kinematics import _wrap, wrap_angle
 
 __all__ = ["blend", "blend_reference"]
 
 
-@pjit
-def _kernel(psi_k, gamma_k, active_k, gain_k, weights, psi, gamma, out_dpsi, out_dgamma):
+@kernel
+def _kernel(psi, gamma, psi_k, gamma_k, active_k, gain_k, weights, out_dpsi, out_dgamma):
     n_rules = psi_k.shape[0]
     for i in prange(psi.shape[0]):
         sw = sp = sg = 0.0
@@ -49,7 +49,7 @@ def blend(psi_k, gamma_k, active_k, gain_k, weights, psi, gamma):
     """
     n = psi.shape[0]
     dpsi, dgamma = np.empty(n), np.empty(n)
-    _kernel(psi_k, gamma_k, active_k, gain_k, weights, psi, gamma, dpsi, dgamma)
+    _kernel(psi, gamma, psi_k, gamma_k, active_k, gain_k, weights, dpsi, dgamma)
     return dpsi, dgamma
 
 

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import pjit, prange
+from .._jit import kernel, prange
 from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["COHESION"]
 
 
-@pjit
+@kernel
 def _kernel(pos, psi, gamma, nbr, out_psi, out_gamma, out_active):
     for i in prange(pos.shape[0]):
         sx = sy = sz = 0.0

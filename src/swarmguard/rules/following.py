@@ -13,13 +13,13 @@ import math
 
 import numpy as np
 
-from .._jit import pjit, prange
+from .._jit import kernel, prange
 from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["FOLLOWING"]
 
 
-@pjit
+@kernel
 def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active):
     for i in prange(pos.shape[0]):
         dx = dy = dz = 0.0

@@ -1,21 +1,21 @@
 """Homing (the seed's "self-guidance"): fly toward the tracking signal (seed eqs 18–19).
 
-The tracking signal is the swarm's goal or its current waypoint (``Sense.target``); the simulator moves
-each UAV to the next waypoint once it is inside the capture radius of the current one. Active wherever a
-target is set.
+The tracking signal is the swarm's goal or its current waypoint (``Sense.target``); the simulator
+moves the swarm on to its next waypoint once the swarm's centroid is inside the capture radius.
+Active wherever a target is set.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._jit import pjit, prange
+from .._jit import kernel, prange
 from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["HOMING"]
 
 
-@pjit
+@kernel
 def _kernel(pos, psi, gamma, target, out_psi, out_gamma, out_active):
     for i in prange(pos.shape[0]):
         dx, dy, dz = target[i, 0] - pos[i, 0], target[i, 1] - pos[i, 1], target[i, 2] - pos[i, 2]

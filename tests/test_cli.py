@@ -1,0 +1,100 @@
+"""The command line: a run folder on success; exit 2 and nothing written on a user mistake."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from swarmguard.cli import main
+from swarmguard.io import write_run
+from swarmguard.scenario import build, load_scenario
+from swarmguard.simulate import simulate
+
+
+def test_run_writes_a_complete_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "single-swarm", "--out", str(out), "--duration", "5", "--csv"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert names == {
+        "trajectories.parquet", "trajectories.csv", "metrics.parquet", "metrics.json",
+        "scenario.toml", "trajectories.png", "min_distance.png", "swarm_scale.png",
+    }  # fmt: skip
+    traj = pq.read_table(out / "trajectories.parquet")
+    # 5 s at 0.5 s per frame: 11 frames x 12 UAVs
+    assert traj.num_rows == 11 * 12
+    assert {"t", "uav", "swarm", "x", "y", "z", "psi", "gamma"} <= set(traj.column_names)
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["n_uav"] == 12 and summary["collision_pair_samples"] == 0
+    printed = capsys.readouterr().out
+    assert "min separation" in printed and str(out) in printed
+    # the resolved scenario re-runs
+    again = tmp_path / "again"
+    assert main(["run", str(out / "scenario.toml"), "--out", str(again), "--quiet"]) == 0
+    t2 = pq.read_table(again / "trajectories.parquet")
+    assert t2.column("x").to_pylist() == traj.column("x").to_pylist()
+
+
+def test_bad_scenario_exits_2_and_writes_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[swarms]]\ncount = 3\n[swarms.distances]\nextended = 300.0\nevasion = 350.0\n")
+    out = tmp_path / "out"
+    assert main(["run", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "swarms[0].distances.evasion" in err and "300.0" in err and "350.0" in err
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == [bad]
+
+
+def test_existing_folder_needs_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["run", "--out", str(out), "--duration", "1", "--quiet"]) == 2
+    assert (out / "keep.txt").read_text() == "mine"
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["run", "--out", str(out), "--duration", "1", "--quiet", "--overwrite"]) == 0
+    assert not (out / "keep.txt").exists()
+
+
+def test_failure_while_writing_leaves_nothing(tmp_path):
+    sc = load_scenario("single-swarm", {"simulation.duration": 1.0})
+    state, params = build(sc)
+    run = simulate(state, params, 20)
+
+    def broken_figures(folder):
+        raise RuntimeError("disk full")
+
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError):
+        write_run(out, run, sc, run.summary(), figures=broken_figures)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["run", "--seed", "-1"], ["run", "--duration", "0"], ["run", "--bogus"], ["fly"]],
+)
+def test_bad_options_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    assert "swarmguard: error" in capsys.readouterr().err
+
+
+def test_scenarios_and_help():
+    done = subprocess.run(
+        [sys.executable, "-m", "swarmguard", "scenarios"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "single-swarm" in done.stdout and "two-swarms" in done.stdout
+    for argv in (["--help"], ["run", "--help"], ["scenarios", "--help"]):
+        h = subprocess.run(
+            [sys.executable, "-m", "swarmguard", *argv], capture_output=True, text=True
+        )
+        assert h.returncode == 0 and "usage" in h.stdout
