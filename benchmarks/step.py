@@ -145,8 +145,16 @@ def worker(n: int, repeats: int, warmup: int) -> dict:
         "rss_after_first_step_mib": rss_warm,
         "max_abs_pos_diff_first_step_m": diff_pos,
         "numba_threads": int(numba.get_num_threads()),
-        "threading_layer": str(numba.threading_layer()),
+        "threading_layer": _threading_layer(numba),
     }
+
+
+def _threading_layer(numba) -> str | None:
+    """Numba's threading layer, or None if no parallel kernel has run in this process."""
+    try:
+        return str(numba.threading_layer())
+    except ValueError:
+        return None
 
 
 def _run_worker(n: int, args: argparse.Namespace) -> dict:
@@ -296,7 +304,8 @@ def _fmt(v: float) -> str:
 
 
 def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str:
-    layer = results[0]["threading_layer"] if results else "?"
+    layers = sorted({r["threading_layer"] for r in results if r["threading_layer"]})
+    layer = ", ".join(layers) or "none used"
     lines = [
         "# swarmguard step benchmark",
         "",

@@ -190,7 +190,7 @@ class Run:
         """Run-level numbers (JSON-ready): worst separations, collisions, scale, manoeuvre cost."""
         mw = self.min_within.min(axis=0) if self.min_within.size else np.full(self.n_swarms, np.inf)
         return {
-            "duration_s": float(self.final.t) if self.final is not None else 0.0,
+            "duration_s": round(float(self.final.t), 9) if self.final is not None else 0.0,
             "n_uav": int(self.swarm.size),
             "n_swarms": int(self.n_swarms),
             "min_separation_within_m": [_finite(v) for v in mw],
