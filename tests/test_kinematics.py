@@ -44,6 +44,7 @@ def make_params(
         max_neighbors=12,
         follow_redraw_steps=100,
         seed=0,
+        n_swarms=1,
         rule_names=RULE_NAMES,
         weights=np.ones((n, len(RULE_NAMES))),
         k_psi=full(k_psi),

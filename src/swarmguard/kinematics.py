@@ -28,6 +28,7 @@ __all__ = [
     "advance_reference",
     "gamma_rate_limit",
     "psi_rate_limit",
+    "unit_velocity",
     "wrap_angle",
 ]
 
@@ -67,6 +68,22 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     out = np.mod(a + np.pi, 2.0 * np.pi)
     out = np.where(out <= 0.0, out + 2.0 * np.pi, out)
     return out - np.pi
+
+
+@kernel
+def _unit_velocity_kernel(psi, gamma, out):
+    for i in prange(psi.shape[0]):
+        cg = math.cos(gamma[i])
+        out[i, 0] = cg * math.cos(psi[i])
+        out[i, 1] = cg * math.sin(psi[i])
+        out[i, 2] = math.sin(gamma[i])
+
+
+def unit_velocity(psi: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """Unit flight directions ``[N, 3]``, eqs (1)–(3) with V = 1 (compiled twin of ``state.velocity``)."""
+    out = np.empty((psi.shape[0], 3))
+    _unit_velocity_kernel(psi, gamma, out)
+    return out
 
 
 @kernel

@@ -60,11 +60,15 @@ def _insert(idx, d2out, i, k, j, d2):
     d2out[i, m] = d2
 
 
-@kernel
-def _brute_kernel(pos, group, r2, mode, idx, d2out):
+@jit
+def _brute(pos, group, radius, mode, k):
+    """Direct O(N^2) scan for small N, allocating and finishing its own outputs (one call)."""
     n = pos.shape[0]
-    k = idx.shape[1]
-    for i in prange(n):
+    idx = np.full((n, k), -1, dtype=np.int64)
+    d2out = np.full((n, k), np.inf)
+    count = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        r2 = radius[i] * radius[i]
         for j in range(n):
             if j == i:
                 continue
@@ -76,8 +80,10 @@ def _brute_kernel(pos, group, r2, mode, idx, d2out):
             dy = pos[j, 1] - pos[i, 1]
             dz = pos[j, 2] - pos[i, 2]
             d2 = dx * dx + dy * dy + dz * dz
-            if d2 <= r2[i]:
+            if d2 <= r2:
                 _insert(idx, d2out, i, k, j, d2)
+    _finish(d2out, idx, count)
+    return idx, d2out, count
 
 
 @kernel
@@ -143,18 +149,20 @@ def _grid_kernel(
             r += 1
 
 
-@kernel
-def _sqrt_rows(d2):
-    for i in prange(d2.shape[0]):
+@jit
+def _finish(d2, idx, count):
+    """Squared distances -> distances, and the number of valid entries per row."""
+    for i in range(d2.shape[0]):
+        c = 0
         for m in range(d2.shape[1]):
             d2[i, m] = math.sqrt(d2[i, m])
+            if idx[i, m] >= 0:
+                c += 1
+        count[i] = c
 
 
-def _cell_size(pos: np.ndarray, radius: np.ndarray, k: int) -> float:
+def _cell_size(n: int, span: np.ndarray, rmax: float, k: int) -> float:
     """Cell edge ~ the expected k-NN radius at the swarm's mean density, at most the largest radius."""
-    n = pos.shape[0]
-    span = pos.max(axis=0) - pos.min(axis=0)
-    rmax = float(radius.max())
     live = span > 1e-9 * max(rmax, 1.0)
     dim = int(live.sum())
     if dim == 0:
@@ -164,16 +172,20 @@ def _cell_size(pos: np.ndarray, radius: np.ndarray, k: int) -> float:
     return float(min(max(h, rmax / 64.0, 1e-6), max(rmax, 1e-6)))
 
 
+def _as(a, n: int, dtype) -> np.ndarray:
+    if isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == dtype and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(np.broadcast_to(a, (n,)), dtype=dtype)
+
+
 def _validate(pos, group, radius, k):
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise ValueError(f"expected positions shaped [N, 3], got {pos.shape}")
-    n = pos.shape[0]
-    group = np.ascontiguousarray(np.broadcast_to(group, (n,)), dtype=np.int64)
-    radius = np.ascontiguousarray(np.broadcast_to(radius, (n,)), dtype=np.float64)
     if k < 1:
         raise ValueError(f"expected k >= 1, got {k}")
-    return pos, group, radius
+    n = pos.shape[0]
+    return pos, _as(group, n, np.int64), _as(radius, n, np.float64)
 
 
 def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
@@ -188,36 +200,30 @@ def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
     """
     pos, group, radius = _validate(pos, group, radius, k)
     n = pos.shape[0]
+    if n <= _BRUTE_FORCE_MAX_N:
+        idx, d, count = _brute(pos, group, radius, mode, k)
+        return Neighbors(idx=idx, dist=d, count=count)
     idx = np.full((n, k), -1, dtype=np.int64)
     d2 = np.full((n, k), np.inf)
-    if n > 1:
-        r2 = radius * radius
-        if n <= _BRUTE_FORCE_MAX_N:
-            _brute_kernel(pos, group, r2, mode, idx, d2)
-        else:
-            h = _cell_size(pos, radius, k)
-            lo = pos.min(axis=0)
-            span_cells = np.floor((pos.max(axis=0) - lo) / h).astype(np.int64) + 1
-            while float(np.prod(span_cells.astype(float))) > 2.0**62:  # keep cell ids in int64
-                h *= 2.0
-                span_cells = np.floor((pos.max(axis=0) - lo) / h).astype(np.int64) + 1
-            cell = np.minimum(np.floor((pos - lo) / h).astype(np.int64), span_cells - 1)
-            key = (cell[:, 0] * span_cells[1] + cell[:, 1]) * span_cells[2] + cell[:, 2]
-            order = np.argsort(key, kind="stable")
-            skey = key[order]
-            spos = np.ascontiguousarray(pos[order])
-            sgroup = np.ascontiguousarray(group[order])
-            scell = np.ascontiguousarray(cell[order])
-            first = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
-            ids = np.ascontiguousarray(skey[first])
-            starts = np.append(first, n).astype(np.int64)
-            _grid_kernel(
-                spos, sgroup, r2[order], radius[order], mode, float(h), lo, scell, ids, starts, order,
-                span_cells,
-                idx, d2,
-            )  # fmt: skip
-        _sqrt_rows(d2)
-    return Neighbors(idx=idx, dist=d2, count=(idx >= 0).sum(axis=1))
+    count = np.zeros(n, dtype=np.int64)
+    r2 = radius * radius
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    h = _cell_size(n, hi - lo, float(radius.max()), k)
+    span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
+    while float(np.prod(span_cells.astype(float))) > 2.0**62:  # keep cell ids in int64
+        h *= 2.0
+        span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
+    cell = np.minimum(np.floor((pos - lo) / h).astype(np.int64), span_cells - 1)
+    key = (cell[:, 0] * span_cells[1] + cell[:, 1]) * span_cells[2] + cell[:, 2]
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    first = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
+    _grid_kernel(
+        pos[order], group[order], r2[order], radius[order], mode, float(h), lo,
+        cell[order], skey[first], np.append(first, n), order, span_cells, idx, d2,
+    )  # fmt: skip
+    _finish(d2, idx, count)
+    return Neighbors(idx=idx, dist=d2, count=count)
 
 
 def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:

@@ -28,6 +28,7 @@ class FlightParams:
         max_neighbors: k, the number of nearest members each UAV senses (within ``detection``).
         follow_redraw_steps: the following rule's random partner is redrawn every this many steps.
         seed: master seed; every random draw of a run derives from it.
+        n_swarms: number of swarms (swarm ids are 0 .. n_swarms - 1).
         rule_names: names of the flight rules, in the order of the columns of ``weights``.
         weights: rule weights ``[N, R]`` (seed eqs 8–9).
         k_psi, k_gamma: proportional gains of eqs (6)–(7) [1/s].
@@ -46,6 +47,7 @@ class FlightParams:
     max_neighbors: int
     follow_redraw_steps: int
     seed: int
+    n_swarms: int
     rule_names: tuple[str, ...]
     weights: np.ndarray
     k_psi: np.ndarray

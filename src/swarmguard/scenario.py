@@ -377,6 +377,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         max_neighbors=int(sim.max_neighbors),
         follow_redraw_steps=max(1, round(sim.follow_redraw / sim.dt)),
         seed=int(sim.seed),
+        n_swarms=len(sc.swarms),
         rule_names=RULE_NAMES,
         weights=np.concatenate(weights).astype(float),
         waypoints=np.asarray(wps, dtype=float).reshape(-1, 3),

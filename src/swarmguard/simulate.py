@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import metrics as _metrics
-from .kinematics import advance, advance_reference, wrap_angle
+from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
 from .neighbors import SAME, knn, knn_reference
 from .params import FlightParams
-from .rules import RULES, Rule, Sense, blend, blend_reference
+from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .state import SwarmState, velocity
+from .waypoints import capture, capture_reference, targets, targets_reference
 
 __all__ = ["Run", "draw_partners", "simulate", "step"]
 
@@ -44,38 +45,6 @@ def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
     return np.where(cnt > 1, partner, -1).astype(np.int64)
 
 
-def _targets(state: SwarmState, params: FlightParams) -> np.ndarray:
-    """Current homing target ``[N, 3]``; NaN rows for UAVs with no route or past its last waypoint."""
-    wp = state.waypoint
-    if params.waypoints.shape[0] == 0:
-        return np.full((state.n, 3), np.nan)
-    live = (wp >= 0) & (wp <= params.waypoint_last)
-    t = params.waypoints[np.where(live, wp, 0)]
-    return np.where(live[:, None], t, np.nan)
-
-
-def _advance_waypoints(pos, swarm, waypoint, target, params: FlightParams) -> np.ndarray:
-    """A swarm moves on to its next waypoint when its centroid is inside the capture radius.
-
-    The swarm, not each member, captures a waypoint: a member on the edge of a wide formation would
-    otherwise miss it and turn back alone. Past the last waypoint the route is done: homing goes quiet
-    and the swarm flies on as a flock.
-    """
-    if params.waypoints.shape[0] == 0:
-        return waypoint
-    n_swarms = int(swarm.max()) + 1
-    counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
-    centroid = (
-        np.stack(
-            [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], axis=1
-        )
-        / counts[:, None]
-    )
-    gap = np.linalg.norm(np.nan_to_num(target - centroid[swarm], nan=np.inf), axis=1)
-    near = gap < params.capture_radius
-    return np.where(near & (waypoint <= params.waypoint_last), waypoint + 1, waypoint)
-
-
 def step(
     state: SwarmState,
     params: FlightParams,
@@ -97,13 +66,16 @@ def step(
             f"expected weights shaped [{state.n}, {len(rules)}], got {params.weights.shape}"
         )
     ref = backend == "reference"
+    n = state.n
     mates = (knn_reference if ref else knn)(
         state.pos, state.swarm, params.detection, params.max_neighbors, SAME
     )
-    target = _targets(state, params)
+    target = (targets_reference if ref else targets)(
+        state.waypoint, params.waypoints, params.waypoint_last
+    )
     sense = Sense(
         pos=state.pos,
-        vel=velocity(state.psi, state.gamma),
+        vel=velocity(state.psi, state.gamma) if ref else unit_velocity(state.psi, state.gamma),
         psi=state.psi,
         gamma=state.gamma,
         swarm=state.swarm,
@@ -113,19 +85,28 @@ def step(
         min_interval=params.min_interval,
         collision_radius=params.collision_radius,
     )
-    outs = [(r.reference if ref else r.fn)(sense) for r in rules]
-    psi_k = np.stack([o.psi for o in outs])
-    gamma_k = np.stack([o.gamma for o in outs])
-    active_k = np.stack([o.active for o in outs])
-    ones = np.ones(state.n)
-    gain_k = np.stack([ones if o.gain is None else o.gain for o in outs])
+    # every rule writes its row of these [R, N] arrays
+    r_n = (len(rules), n)
+    psi_k, gamma_k = np.empty(r_n), np.empty(r_n)
+    active_k, gain_k = np.empty(r_n, dtype=np.bool_), np.ones(r_n)
+    for r, rule in enumerate(rules):
+        if ref:
+            o = rule.reference(sense)
+            psi_k[r], gamma_k[r], active_k[r] = o.psi, o.gamma, o.active
+            if o.gain is not None:
+                gain_k[r] = o.gain
+        else:
+            rule.fn(sense, RuleOutput(psi_k[r], gamma_k[r], active_k[r], gain_k[r]))
     dpsi, dgamma = (blend_reference if ref else blend)(
         psi_k, gamma_k, active_k, gain_k, params.weights, state.psi, state.gamma
     )
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params
     )
-    waypoint = _advance_waypoints(pos, state.swarm, state.waypoint, target, params)
+    waypoint = (capture_reference if ref else capture)(
+        pos, state.swarm, state.waypoint, target, params.capture_radius, params.waypoint_last,
+        params.n_swarms,
+    )  # fmt: skip
     n_step = state.step + 1
     partner = state.partner
     if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:

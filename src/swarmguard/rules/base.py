@@ -64,13 +64,23 @@ class RuleOutput:
     active: np.ndarray
     gain: np.ndarray | None = None
 
+    @classmethod
+    def empty(cls, n: int) -> RuleOutput:
+        """Uninitialised arrays for ``n`` UAVs (a rule's ``fn`` fills them), no gain."""
+        return cls(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_))
+
 
 @dataclass(frozen=True)
 class Rule:
-    """A named flight rule: compiled ``fn`` and NumPy ``reference``, both ``Sense -> RuleOutput``."""
+    """A named flight rule.
+
+    ``fn(sense, out=None) -> RuleOutput`` is the compiled rule; it fills ``out`` in place when given
+    (the simulator passes rows of its preallocated ``[R, N]`` arrays, with ``out.gain`` preset to 1)
+    and allocates otherwise. ``reference(sense) -> RuleOutput`` is its NumPy oracle.
+    """
 
     name: str
-    fn: Callable[[Sense], RuleOutput]
+    fn: Callable[..., RuleOutput]
     reference: Callable[[Sense], RuleOutput]
     equation: str
 

@@ -35,9 +35,8 @@ def _kernel(pos, psi, gamma, nbr, out_psi, out_gamma, out_active):
                 out_active[i] = True
 
 
-def cohesion(s: Sense) -> RuleOutput:
-    n = s.pos.shape[0]
-    out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_))
+def cohesion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
+    out = RuleOutput.empty(s.pos.shape[0]) if out is None else out
     _kernel(s.pos, s.psi, s.gamma, s.mates.idx, out.psi, out.gamma, out.active)
     return out
 

@@ -38,9 +38,8 @@ def _kernel(pos, psi, gamma, nbr, dist, dmin, out_psi, out_gamma, out_active):
                 out_active[i] = True
 
 
-def dispersion(s: Sense) -> RuleOutput:
-    n = s.pos.shape[0]
-    out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_))
+def dispersion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
+    out = RuleOutput.empty(s.pos.shape[0]) if out is None else out
     _kernel(
         s.pos, s.psi, s.gamma, s.mates.idx, s.mates.dist, s.min_interval,
         out.psi, out.gamma, out.active,

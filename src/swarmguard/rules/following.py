@@ -38,9 +38,8 @@ def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active):
             out_active[i] = True
 
 
-def following(s: Sense) -> RuleOutput:
-    n = s.pos.shape[0]
-    out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_))
+def following(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
+    out = RuleOutput.empty(s.pos.shape[0]) if out is None else out
     _kernel(s.pos, s.psi, s.gamma, s.mates.idx, s.partner, out.psi, out.gamma, out.active)
     return out
 
