@@ -33,3 +33,15 @@ def test_single_swarm_forms_up_reaches_target_without_collision(seed):
     assert np.linalg.norm(centroid - target, axis=1).min() < swarm.capture_radius
     # and every member's route is complete by the end
     assert (run.final.waypoint > params.waypoint_last).all()
+
+
+def test_three_d_swarm_climbs_to_its_target_without_collision():
+    sc = load_scenario("single-swarm-3d")
+    state, params = build(sc)
+    run = simulate(state, params, *schedule(sc))
+    assert run.collisions.sum() == 0
+    assert (run.final.waypoint > params.waypoint_last).all()
+    # the path-angle bound holds and the swarm really used the vertical
+    gmax = np.radians(sc.swarms[0].uav.max_path_angle_deg)
+    assert np.abs(run.frames_gamma).max() <= gmax + 1e-12
+    assert run.frames_pos[:, :, 2].max() > 250.0

@@ -81,8 +81,23 @@ def swarm_scale(run, names: list[str]):
     return fig
 
 
+def altitude(run, names: list[str]):
+    """Altitude of every UAV vs time, coloured by swarm (3-D runs)."""
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for s in range(run.n_swarms):
+        sel = np.flatnonzero(run.swarm == s)[:_MAX_TRACKS]
+        ax.plot(run.frames_t, run.frames_pos[:, sel, 2], color=_colour(s), lw=0.7, alpha=0.8)
+        ax.plot([], [], color=_colour(s), label=names[s])
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("altitude z [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 def save_run_figures(folder: Path, run, scenario) -> list[Path]:
-    """Write trajectories.png, min_distance.png and swarm_scale.png into ``folder``."""
+    """Write trajectories.png, min_distance.png, swarm_scale.png (and altitude.png for 3-D runs)."""
     names = [s.name for s in scenario.swarms]
     rc = min(s.distances.collision_radius for s in scenario.swarms)
     dmin = min(s.distances.min_interval for s in scenario.swarms)
@@ -91,6 +106,8 @@ def save_run_figures(folder: Path, run, scenario) -> list[Path]:
         "min_distance.png": min_distance(run, names, rc, dmin),
         "swarm_scale.png": swarm_scale(run, names),
     }
+    if not scenario.simulation.planar:
+        figs["altitude.png"] = altitude(run, names)
     paths = []
     for name, fig in figs.items():
         path = Path(folder) / name
