@@ -32,7 +32,9 @@ def test_targets_without_any_route():
 def test_capture_is_by_swarm_centroid(impl):
     # swarm 0: two members straddle waypoint 0 at (100, 0, 0); each is 60 m from it, the centroid 0 m
     # swarm 1: its centroid is 200 m from waypoint 2, so it keeps its waypoint
-    pos = np.array([[100.0, 60.0, 0.0], [100.0, -60.0, 0.0], [0.0, 300.0, 50.0], [0.0, 300.0, 50.0]])
+    pos = np.array(
+        [[100.0, 60.0, 0.0], [100.0, -60.0, 0.0], [0.0, 300.0, 50.0], [0.0, 300.0, 50.0]]
+    )
     swarm = np.array([0, 0, 1, 1])
     waypoint = np.array([0, 0, 2, 2])
     last = np.array([1, 1, 2, 2])
