@@ -58,6 +58,18 @@ def make_params(
         waypoints=np.empty((0, 3)),
         waypoint_last=np.full(n, -1, dtype=np.int64),
         capture_radius=full(100.0),
+        waypoint_first=np.full(n, -1, dtype=np.int64),
+        route_origin=np.zeros((n, 3)),
+        lookahead=full(0.0),
+        mechanism=np.zeros(n, dtype=np.int8),
+        weights_overall=np.ones((n, len(RULE_NAMES))),
+        weights_member=np.ones((n, len(RULE_NAMES))),
+        extended=full(300.0),
+        evasion=full(150.0),
+        expanded_interval=full(120.0),
+        scripted=np.zeros(n, dtype=bool),
+        scripted_rate=full(0.0),
+        scripted_window=np.zeros((n, 2)),
     )
 
 

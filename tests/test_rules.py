@@ -10,10 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarmguard.kinematics import wrap_angle
-from swarmguard.neighbors import SAME, knn
+from swarmguard.neighbors import OTHER, SAME, knn
 from swarmguard.rules import RULE_NAMES, RULES, Sense, blend, blend_reference, rule
 from swarmguard.simulate import draw_partners
 from swarmguard.state import velocity
+from swarmguard.threats import threat_picture
 
 BY_NAME = {r.name: r for r in RULES}
 IMPLS = ["fn", "reference"]
@@ -36,6 +37,9 @@ def make_sense(
     partner=None,
     min_interval=60.0,
     collision_radius=5.0,
+    evasion=150.0,
+    gamma_max=0.5,
+    common=False,
 ) -> Sense:
     pos = np.ascontiguousarray(pos, dtype=float)
     n = pos.shape[0]
@@ -51,6 +55,11 @@ def make_sense(
         target = np.full((n, 3), np.nan)
     target = np.ascontiguousarray(np.broadcast_to(np.asarray(target, dtype=float), (n, 3)))
     partner = full(-1 if partner is None else partner, np.int64)
+    evasion = full(evasion)
+    threats = knn(pos, swarm, detection, k, OTHER)
+    point, distance = threat_picture(
+        pos, swarm, threats, evasion, full(common, bool), int(swarm.max()) + 1
+    )
     return Sense(
         pos=pos,
         vel=velocity(psi, gamma),
@@ -62,11 +71,15 @@ def make_sense(
         partner=partner,
         min_interval=full(min_interval),
         collision_radius=full(collision_radius),
+        threat_point=point,
+        threat_distance=distance,
+        evasion_distance=evasion,
+        gamma_max=full(gamma_max),
     )
 
 
 def test_rule_table():
-    assert RULE_NAMES == ("cohesion", "following", "homing", "dispersion", "alliance")
+    assert RULE_NAMES == ("cohesion", "following", "homing", "dispersion", "alliance", "evasion")
     for r in RULES:
         assert rule(r.name) is r
         assert r.fn is not r.reference
@@ -313,6 +326,8 @@ def random_sense(seed: int, n: int, k: int, n_swarms: int, planar: bool, scale: 
         partner=partner,
         min_interval=rc + rng.uniform(0.0, 0.3, n) * scale,
         collision_radius=rc,
+        evasion=rc + rng.uniform(0.0, 0.6, n) * scale,
+        common=rng.random(n) < 0.3,
     )
     return s
 

@@ -1,4 +1,4 @@
-"""Routes: current targets and swarm-level capture, compiled against the NumPy oracle."""
+"""Routes: homing targets (direct and track-following) and swarm-level capture, against the oracle."""
 
 from __future__ import annotations
 
@@ -12,19 +12,48 @@ from swarmguard.waypoints import capture, capture_reference, targets, targets_re
 WAYPOINTS = np.array([[100.0, 0.0, 0.0], [200.0, 0.0, 0.0], [0.0, 500.0, 50.0]])
 
 
+def _targets(impl, pos, swarm, waypoint, first, last, origin=None, lookahead=0.0, n_swarms=None):
+    n = pos.shape[0]
+    origin = np.zeros((n, 3)) if origin is None else origin
+    n_swarms = int(swarm.max()) + 1 if n_swarms is None else n_swarms
+    return impl(
+        pos, swarm, waypoint, WAYPOINTS, first, last, origin, np.full(n, lookahead), n_swarms
+    )
+
+
 @pytest.mark.parametrize("impl", [targets, targets_reference])
-def test_targets(impl):
-    # swarm A's route is waypoints 0-1, swarm B's is 2, a third UAV has no route, one is past its end
+def test_direct_targets(impl):
+    # swarm 0's route is waypoints 0-1, swarm 1's is 2; a UAV with no route; one past its end
+    pos = np.zeros((5, 3))
+    swarm = np.array([0, 0, 1, 2, 0])
     waypoint = np.array([0, 1, 2, -1, 2])
+    first = np.array([0, 0, 2, -1, 0])
     last = np.array([1, 1, 2, -1, 1])
-    t = impl(waypoint, WAYPOINTS, last)
+    t = _targets(impl, pos, swarm, waypoint, first, last)
     np.testing.assert_array_equal(t[:3], WAYPOINTS[[0, 1, 2]])
     assert np.isnan(t[3]).all() and np.isnan(t[4]).all()
 
 
+@pytest.mark.parametrize("impl", [targets, targets_reference])
+def test_track_following_targets(impl):
+    # one swarm of two on the leg origin (0,0,0) -> waypoint 0 (100,0,0), centroid 40 m off the track
+    pos = np.array([[20.0, 30.0, 0.0], [20.0, 50.0, 0.0]])
+    swarm = np.zeros(2, dtype=np.int64)
+    waypoint, first, last = np.zeros(2, np.int64), np.zeros(2, np.int64), np.ones(2, np.int64)
+    t = _targets(impl, pos, swarm, waypoint, first, last, lookahead=30.0)
+    # centroid (20, 40) projects to (20, 0); 30 m ahead is (50, 0): every member steers along (30, -40)
+    np.testing.assert_allclose(t - pos, [[30.0, -40.0, 0.0], [30.0, -40.0, 0.0]], atol=1e-12)
+    # the lookahead point never passes the waypoint
+    t = _targets(impl, pos, swarm, waypoint, first, last, lookahead=500.0)
+    np.testing.assert_allclose(t - pos, [[80.0, -40.0, 0.0], [80.0, -40.0, 0.0]], atol=1e-12)
+
+
 def test_targets_without_any_route():
     for impl in (targets, targets_reference):
-        t = impl(np.array([-1, -1]), np.empty((0, 3)), np.array([-1, -1]))
+        t = impl(
+            np.zeros((2, 3)), np.zeros(2, np.int64), np.array([-1, -1]), np.empty((0, 3)),
+            np.array([-1, -1]), np.array([-1, -1]), np.zeros((2, 3)), np.zeros(2), 1,
+        )  # fmt: skip
         assert t.shape == (2, 3) and np.isnan(t).all()
 
 
@@ -38,9 +67,8 @@ def test_capture_is_by_swarm_centroid(impl):
     swarm = np.array([0, 0, 1, 1])
     waypoint = np.array([0, 0, 2, 2])
     last = np.array([1, 1, 2, 2])
-    target = targets(waypoint, WAYPOINTS, last)
     radius = np.full(4, 50.0)  # smaller than any member's own distance to its waypoint
-    out = impl(pos, swarm, waypoint, target, radius, last, 2)
+    out = impl(pos, swarm, waypoint, WAYPOINTS, radius, last, 2)
     np.testing.assert_array_equal(out, [1, 1, 2, 2])
 
 
@@ -48,16 +76,15 @@ def test_capture_is_by_swarm_centroid(impl):
 def test_capture_past_last_waypoint_ends_the_route(impl):
     pos = np.array([[0.0, 500.0, 50.0]])
     waypoint, last = np.array([2]), np.array([2])
-    target = targets(waypoint, WAYPOINTS, last)
-    once = impl(pos, np.array([0]), waypoint, target, np.array([10.0]), last, 1)
+    once = impl(pos, np.array([0]), waypoint, WAYPOINTS, np.array([10.0]), last, 1)
     assert once[0] == 3
-    # a finished route stays finished
-    t2 = targets(once, WAYPOINTS, last)
-    assert np.isnan(t2).all()
-    assert impl(pos, np.array([0]), once, t2, np.array([10.0]), last, 1)[0] == 3
+    # a finished route stays finished and has no target
+    assert impl(pos, np.array([0]), once, WAYPOINTS, np.array([10.0]), last, 1)[0] == 3
+    t = _targets(targets, pos, np.array([0]), once, np.array([2]), last)
+    assert np.isnan(t).all()
 
 
-def test_capture_matches_reference_on_random_routes():
+def test_compiled_matches_reference_on_random_routes():
     rng = np.random.default_rng(5)
     n, n_swarms = 400, 7
     wps = rng.uniform(-1000, 1000, (3 * n_swarms, 3))
@@ -67,11 +94,13 @@ def test_capture_matches_reference_on_random_routes():
     waypoint = first + rng.integers(-1, 4, n)  # some before, inside and past their route
     waypoint = np.where(waypoint < first, -1, waypoint)
     pos = rng.uniform(-1000, 1000, (n, 3))
-    target = targets(waypoint, wps, last)
-    np.testing.assert_array_equal(target, targets_reference(waypoint, wps, last))
+    origin = rng.uniform(-1000, 1000, (n_swarms, 3))[swarm]
+    look = rng.choice([0.0, 150.0, 5000.0], n_swarms)[swarm]
+    args = (pos, swarm, waypoint, wps, first, last, origin, look, n_swarms)
+    np.testing.assert_allclose(targets(*args), targets_reference(*args), atol=1e-9)
     radius = rng.uniform(100, 1500, n)
-    a = capture(pos, swarm, waypoint, target, radius, last, n_swarms)
-    b = capture_reference(pos, swarm, waypoint, target, radius, last, n_swarms)
+    a = capture(pos, swarm, waypoint, wps, radius, last, n_swarms)
+    b = capture_reference(pos, swarm, waypoint, wps, radius, last, n_swarms)
     np.testing.assert_array_equal(a, b)
     assert (a != waypoint).any() and (a == waypoint).any()
 

@@ -15,7 +15,7 @@ import types
 
 import numba
 
-__all__ = ["PARALLEL_MIN_N", "Kernel", "jit", "kernel", "prange"]
+__all__ = ["PARALLEL_MIN_N", "jit", "kernel", "prange"]
 
 #: serial helper: on-disk cache so a second process does not recompile, GIL released.
 jit = functools.partial(numba.njit, cache=True, nogil=True)
@@ -24,28 +24,25 @@ prange = numba.prange
 PARALLEL_MIN_N = 2048
 
 
-class Kernel:
-    """A ``prange`` loop compiled serial and parallel; calls pick by the size of the first argument.
+def kernel(fn: types.FunctionType):
+    """Compile a loop over UAVs (``for i in prange(n)``) serial and parallel; calls pick a build by
+    the length of the first argument (N rows).
 
     The serial build is compiled from a copy of the function under another qualified name, so the
-    two builds keep separate on-disk cache entries.
+    two builds keep separate on-disk cache entries. The dispatcher is a plain closure: it runs
+    several times per step, and a closure call costs less than a class ``__call__``.
     """
+    twin = types.FunctionType(
+        fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__, fn.__closure__
+    )
+    twin.__qualname__ = fn.__qualname__ + "_serial"
+    twin.__module__ = fn.__module__
+    serial = numba.njit(cache=True, nogil=True)(twin)
+    parallel = numba.njit(cache=True, nogil=True, parallel=True)(fn)
 
-    def __init__(self, fn: types.FunctionType) -> None:
-        twin = types.FunctionType(
-            fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__, fn.__closure__
-        )
-        twin.__qualname__ = fn.__qualname__ + "_serial"
-        twin.__module__ = fn.__module__
-        self.serial = numba.njit(cache=True, nogil=True)(twin)
-        self.parallel = numba.njit(cache=True, nogil=True, parallel=True)(fn)
-        functools.update_wrapper(self, fn)
+    def call(*args):
+        return (parallel if args[0].shape[0] >= PARALLEL_MIN_N else serial)(*args)
 
-    def __call__(self, *args):
-        build = self.parallel if args[0].shape[0] >= PARALLEL_MIN_N else self.serial
-        return build(*args)
-
-
-def kernel(fn: types.FunctionType) -> Kernel:
-    """Decorate a loop over UAVs (``for i in prange(n)``) whose first argument has N rows."""
-    return Kernel(fn)
+    functools.update_wrapper(call, fn)
+    call.serial, call.parallel = serial, parallel
+    return call

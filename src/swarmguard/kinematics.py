@@ -89,10 +89,11 @@ def unit_velocity(psi: np.ndarray, gamma: np.ndarray) -> np.ndarray:
 @kernel
 def _advance_kernel(
     pos, psi, gamma, speed, dpsi, dgamma, k_psi, k_gamma, psi_max, gamma_rate_max, gamma_max, dt,
-    planar, out_pos, out_psi, out_gamma, out_rate_psi, out_rate_gamma,
+    planar, override, out_pos, out_psi, out_gamma, out_rate_psi, out_rate_gamma,
 ):  # fmt: skip
     for i in prange(pos.shape[0]):
-        rp = k_psi[i] * dpsi[i]
+        # a scripted intruder's commanded turn rate replaces the rule command (NaN: none)
+        rp = k_psi[i] * dpsi[i] if math.isnan(override[i]) else override[i]
         if rp > psi_max[i]:
             rp = psi_max[i]
         elif rp < -psi_max[i]:
@@ -122,13 +123,15 @@ def _advance_kernel(
         out_rate_gamma[i] = rg
 
 
-def advance(pos, psi, gamma, speed, dpsi, dgamma, params):
+def advance(pos, psi, gamma, speed, dpsi, dgamma, params, override=None):
     """One integration step of eqs (1)–(7) for all UAVs (compiled).
 
     Args:
         pos: ``[N, 3]`` m; psi, gamma: ``[N]`` rad; speed: ``[N]`` m/s.
         dpsi, dgamma: blended angle deviations ``[N]`` rad (eqs 8–9).
         params: ``FlightParams``.
+        override: ``[N]`` commanded heading rate [rad/s] replacing ``k_psi * dpsi`` (NaN: none);
+            still bounded by ``psi_rate_max``.
 
     Returns:
         ``(pos, psi, gamma, psi_rate, gamma_rate)``: the new state and the applied rates [rad/s].
@@ -137,18 +140,23 @@ def advance(pos, psi, gamma, speed, dpsi, dgamma, params):
     out_pos = np.empty((n, 3))
     out_psi, out_gamma = np.empty(n), np.empty(n)
     out_rp, out_rg = np.empty(n), np.empty(n)
+    if override is None:
+        override = np.full(n, np.nan)
     _advance_kernel(
         pos, psi, gamma, speed, dpsi, dgamma, params.k_psi, params.k_gamma, params.psi_rate_max,
-        params.gamma_rate_max, params.gamma_max, float(params.dt), bool(params.planar),
+        params.gamma_rate_max, params.gamma_max, float(params.dt), bool(params.planar), override,
         out_pos, out_psi, out_gamma, out_rp, out_rg,
     )  # fmt: skip
     return out_pos, out_psi, out_gamma, out_rp, out_rg
 
 
-def advance_reference(pos, psi, gamma, speed, dpsi, dgamma, params):
+def advance_reference(pos, psi, gamma, speed, dpsi, dgamma, params, override=None):
     """NumPy oracle of :func:`advance` (same equations, same order of operations)."""
     dt = float(params.dt)
-    rp = np.clip(params.k_psi * dpsi, -params.psi_rate_max, params.psi_rate_max)
+    cmd = params.k_psi * dpsi
+    if override is not None:
+        cmd = np.where(np.isnan(override), cmd, override)
+    rp = np.clip(cmd, -params.psi_rate_max, params.psi_rate_max)
     if params.planar:
         rg = np.zeros_like(gamma)
     else:

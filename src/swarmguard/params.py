@@ -7,6 +7,7 @@ speaks per UAV and in SI units, so every kernel is a plain loop over UAVs with n
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -40,6 +41,15 @@ class FlightParams:
         waypoints: all homing targets ``[W, 3]`` [m].
         waypoint_last: index in ``waypoints`` of the last target of each UAV's swarm, -1 if none.
         capture_radius: a waypoint counts as reached inside this distance [m].
+        waypoint_first: index of the first waypoint of each UAV's route, -1 if none.
+        route_origin: ``[N, 3]`` where each UAV's swarm started: the start of its route's first leg.
+        lookahead: track-following lookahead [m]; 0 homes straight at the waypoint.
+        mechanism: ``[N]`` int8 evasion mechanism of the UAV's swarm (``mechanisms.MECHANISMS``).
+        weights_overall, weights_member: ``[N, R]`` rule weights while evading (seed §5.1).
+        extended, evasion: the member mechanism's extended and the evasion distance [m].
+        expanded_interval: the member mechanism's expanded minimum interval [m].
+        scripted: ``[N]`` bool, a non-cooperative intruder that obeys no rule.
+        scripted_rate: its commanded turn rate [rad/s] inside ``scripted_window`` ``[N, 2]`` [s].
     """
 
     dt: float
@@ -61,6 +71,18 @@ class FlightParams:
     waypoints: np.ndarray
     waypoint_last: np.ndarray
     capture_radius: np.ndarray
+    waypoint_first: np.ndarray
+    route_origin: np.ndarray
+    lookahead: np.ndarray
+    mechanism: np.ndarray
+    weights_overall: np.ndarray
+    weights_member: np.ndarray
+    extended: np.ndarray
+    evasion: np.ndarray
+    expanded_interval: np.ndarray
+    scripted: np.ndarray
+    scripted_rate: np.ndarray
+    scripted_window: np.ndarray
 
     @property
     def n(self) -> int:
@@ -69,6 +91,20 @@ class FlightParams:
     def evolve(self, **changes) -> FlightParams:
         """A copy with some fields replaced (mechanisms change weights and intervals this way)."""
         return replace(self, **changes)
+
+    @cached_property
+    def any_mechanism(self) -> bool:
+        """Whether any swarm flies an evasion mechanism (else the normal weights always apply)."""
+        return bool((self.mechanism > 0).any())
+
+    @cached_property
+    def silent_rules(self) -> np.ndarray:
+        """``[R]`` bool: rules with weight 0 for every UAV in every schedule its swarm can fly
+        (their output cannot matter, so the simulator skips them)."""
+        used = self.weights > 0
+        used |= (self.weights_overall > 0) & (self.mechanism == 1)[:, None]
+        used |= (self.weights_member > 0) & (self.mechanism == 2)[:, None]
+        return ~used.any(axis=0)
 
     def weight(self, rule: str) -> np.ndarray:
         """Column ``[N]`` of the weights for one rule."""

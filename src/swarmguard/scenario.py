@@ -15,12 +15,13 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .kinematics import gamma_rate_limit, psi_rate_limit, wrap_angle
+from .mechanisms import MECHANISMS
 from .params import FlightParams
 from .rules import RULE_NAMES
 from .simulate import draw_partners
@@ -83,13 +84,36 @@ class DistancesConfig(_Model):
 
 
 class WeightsConfig(_Model):
-    """Rule weights (seed eqs 8–9), >= 0. One field per rule of ``rules.RULES``."""
+    """Normal-flight rule weights (seed eqs 8–9), >= 0. One field per rule of ``rules.RULES``."""
 
     cohesion: float = Field(0.5, ge=0)
     following: float = Field(0.25, ge=0)
     homing: float = Field(1.0, ge=0)
     dispersion: float = Field(10.0, ge=0)
     alliance: float = Field(1.0, ge=0)
+    evasion: float = Field(0.0, ge=0)
+
+
+class OverallWeightsConfig(WeightsConfig):
+    """Weights while the overall mechanism evades (§3.1): a large cohesion weight."""
+
+    cohesion: float = Field(4.0, ge=0)
+    following: float = Field(0.0, ge=0)
+    homing: float = Field(0.5, ge=0)
+    dispersion: float = Field(10.0, ge=0)
+    alliance: float = Field(2.0, ge=0)
+    evasion: float = Field(20.0, ge=0)
+
+
+class MemberWeightsConfig(WeightsConfig):
+    """Weights while the member mechanism evades (§3.2): cohesion reduced."""
+
+    cohesion: float = Field(0.1, ge=0)
+    following: float = Field(0.0, ge=0)
+    homing: float = Field(1.0, ge=0)
+    dispersion: float = Field(10.0, ge=0)
+    alliance: float = Field(0.5, ge=0)
+    evasion: float = Field(20.0, ge=0)
 
 
 class SwarmConfig(_Model):
@@ -103,9 +127,26 @@ class SwarmConfig(_Model):
     heading_spread_deg: float = Field(0.0, ge=0, le=180)
     waypoints: list[Vec3] = Field(default_factory=list)
     capture_radius: float = Field(100.0, gt=0)
+    lookahead: float = Field(0.0, ge=0)
+    mechanism: Literal["none", "overall", "member"] = "none"
     uav: UAVConfig = UAVConfig()
     distances: DistancesConfig = DistancesConfig()
     weights: WeightsConfig = WeightsConfig()
+    weights_overall: OverallWeightsConfig = OverallWeightsConfig()
+    weights_member: MemberWeightsConfig = MemberWeightsConfig()
+
+
+class IntruderConfig(_Model):
+    """A non-cooperative UAV: flies a fixed track or a scripted turn, obeys no rule."""
+
+    name: str = "intruder"
+    start: Vec3
+    heading_deg: float = 0.0
+    speed: float = Field(20.0, gt=0)
+    turn_rate_deg_s: float = 0.0
+    turn_start: float = Field(0.0, ge=0)
+    turn_end: float | None = Field(None, ge=0)
+    collision_radius: float = Field(5.0, gt=0)
 
 
 class SimulationConfig(_Model):
@@ -129,15 +170,28 @@ class Scenario(_Model):
     simulation: SimulationConfig = SimulationConfig()
     defaults: dict[str, Any] = Field(default_factory=dict)
     swarms: list[SwarmConfig] = Field(min_length=1)
+    intruders: list[IntruderConfig] = Field(default_factory=list)
 
     @property
     def n_uav(self) -> int:
-        return sum(s.count for s in self.swarms)
+        """UAVs in the run: swarm members and intruders."""
+        return sum(s.count for s in self.swarms) + len(self.intruders)
+
+    @property
+    def group_names(self) -> list[str]:
+        """Names of the swarms, then of the intruders: the run's groups by id."""
+        return [s.name for s in self.swarms] + [i.name for i in self.intruders]
 
 
 assert tuple(WeightsConfig.model_fields) == RULE_NAMES, "WeightsConfig must list every rule"
 
-_SUBTABLES = {"uav": UAVConfig, "distances": DistancesConfig, "weights": WeightsConfig}
+_SUBTABLES = {
+    "uav": UAVConfig,
+    "distances": DistancesConfig,
+    "weights": WeightsConfig,
+    "weights_overall": OverallWeightsConfig,
+    "weights_member": MemberWeightsConfig,
+}
 
 
 def _key(loc: tuple) -> str:
@@ -327,10 +381,10 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         k: []
         for k in (
             "k_psi k_gamma psi_rate_max gamma_rate_max gamma_max detection min_interval "
-            "collision_radius capture_radius speed"
+            "collision_radius capture_radius speed lookahead extended evasion expanded_interval"
         ).split()
     }
-    weights = []
+    weights, w_overall, w_member, mech, first_wp, origin = [], [], [], [], [], []
     for sid, s in enumerate(sc.swarms):
         n, u, d = s.count, s.uav, s.distances
         pos.append(_initial_positions(s, dim, rng))
@@ -339,6 +393,8 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         first = len(wps)
         wps.extend(list(map(list, s.waypoints)))
         wp.append(np.full(n, first if s.waypoints else -1, dtype=np.int64))
+        first_wp.append(np.full(n, first if s.waypoints else -1, dtype=np.int64))
+        origin.append(np.tile(np.asarray(s.center, dtype=float), (n, 1)))
         wp_last.append(np.full(n, len(wps) - 1 if s.waypoints else -1, dtype=np.int64))
         values = {
             "k_psi": u.k_psi,
@@ -353,10 +409,50 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
             "collision_radius": d.collision_radius,
             "capture_radius": s.capture_radius,
             "speed": u.speed,
+            "lookahead": s.lookahead,
+            "extended": d.extended,
+            "evasion": d.evasion,
+            "expanded_interval": d.expanded_interval,
         }
         for k, v in values.items():
             per_uav[k].append(np.full(n, float(v)))
         weights.append(np.tile([getattr(s.weights, r) for r in RULE_NAMES], (n, 1)))
+        w_overall.append(np.tile([getattr(s.weights_overall, r) for r in RULE_NAMES], (n, 1)))
+        w_member.append(np.tile([getattr(s.weights_member, r) for r in RULE_NAMES], (n, 1)))
+        mech.append(np.full(n, MECHANISMS.index(s.mechanism), dtype=np.int8))
+    # intruders: one-UAV groups after the swarms, no rule weights, a scripted turn-rate schedule
+    base = DistancesConfig()
+    scripted, rate, window = [np.zeros(sc.n_uav - len(sc.intruders), bool)], [], []
+    for k, it in enumerate(sc.intruders):
+        sid = len(sc.swarms) + k
+        pos.append(np.asarray([it.start], dtype=float))
+        psi.append(np.radians([it.heading_deg]))
+        swarm.append(np.array([sid], dtype=np.int64))
+        wp.append(np.array([-1]))
+        wp_last.append(np.array([-1]))
+        first_wp.append(np.array([-1]))
+        origin.append(np.asarray([it.start], dtype=float))
+        values = {
+            "k_psi": 1.0, "k_gamma": 1.0, "psi_rate_max": 10.0, "gamma_rate_max": 10.0,
+            "gamma_max": 0.0, "detection": base.detection, "min_interval": base.min_interval,
+            "collision_radius": it.collision_radius, "capture_radius": 1.0, "speed": it.speed,
+            "lookahead": 0.0, "extended": base.extended, "evasion": base.evasion,
+            "expanded_interval": base.expanded_interval,
+        }  # fmt: skip
+        for key, v in values.items():
+            per_uav[key].append(np.array([float(v)]))
+        for table in (weights, w_overall, w_member):
+            table.append(np.zeros((1, len(RULE_NAMES))))
+        mech.append(np.zeros(1, dtype=np.int8))
+        scripted.append(np.ones(1, bool))
+        rate.append(math.radians(it.turn_rate_deg_s))
+        end = math.inf if it.turn_end is None else it.turn_end
+        window.append([it.turn_start, end])
+    n_members = sc.n_uav - len(sc.intruders)
+    scripted_rate = np.concatenate([np.zeros(n_members), np.asarray(rate, dtype=float)])
+    scripted_window = np.concatenate(
+        [np.zeros((n_members, 2)), np.asarray(window, dtype=float).reshape(-1, 2)]
+    )
     arr = {k: np.concatenate(v) for k, v in per_uav.items()}
     swarm_ids = np.concatenate(swarm)
     n_total = swarm_ids.size
@@ -377,11 +473,19 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         max_neighbors=int(sim.max_neighbors),
         follow_redraw_steps=max(1, round(sim.follow_redraw / sim.dt)),
         seed=int(sim.seed),
-        n_swarms=len(sc.swarms),
+        n_swarms=len(sc.swarms) + len(sc.intruders),
         rule_names=RULE_NAMES,
         weights=np.concatenate(weights).astype(float),
         waypoints=np.asarray(wps, dtype=float).reshape(-1, 3),
         waypoint_last=np.concatenate(wp_last),
+        waypoint_first=np.concatenate(first_wp),
+        route_origin=np.concatenate(origin),
+        mechanism=np.concatenate(mech),
+        weights_overall=np.concatenate(w_overall).astype(float),
+        weights_member=np.concatenate(w_member).astype(float),
+        scripted=np.concatenate(scripted),
+        scripted_rate=scripted_rate,
+        scripted_window=scripted_window,
         **arr,
     )
     return state, params

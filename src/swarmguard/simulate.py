@@ -13,15 +13,20 @@ import numpy as np
 
 from . import metrics as _metrics
 from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
-from .neighbors import SAME, knn, knn_reference
+from .mechanisms import decide
+from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .state import SwarmState, velocity
+from .threats import threat_picture, threat_picture_reference
 from .waypoints import capture, capture_reference, targets, targets_reference
 
 __all__ = ["Run", "draw_partners", "simulate", "step"]
 
 BACKENDS = ("compiled", "reference")
+_NO_THREATS = Neighbors(
+    np.full((0, 1), -1, np.int64), np.full((0, 1), np.inf), np.zeros(0, np.int64)
+)
 
 
 def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
@@ -61,18 +66,27 @@ def step(
     """
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
-    if params.weights.shape != (state.n, len(rules)):
+    if params.weights.shape != (state.n, len(rules)):  # the table and the weights must agree
         raise ValueError(
             f"expected weights shaped [{state.n}, {len(rules)}], got {params.weights.shape}"
         )
     ref = backend == "reference"
     n = state.n
-    mates = (knn_reference if ref else knn)(
-        state.pos, state.swarm, params.detection, params.max_neighbors, SAME
-    )
+    find = knn_reference if ref else knn
+    mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
+    if params.n_swarms > 1:
+        threats = find(state.pos, state.swarm, params.detection, params.max_neighbors, OTHER)
+        decision = decide(state.swarm, threats, params)
+        point, distance = (threat_picture_reference if ref else threat_picture)(
+            state.pos, state.swarm, threats, params.evasion, decision.common, params.n_swarms
+        )
+    else:  # one swarm and no intruder: nothing to evade
+        decision = decide(state.swarm, _NO_THREATS, params)
+        point, distance = np.full((n, 3), np.nan), np.full(n, np.inf)
     target = (targets_reference if ref else targets)(
-        state.waypoint, params.waypoints, params.waypoint_last
-    )
+        state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
+        params.waypoint_last, params.route_origin, params.lookahead, params.n_swarms,
+    )  # fmt: skip
     sense = Sense(
         pos=state.pos,
         vel=velocity(state.psi, state.gamma) if ref else unit_velocity(state.psi, state.gamma),
@@ -82,14 +96,23 @@ def step(
         mates=mates,
         target=target,
         partner=state.partner,
-        min_interval=params.min_interval,
+        min_interval=decision.min_interval,
         collision_radius=params.collision_radius,
+        threat_point=point,
+        threat_distance=distance,
+        evasion_distance=params.evasion,
+        gamma_max=params.gamma_max,
     )
     # every rule writes its row of these [R, N] arrays
     r_n = (len(rules), n)
     psi_k, gamma_k = np.empty(r_n), np.empty(r_n)
     active_k, gain_k = np.empty(r_n, dtype=np.bool_), np.ones(r_n)
+    silent = params.silent_rules if len(rules) == len(params.rule_names) else None
     for r, rule in enumerate(rules):
+        if silent is not None and silent[r]:
+            # weight 0 everywhere: the rule cannot matter
+            psi_k[r], gamma_k[r], active_k[r] = state.psi, state.gamma, False
+            continue
         if ref:
             o = rule.reference(sense)
             psi_k[r], gamma_k[r], active_k[r] = o.psi, o.gamma, o.active
@@ -98,14 +121,19 @@ def step(
         else:
             rule.fn(sense, RuleOutput(psi_k[r], gamma_k[r], active_k[r], gain_k[r]))
     dpsi, dgamma = (blend_reference if ref else blend)(
-        psi_k, gamma_k, active_k, gain_k, params.weights, state.psi, state.gamma
+        psi_k, gamma_k, active_k, gain_k, decision.weights, state.psi, state.gamma
     )
+    override = None
+    if params.scripted.any():
+        w = params.scripted_window
+        on = (state.t >= w[:, 0]) & (state.t < w[:, 1])
+        override = np.where(params.scripted, np.where(on, params.scripted_rate, 0.0), np.nan)
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
-        state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params
+        state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override
     )
     waypoint = (capture_reference if ref else capture)(
-        pos, state.swarm, state.waypoint, target, params.capture_radius, params.waypoint_last,
-        params.n_swarms,
+        pos, state.swarm, state.waypoint, params.waypoints, params.capture_radius,
+        params.waypoint_last, params.n_swarms,
     )  # fmt: skip
     n_step = state.step + 1
     partner = state.partner
@@ -121,6 +149,7 @@ def step(
         swarm=state.swarm,
         waypoint=waypoint,
         partner=partner,
+        mode=decision.mode,
     )
 
 

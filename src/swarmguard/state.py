@@ -24,6 +24,7 @@ class SwarmState:
         waypoint: index into ``FlightParams.waypoints`` of each UAV's current homing target ``[N]``,
             -1 when the swarm has no target.
         partner: the randomly drawn member each UAV follows (seed, following rule) ``[N]``, -1 if none.
+        mode: evasion mode in force during the last step ``[N]`` (int8, ``mechanisms.MODES``).
     """
 
     t: float
@@ -35,6 +36,7 @@ class SwarmState:
     swarm: np.ndarray
     waypoint: np.ndarray
     partner: np.ndarray
+    mode: np.ndarray | None = None
 
     @property
     def n(self) -> int:

@@ -1,10 +1,21 @@
-"""Routes: each UAV's current homing target, and swarm-level waypoint capture.
+"""Routes: each UAV's homing target, and swarm-level waypoint capture.
 
-A swarm follows its route of waypoints (seed's "tracking signal", eqs 18–19). The swarm, not each
-member, captures a waypoint: when the swarm's centroid is inside the capture radius, every member moves
-on to the next one. Past the last waypoint the route is done and the target is NaN (homing goes
-quiet). Waypoint indices point into ``FlightParams.waypoints``; ``waypoint_last`` is the last index of
-each UAV's route (-1 for no route).
+A swarm follows its route of waypoints (the seed's "tracking signal", eqs 18–19). The swarm, not
+each member, captures a waypoint. When the swarm's centroid comes inside the capture radius, every
+member moves on to the next waypoint. Past the last one the route is done and the target is NaN
+(homing goes quiet).
+
+The homing target comes in two kinds (``lookahead``, per swarm):
+
+- ``lookahead = 0``: the waypoint itself.
+- ``lookahead = L > 0``: track following. Let ``P`` be the point ``L`` ahead of the centroid's
+  projection on the current leg, from the previous waypoint (or the swarm's start) to the current
+  one, and no further than the waypoint. Every member steers parallel to ``P - centroid``, so the
+  swarm keeps its shape and returns to its planned track after an evasion. The member's target is
+  ``p_i + (P - centroid)``.
+
+Waypoint indices point into ``FlightParams.waypoints``; ``first``/``last`` bound each UAV's route
+(-1 for no route).
 """
 
 from __future__ import annotations
@@ -19,72 +30,132 @@ __all__ = ["capture", "capture_reference", "targets", "targets_reference"]
 
 
 @jit
-def _targets_kernel(waypoint, waypoints, last, out):
-    for i in range(waypoint.shape[0]):
-        w = waypoint[i]
-        if 0 <= w <= last[i]:
-            out[i, 0], out[i, 1], out[i, 2] = waypoints[w, 0], waypoints[w, 1], waypoints[w, 2]
-        else:
-            out[i, 0] = out[i, 1] = out[i, 2] = np.nan
-
-
-def targets(waypoint: np.ndarray, waypoints: np.ndarray, last: np.ndarray) -> np.ndarray:
-    """Current target ``[N, 3]`` [m] of every UAV; NaN rows where there is none (compiled)."""
-    out = np.empty((waypoint.shape[0], 3))
-    _targets_kernel(waypoint, waypoints.reshape(-1, 3), last, out)
-    return out
-
-
-def targets_reference(waypoint, waypoints, last) -> np.ndarray:
-    """NumPy oracle of :func:`targets`."""
-    live = (waypoint >= 0) & (waypoint <= last)
-    if waypoints.shape[0] == 0:
-        return np.full((waypoint.shape[0], 3), np.nan)
-    return np.where(live[:, None], waypoints[np.where(live, waypoint, 0)], np.nan)
-
-
-@jit
-def _capture_kernel(pos, swarm, waypoint, target, radius, last, n_swarms, out):
+def _centroids(pos, swarm, n_swarms):
     cen = np.zeros((n_swarms, 3))
     cnt = np.zeros(n_swarms)
     for i in range(pos.shape[0]):
         s = swarm[i]
-        cen[s, 0] += pos[i, 0]
-        cen[s, 1] += pos[i, 1]
-        cen[s, 2] += pos[i, 2]
+        for a in range(3):
+            cen[s, a] += pos[i, a]
         cnt[s] += 1.0
+    for s in range(n_swarms):
+        if cnt[s] > 0:
+            for a in range(3):
+                cen[s, a] /= cnt[s]
+    return cen
+
+
+@jit
+def _targets_kernel(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, out):
+    cen = _centroids(pos, swarm, n_swarms)
+    for i in range(pos.shape[0]):
+        w = waypoint[i]
+        if not (0 <= w <= last[i]):
+            out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+            continue
+        if lookahead[i] <= 0.0:
+            for a in range(3):
+                out[i, a] = waypoints[w, a]
+            continue
+        s = swarm[i]
+        ax, ay, az = origin[i, 0], origin[i, 1], origin[i, 2]
+        if w > first[i]:
+            ax, ay, az = waypoints[w - 1, 0], waypoints[w - 1, 1], waypoints[w - 1, 2]
+        ux, uy, uz = waypoints[w, 0] - ax, waypoints[w, 1] - ay, waypoints[w, 2] - az
+        length = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if length <= 0.0:
+            for a in range(3):
+                out[i, a] = waypoints[w, a]
+            continue
+        ux, uy, uz = ux / length, uy / length, uz / length
+        along = (cen[s, 0] - ax) * ux + (cen[s, 1] - ay) * uy + (cen[s, 2] - az) * uz
+        along = min(max(along, 0.0) + lookahead[i], length)
+        px, py, pz = ax + along * ux, ay + along * uy, az + along * uz
+        out[i, 0] = pos[i, 0] + px - cen[s, 0]
+        out[i, 1] = pos[i, 1] + py - cen[s, 1]
+        out[i, 2] = pos[i, 2] + pz - cen[s, 2]
+
+
+def targets(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms: int):
+    """Homing target ``[N, 3]`` [m] of every UAV; NaN rows where there is none (compiled).
+
+    Args:
+        pos: ``[N, 3]`` [m]; swarm: ``[N]``; waypoint, first, last: ``[N]`` route indices.
+        waypoints: ``[W, 3]`` [m]; origin: ``[N, 3]`` start of each route [m];
+        lookahead: ``[N]`` [m] (0: home on the waypoint itself).
+    """
+    out = np.empty((pos.shape[0], 3))
+    _targets_kernel(
+        pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead,
+        int(n_swarms), out,
+    )  # fmt: skip
+    return out
+
+
+def _centroids_reference(pos, swarm, n_swarms):
+    counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
+    return (
+        np.stack([np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], 1)
+        / counts[:, None]
+    )
+
+
+def targets_reference(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms):
+    """NumPy oracle of :func:`targets`."""
+    n = pos.shape[0]
+    live = (waypoint >= 0) & (waypoint <= last)
+    if waypoints.shape[0] == 0 or not live.any():
+        return np.full((n, 3), np.nan)
+    w = np.where(live, waypoint, 0)
+    b = waypoints[w]
+    a = np.where((w > first)[:, None], waypoints[np.maximum(w - 1, 0)], origin)
+    leg = b - a
+    length = np.linalg.norm(leg, axis=1)
+    u = leg / np.where(length > 0, length, 1.0)[:, None]
+    cen = _centroids_reference(pos, swarm, n_swarms)[swarm]
+    along = np.minimum(np.maximum(np.einsum("ij,ij->i", cen - a, u), 0.0) + lookahead, length)
+    follow = pos + (a + along[:, None] * u) - cen
+    direct = (lookahead <= 0) | (length <= 0)
+    out = np.where(direct[:, None], b, follow)
+    return np.where(live[:, None], out, np.nan)
+
+
+@jit
+def _capture_kernel(pos, swarm, waypoint, waypoints, radius, last, n_swarms, out):
+    cen = _centroids(pos, swarm, n_swarms)
     for i in range(pos.shape[0]):
         s = swarm[i]
-        out[i] = waypoint[i]
-        if waypoint[i] < 0 or waypoint[i] > last[i]:
+        w = waypoint[i]
+        out[i] = w
+        if w < 0 or w > last[i]:
             continue
-        dx = cen[s, 0] / cnt[s] - target[i, 0]
-        dy = cen[s, 1] / cnt[s] - target[i, 1]
-        dz = cen[s, 2] / cnt[s] - target[i, 2]
+        dx = cen[s, 0] - waypoints[w, 0]
+        dy = cen[s, 1] - waypoints[w, 1]
+        dz = cen[s, 2] - waypoints[w, 2]
         if math.sqrt(dx * dx + dy * dy + dz * dz) < radius[i]:
-            out[i] = waypoint[i] + 1
+            out[i] = w + 1
 
 
-def capture(pos, swarm, waypoint, target, radius, last, n_swarms: int) -> np.ndarray:
+def capture(pos, swarm, waypoint, waypoints, radius, last, n_swarms: int) -> np.ndarray:
     """Waypoint indices ``[N]`` after capture (compiled).
 
     Args:
         pos: ``[N, 3]`` positions after the move [m]; swarm: ``[N]`` ids.
-        waypoint: ``[N]`` current indices; target: ``[N, 3]`` their positions (from :func:`targets`).
+        waypoint: ``[N]`` current indices; waypoints: ``[W, 3]`` [m].
         radius: ``[N]`` capture radius [m]; last: ``[N]`` last index of each route.
     """
     out = np.empty_like(waypoint)
-    _capture_kernel(pos, swarm, waypoint, target, radius, last, int(n_swarms), out)
+    _capture_kernel(
+        pos, swarm, waypoint, waypoints.reshape(-1, 3), radius, last, int(n_swarms), out
+    )
     return out
 
 
-def capture_reference(pos, swarm, waypoint, target, radius, last, n_swarms: int) -> np.ndarray:
+def capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms: int) -> np.ndarray:
     """NumPy oracle of :func:`capture`."""
-    counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
-    centroid = (
-        np.stack([np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], 1)
-        / counts[:, None]
-    )
     live = (waypoint >= 0) & (waypoint <= last)
-    gap = np.linalg.norm(centroid[swarm] - np.where(live[:, None], target, 0.0), axis=1)
+    if waypoints.shape[0] == 0:
+        return waypoint.copy()
+    cen = _centroids_reference(pos, swarm, n_swarms)[swarm]
+    gap = np.linalg.norm(cen - waypoints[np.where(live, waypoint, 0)], axis=1)
     return np.where(live & (gap < radius), waypoint + 1, waypoint)

@@ -1,4 +1,4 @@
-"""The flight rules, as a table the simulator composes (seed section 2.2, eqs 10–27).
+"""The flight rules, as a table the simulator composes (seed §2.2 eqs 10–27, §3 eqs 28–32).
 
 To add a rule: write ``rules/<name>.py`` exposing a :class:`Rule`, and add it to :data:`RULES`; its
 weight then becomes a key of every swarm's ``[weights]`` table in a scenario.
@@ -11,6 +11,7 @@ from .base import Rule, RuleOutput, Sense
 from .blend import blend, blend_reference
 from .cohesion import COHESION
 from .dispersion import DISPERSION
+from .evasion import EVASION
 from .following import FOLLOWING
 from .homing import HOMING
 
@@ -26,7 +27,7 @@ __all__ = [
 ]
 
 #: the (ordered) rule table; weights arrays follow this order
-RULES: tuple[Rule, ...] = (COHESION, FOLLOWING, HOMING, DISPERSION, ALLIANCE)
+RULES: tuple[Rule, ...] = (COHESION, FOLLOWING, HOMING, DISPERSION, ALLIANCE, EVASION)
 RULE_NAMES: tuple[str, ...] = tuple(r.name for r in RULES)
 
 

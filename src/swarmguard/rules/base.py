@@ -34,6 +34,10 @@ class Sense:
         partner: ``[N]`` the randomly drawn member to follow, -1 if none.
         min_interval: ``[N]`` the dispersion distance [m] in force (mechanisms may widen it).
         collision_radius: ``[N]`` [m].
+        threat_point: ``[N, 3]`` the point to evade (``threats.py``), NaN rows where none [m].
+        threat_distance: ``[N]`` distance that sets the evasion weight, inf where none [m].
+        evasion_distance: ``[N]`` [m].
+        gamma_max: ``[N]`` path-angle bound [rad].
     """
 
     pos: np.ndarray
@@ -46,9 +50,13 @@ class Sense:
     partner: np.ndarray
     min_interval: np.ndarray
     collision_radius: np.ndarray
+    threat_point: np.ndarray
+    threat_distance: np.ndarray
+    evasion_distance: np.ndarray
+    gamma_max: np.ndarray
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class RuleOutput:
     """What a rule asks of every UAV.
 

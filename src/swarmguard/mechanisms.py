@@ -1,0 +1,82 @@
+"""The evasion mechanisms: which weights and distances apply when (seed §3.1, §3.2, §5.1).
+
+Per swarm, each step, from the threats its members sense within the detection distance:
+
+- ``none``: the normal weights always (the evasion rule acts only if its normal weight is > 0).
+- ``overall`` (§3.1): once any member detects a threat, every member flies the *overall* weights
+  (a large cohesion weight) and evades the swarm's common threat picture: the swarm turns as one.
+- ``member`` (§3.2): once any member detects a threat, every member flies the *member* weights
+  (cohesion reduced). While a threat is inside the extended distance of any member, the minimum
+  interval grows from its normal to its expanded value, so the swarm opens and lets the threat
+  through. Each member evades its own threats inside the evasion distance.
+
+When no member senses a threat any more, the normal weights and interval return and the swarm
+re-forms. The mode in force is kept in ``SwarmState.mode`` (see :data:`MODES`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .neighbors import Neighbors
+from .params import FlightParams
+
+__all__ = ["MECHANISMS", "MODES", "Decision", "decide", "normal_decision"]
+
+#: scenario names of the mechanisms, by code
+MECHANISMS = ("none", "overall", "member")
+#: ``SwarmState.mode`` values: normal flight, overall evasion, member evasion, member with the
+#: interval expanded
+MODES = ("normal", "overall", "member", "member-expanded")
+
+
+@dataclass(frozen=True, eq=False)
+class Decision:
+    """What the mechanisms decided for this step.
+
+    Attributes:
+        weights: ``[N, R]`` rule weights in force.
+        min_interval: ``[N]`` the dispersion distance in force [m].
+        common: ``[N]`` bool, evade the swarm's common threat picture.
+        mode: ``[N]`` int8 index into :data:`MODES`.
+    """
+
+    weights: np.ndarray
+    min_interval: np.ndarray
+    common: np.ndarray
+    mode: np.ndarray
+
+
+def normal_decision(params: FlightParams) -> Decision:
+    """Normal weights and interval for every UAV (no mechanism, or nothing detected)."""
+    n = params.n
+    return Decision(params.weights, params.min_interval, np.zeros(n, bool), np.zeros(n, np.int8))
+
+
+def decide(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decision:
+    """Apply every swarm's mechanism to this step's threat picture (vectorised over UAVs)."""
+    mech = params.mechanism
+    if not params.any_mechanism:
+        return normal_decision(params)
+    s = params.n_swarms
+    sensed = threats.idx[:, 0] >= 0
+    detected = np.bincount(swarm, weights=sensed, minlength=s)[swarm] > 0
+    inside = sensed & (threats.dist[:, 0] < params.extended)
+    extended = np.bincount(swarm, weights=inside, minlength=s)[swarm] > 0
+    overall = (mech == 1) & detected
+    member = (mech == 2) & detected
+    expanded = (mech == 2) & extended
+    weights = np.where(
+        overall[:, None],
+        params.weights_overall,
+        np.where(member[:, None], params.weights_member, params.weights),
+    )
+    mode = np.where(overall, 1, np.where(expanded, 3, np.where(member, 2, 0))).astype(np.int8)
+    return Decision(
+        weights=weights,
+        min_interval=np.where(expanded, params.expanded_interval, params.min_interval),
+        common=overall,
+        mode=mode,
+    )
