@@ -14,7 +14,6 @@ from swarmguard.neighbors import OTHER, SAME, knn
 from swarmguard.rules import RULE_NAMES, RULES, Sense, blend, blend_reference, rule
 from swarmguard.simulate import draw_partners
 from swarmguard.state import velocity
-from swarmguard.threats import threat_picture
 
 BY_NAME = {r.name: r for r in RULES}
 IMPLS = ["fn", "reference"]
@@ -40,6 +39,7 @@ def make_sense(
     evasion=150.0,
     gamma_max=0.5,
     common=False,
+    speed=20.0,
 ) -> Sense:
     pos = np.ascontiguousarray(pos, dtype=float)
     n = pos.shape[0]
@@ -57,9 +57,6 @@ def make_sense(
     partner = full(-1 if partner is None else partner, np.int64)
     evasion = full(evasion)
     threats = knn(pos, swarm, detection, k, OTHER)
-    point, distance = threat_picture(
-        pos, swarm, threats, evasion, full(common, bool), int(swarm.max()) + 1
-    )
     return Sense(
         pos=pos,
         vel=velocity(psi, gamma),
@@ -71,8 +68,9 @@ def make_sense(
         partner=partner,
         min_interval=full(min_interval),
         collision_radius=full(collision_radius),
-        threat_point=point,
-        threat_distance=distance,
+        speed=full(speed),
+        threats=threats,
+        common=full(common, bool),
         evasion_distance=evasion,
         gamma_max=full(gamma_max),
     )

@@ -97,7 +97,7 @@ class WeightsConfig(_Model):
 class OverallWeightsConfig(WeightsConfig):
     """Weights while the overall mechanism evades (§3.1): a large cohesion weight."""
 
-    cohesion: float = Field(4.0, ge=0)
+    cohesion: float = Field(2.0, ge=0)
     following: float = Field(0.0, ge=0)
     homing: float = Field(0.5, ge=0)
     dispersion: float = Field(10.0, ge=0)

@@ -18,7 +18,6 @@ from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .state import SwarmState, velocity
-from .threats import threat_picture, threat_picture_reference
 from .waypoints import capture, capture_reference, targets, targets_reference
 
 __all__ = ["Run", "draw_partners", "simulate", "step"]
@@ -27,6 +26,10 @@ BACKENDS = ("compiled", "reference")
 _NO_THREATS = Neighbors(
     np.full((0, 1), -1, np.int64), np.full((0, 1), np.inf), np.zeros(0, np.int64)
 )
+
+
+def _no_threats(n: int) -> Neighbors:
+    return Neighbors(np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf), np.zeros(n, np.int64))
 
 
 def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
@@ -76,13 +79,9 @@ def step(
     mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
     if params.n_swarms > 1:
         threats = find(state.pos, state.swarm, params.detection, params.max_neighbors, OTHER)
-        decision = decide(state.swarm, threats, params)
-        point, distance = (threat_picture_reference if ref else threat_picture)(
-            state.pos, state.swarm, threats, params.evasion, decision.common, params.n_swarms
-        )
     else:  # one swarm and no intruder: nothing to evade
-        decision = decide(state.swarm, _NO_THREATS, params)
-        point, distance = np.full((n, 3), np.nan), np.full(n, np.inf)
+        threats = _no_threats(n)
+    decision = decide(state.swarm, threats, params)
     target = (targets_reference if ref else targets)(
         state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
         params.waypoint_last, params.route_origin, params.lookahead, params.n_swarms,
@@ -98,8 +97,9 @@ def step(
         partner=state.partner,
         min_interval=decision.min_interval,
         collision_radius=params.collision_radius,
-        threat_point=point,
-        threat_distance=distance,
+        speed=state.speed,
+        threats=threats,
+        common=decision.common,
         evasion_distance=params.evasion,
         gamma_max=params.gamma_max,
     )

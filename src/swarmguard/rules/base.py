@@ -34,8 +34,9 @@ class Sense:
         partner: ``[N]`` the randomly drawn member to follow, -1 if none.
         min_interval: ``[N]`` the dispersion distance [m] in force (mechanisms may widen it).
         collision_radius: ``[N]`` [m].
-        threat_point: ``[N, 3]`` the point to evade (``threats.py``), NaN rows where none [m].
-        threat_distance: ``[N]`` distance that sets the evasion weight, inf where none [m].
+        speed: ``[N]`` flight speeds [m/s].
+        threats: the k nearest UAVs of *other* swarms (and intruders) within the detection distance.
+        common: ``[N]`` bool, evade on the swarm's common picture (overall mechanism).
         evasion_distance: ``[N]`` [m].
         gamma_max: ``[N]`` path-angle bound [rad].
     """
@@ -50,8 +51,9 @@ class Sense:
     partner: np.ndarray
     min_interval: np.ndarray
     collision_radius: np.ndarray
-    threat_point: np.ndarray
-    threat_distance: np.ndarray
+    speed: np.ndarray
+    threats: Neighbors
+    common: np.ndarray
     evasion_distance: np.ndarray
     gamma_max: np.ndarray
 
