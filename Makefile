@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-SCENARIO ?= single-swarm
+SCENARIO ?= crossing
 OUT    ?= results/$(SCENARIO)
 
 .PHONY: run test lint bench clean

@@ -50,8 +50,12 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="simulate a scenario and write a run folder")
     r.add_argument(
-        "scenario", nargs="?", default="single-swarm",
-        help="built-in scenario name or TOML file (default: single-swarm)",
+        "scenario", nargs="?", default="crossing",
+        help="built-in scenario name or TOML file (default: crossing)",
+    )  # fmt: skip
+    r.add_argument(
+        "--mechanism", choices=["none", "overall", "member"],
+        help="set every swarm's evasion mechanism",
     )  # fmt: skip
     r.add_argument("--out", type=Path, help="run folder to write (default: results/<scenario>)")
     r.add_argument("--seed", type=_nonneg_int, help="override simulation.seed")
@@ -62,6 +66,21 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    x = sub.add_parser("experiment", help="run one of the seed's simulations")
+    xs = x.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
+    e = xs.add_parser(
+        "encounter",
+        help="simulation 1: every encounter under none / overall / member; Figs 3-5 and a table",
+    )
+    e.add_argument("--out", type=Path, default=Path("results/encounter"), help="results folder")
+    e.add_argument("--seed", type=_nonneg_int, help="override every scenario's seed")
+    e.add_argument(
+        "--encounters", default="head-on,crossing,crossing-135,intruder",
+        help="comma-separated built-in encounters (default: all four)",
+    )  # fmt: skip
+    e.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    e.add_argument("--quiet", action="store_true", help="no progress and no table")
     return p
 
 
@@ -96,6 +115,10 @@ def _cmd_run(args) -> int:
     if args.duration is not None:
         overrides["simulation.duration"] = args.duration
     sc = load_scenario(args.scenario, overrides)
+    if args.mechanism is not None:
+        from .experiments.encounter import with_mechanism
+
+        sc = with_mechanism(sc, args.mechanism)
     out = args.out or Path("results") / sc.name
     check_out_dir(out, args.overwrite)
     state, params = build(sc)
@@ -129,6 +152,47 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_experiment(args) -> int:
+    from tqdm import tqdm
+
+    from .experiments import encounter as enc
+    from .io import check_out_dir, markdown_table, write_rows
+    from .plots import save_encounter_figures
+
+    names = tuple(n.strip() for n in args.encounters.split(",") if n.strip())
+    unknown = [n for n in names if n not in enc.ENCOUNTERS]
+    if unknown or not names:
+        from .scenario import ScenarioError
+
+        raise ScenarioError(
+            "--encounters",
+            args.encounters,
+            f"a comma-separated subset of {', '.join(enc.ENCOUNTERS)}",
+        )
+    check_out_dir(args.out, args.overwrite)
+    total = len(names) * len(enc.MECHANISM_ORDER)
+    bar = None if args.quiet else tqdm(total=total, unit="run", file=sys.stderr, leave=False)
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar.set_description(label)
+        bar.update(1)
+
+    try:
+        results = enc.run_all(names, seed=args.seed, progress=None if bar is None else progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = [enc.row(e) for e in results]
+    write_rows(
+        args.out, "encounter", rows, overwrite=args.overwrite,
+        figures=lambda folder: save_encounter_figures(folder, results),
+    )  # fmt: skip
+    if not args.quiet:
+        print(markdown_table(rows, digits=1))
+        print(f"results: {args.out}/")
+    return 0
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios
 
@@ -145,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
     try:
-        return {"run": _cmd_run, "scenarios": _cmd_scenarios}[args.command](args)
+        commands = {"run": _cmd_run, "scenarios": _cmd_scenarios, "experiment": _cmd_experiment}
+        return commands[args.command](args)
     except (ScenarioError, FileExistsError) as exc:
         print(f"swarmguard: error: {exc}", file=sys.stderr)
         return 2

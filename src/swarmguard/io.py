@@ -20,7 +20,15 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-__all__ = ["check_out_dir", "run_table", "series_table", "to_toml", "write_run"]
+__all__ = [
+    "check_out_dir",
+    "markdown_table",
+    "run_table",
+    "series_table",
+    "to_toml",
+    "write_rows",
+    "write_run",
+]
 
 
 def check_out_dir(out: Path, overwrite: bool) -> None:
@@ -141,6 +149,51 @@ def write_run(
         (tmp / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
         resolved = scenario.model_dump(exclude={"defaults"})
         (tmp / "scenario.toml").write_text(to_toml(resolved))
+        if figures is not None:
+            figures(tmp)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def markdown_table(rows: list[dict], digits: int = 2) -> str:
+    """Rows of equal keys as a Markdown table (floats rounded, NaN shown as "-")."""
+    keys = list(rows[0])
+
+    def cell(v):
+        if isinstance(v, float):
+            return "-" if math.isnan(v) else f"{v:.{digits}f}"
+        return str(v)
+
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(cell(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_rows(
+    out: Path,
+    stem: str,
+    rows: list[dict],
+    extra: dict[str, Any] | None = None,
+    overwrite: bool = False,
+    figures: Callable[[Path], None] | None = None,
+) -> Path:
+    """Write a results folder atomically: ``<stem>.csv``, ``<stem>.md``, ``<stem>.json`` and the
+    PNGs that ``figures(folder)`` writes."""
+    out = Path(out)
+    check_out_dir(out, overwrite)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        pacsv.write_csv(pa.Table.from_pylist(rows), tmp / f"{stem}.csv")
+        (tmp / f"{stem}.md").write_text(markdown_table(rows))
+        payload = {"rows": rows, **(extra or {})}
+        text = json.dumps(payload, indent=2, default=float).replace("NaN", "null")
+        (tmp / f"{stem}.json").write_text(text + "\n")
         if figures is not None:
             figures(tmp)
         if out.exists():

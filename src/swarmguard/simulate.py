@@ -28,6 +28,18 @@ _NO_THREATS = Neighbors(
 )
 
 
+def track_heading(waypoint: np.ndarray, params: FlightParams) -> np.ndarray:
+    """Heading [rad] of each UAV's current route leg ``[N]`` (its last leg once the route is done;
+    the current heading is not used, so UAVs without a route get 0 and a meaningless track cost)."""
+    first, last = params.waypoint_first, params.waypoint_last
+    w = np.clip(waypoint, first, last)
+    has = first >= 0
+    w = np.where(has, w, 0)
+    b = params.waypoints[w]
+    a = np.where((w > first)[:, None], params.waypoints[np.maximum(w - 1, 0)], params.route_origin)
+    return np.where(has, np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0]), 0.0)
+
+
 def _no_threats(n: int) -> Neighbors:
     return Neighbors(np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf), np.zeros(n, np.int64))
 
@@ -162,7 +174,12 @@ class Run:
         swarm: ``[N]`` swarm ids; n_swarms: number of swarms.
         t: ``[T]`` metric sample times [s].
         min_within: ``[T, S]``; min_across ``[T]``; collisions ``[T]``; scale ``[T, S]`` (see metrics).
+        alert: ``[T, S]`` bool, the swarm flew an evasion mode at that sample.
+        expanded: ``[T, S]`` bool, the swarm's minimum interval was expanded (member mechanism).
         heading_change: ``[N]`` integrated |psi'| dt per UAV [rad]; path_change: same for gamma.
+        peak_turn_rate: ``[N]`` largest |psi'| [rad/s].
+        track_cost: ``[N]`` integrated |wrap(psi - psi_track)| dt [rad s], psi_track the heading of
+            the UAV's current route leg (0 for UAVs without a route).
         path_length: ``[N]`` distance flown [m].
         final: the last state.
     """
@@ -178,7 +195,11 @@ class Run:
     min_across: list = field(default_factory=list)
     collisions: list = field(default_factory=list)
     scale: list = field(default_factory=list)
+    alert: list = field(default_factory=list)
+    expanded: list = field(default_factory=list)
     heading_change: np.ndarray | None = None
+    peak_turn_rate: np.ndarray | None = None
+    track_cost: np.ndarray | None = None
     path_change: np.ndarray | None = None
     path_length: np.ndarray | None = None
     final: SwarmState | None = None
@@ -194,7 +215,13 @@ class Run:
         self.min_across = np.asarray(self.min_across, dtype=float)
         self.collisions = np.asarray(self.collisions, dtype=np.int64)
         self.scale = np.asarray(self.scale, dtype=float).reshape(-1, self.n_swarms)
+        self.alert = np.asarray(self.alert, dtype=bool).reshape(-1, self.n_swarms)
+        self.expanded = np.asarray(self.expanded, dtype=bool).reshape(-1, self.n_swarms)
         return self
+
+    @property
+    def duration(self) -> float:
+        return float(self.final.t) if self.final is not None else 0.0
 
     def summary(self) -> dict:
         """Run-level numbers (JSON-ready): worst separations, collisions, scale, manoeuvre cost."""
@@ -212,6 +239,9 @@ class Run:
             "final_scale_m": [float(v) for v in self.scale[-1]] if self.scale.size else [],
             "max_scale_m": [float(v) for v in self.scale.max(axis=0)] if self.scale.size else [],
             "mean_heading_change_rad": float(np.mean(self.heading_change)),
+            "mean_turn_rate_rad_s": float(np.mean(self.heading_change)) / max(self.duration, 1e-12),
+            "peak_turn_rate_rad_s": float(np.max(self.peak_turn_rate, initial=0.0)),
+            "mean_track_cost_rad_s": float(np.mean(self.track_cost)),
             "mean_path_angle_change_rad": float(np.mean(self.path_change)),
             "mean_path_length_m": float(np.mean(self.path_length)),
         }
@@ -262,17 +292,29 @@ def simulate(
             run.min_across.append(m.min_across)
             run.collisions.append(m.collisions)
             run.scale.append(m.scale)
+            mode = s.mode if s.mode is not None else np.zeros(s.n, np.int8)
+            run.alert.append(np.bincount(s.swarm, weights=mode > 0, minlength=n_swarms) > 0)
+            run.expanded.append(np.bincount(s.swarm, weights=mode == 3, minlength=n_swarms) > 0)
 
+    peak = np.zeros(state.n)
+    track = np.zeros(state.n)
     observe(state, 0)
     for k in range(1, n_steps + 1):
         new = step(state, params, rules, backend)
-        heading += np.abs(wrap_angle(new.psi - state.psi))
+        dpsi = np.abs(wrap_angle(new.psi - state.psi))
+        heading += dpsi
+        np.maximum(peak, dpsi / params.dt, out=peak)
         pathang += np.abs(new.gamma - state.gamma)
         length += state.speed * params.dt
+        if params.waypoints.shape[0]:
+            track += (
+                np.abs(wrap_angle(state.psi - track_heading(state.waypoint, params))) * params.dt
+            )
         state = new
         observe(state, k)
         if progress is not None and (k % tick == 0 or k == n_steps):
             progress(k, n_steps)
     run.heading_change, run.path_change, run.path_length = heading, pathang, length
+    run.peak_turn_rate, run.track_cost = peak, track
     run.final = state
     return run.finish()

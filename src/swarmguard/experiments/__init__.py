@@ -1,0 +1,1 @@
+"""The seed's simulations as functions the CLI calls (simulation 1: :mod:`.encounter`)."""
