@@ -98,3 +98,27 @@ def test_scenarios_and_help():
             [sys.executable, "-m", "swarmguard", *argv], capture_output=True, text=True
         )
         assert h.returncode == 0 and "usage" in h.stdout
+
+
+def test_run_with_a_mechanism(tmp_path):
+    out = tmp_path / "x"
+    argv = ["run", "crossing", "--mechanism", "overall", "--duration", "2", "--out", str(out)]
+    assert main([*argv, "--quiet"]) == 0
+    assert 'mechanism = "overall"' in (out / "scenario.toml").read_text()
+
+
+def test_experiment_encounter_writes_table_and_figures(tmp_path, capsys):
+    out = tmp_path / "enc"
+    assert main(["experiment", "encounter", "--encounters", "intruder", "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"encounter.csv", "encounter.md", "encounter.json"} <= names
+    assert {"fig3_4_trajectories.png", "fig5a_min_distance.png", "fig5b_swarm_scale.png"} <= names
+    data = json.loads((out / "encounter.json").read_text())
+    assert [r["mechanism"] for r in data["rows"]] == ["none", "overall", "member"]
+    assert "| intruder | member |" in capsys.readouterr().out
+
+
+def test_experiment_rejects_unknown_encounters(tmp_path, capsys):
+    out = tmp_path / "enc"
+    assert main(["experiment", "encounter", "--encounters", "zigzag", "--out", str(out)]) == 2
+    assert "--encounters" in capsys.readouterr().err and not out.exists()

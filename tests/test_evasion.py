@@ -1,0 +1,155 @@
+"""The evasion rule (seed eqs 28-32), the mechanisms (seed 3.1-3.2) and scripted intruders."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmguard import build, load_scenario, simulate, step
+from swarmguard.mechanisms import decide
+from swarmguard.neighbors import OTHER, SAME, knn
+from swarmguard.rules import Sense, rule
+from swarmguard.rules.evasion import GAIN_MAX, MISS_FACTOR
+from swarmguard.state import velocity
+
+EVASION = rule("evasion")
+
+
+def sense(pos, psi, swarm, speed=20.0, evasion=150.0, rc=5.0, common=False, detection=500.0):
+    pos = np.asarray(pos, dtype=float)
+    n = pos.shape[0]
+
+    def full(v, dtype=float):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=dtype), (n,)))
+
+    psi, gamma, swarm = full(psi), np.zeros(n), full(swarm, np.int64)
+    return Sense(
+        pos=pos, vel=velocity(psi, gamma), psi=psi, gamma=gamma, swarm=swarm,
+        mates=knn(pos, swarm, detection, 8, SAME), target=np.full((n, 3), np.nan),
+        partner=full(-1, np.int64), min_interval=full(60.0), collision_radius=full(rc),
+        speed=full(speed), threats=knn(pos, swarm, detection, 8, OTHER), common=full(common, bool),
+        evasion_distance=full(evasion), gamma_max=full(0.5),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_head_on_both_turn_right(impl):
+    # UAV 0 flies east, UAV 1 flies west straight at it, 100 m apart
+    s = sense([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]], [0.0, math.pi], [0, 1])
+    out = getattr(EVASION, impl)(s)
+    assert out.active.all()
+    assert math.sin(out.psi[0]) < 0  # east-bound turns to the south: right
+    assert math.sin(out.psi[1]) > 0  # west-bound turns to the north: its right
+    # gain of eq. 32: (D_e - d) / (d - R_c) = 50 / 95
+    np.testing.assert_allclose(out.gain, 50.0 / 95.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_the_chosen_heading_clears_the_miss_distance(impl):
+    s = sense([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]], [0.0, math.pi], [0, 1])
+    out = getattr(EVASION, impl)(s)
+    # flying the evasive heading against the other's current velocity misses by >= R_s
+    u = np.array([math.cos(out.psi[0]), math.sin(out.psi[0]), 0.0]) * 20.0
+    r = s.pos[1] - s.pos[0]
+    w = s.vel[1] * 20.0 - u
+    t = -(r @ w) / (w @ w)
+    assert np.linalg.norm(r + w * max(t, 0.0)) >= MISS_FACTOR * 5.0 - 1e-9
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_receding_or_distant_threats_are_ignored(impl):
+    # a threat behind and flying away, and one beyond the evasion distance on a collision course
+    s = sense(
+        [[0.0, 0.0, 0.0], [-60.0, 0.0, 0.0], [1000.0, 3000.0, 0.0], [1200.0, 3000.0, 0.0]],
+        [0.0, math.pi, 0.0, math.pi], [0, 1, 2, 3],
+    )  # fmt: skip
+    out = getattr(EVASION, impl)(s)
+    assert not out.active.any()
+    np.testing.assert_array_equal(out.psi, s.psi)
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_gain_is_capped_inside_the_collision_radius(impl):
+    s = sense([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]], [0.0, math.pi], [0, 1])
+    assert (getattr(EVASION, impl)(s).gain == GAIN_MAX).all()
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_common_picture_turns_the_whole_swarm(impl):
+    # swarm 0: a threatened member ahead of a threat and a member far from it
+    pos = [[0.0, 0.0, 0.0], [0.0, 400.0, 0.0], [100.0, 0.0, 0.0]]
+    psi = [0.0, 0.0, math.pi]
+    own = getattr(EVASION, impl)(sense(pos, psi, [0, 0, 1], detection=300.0))
+    assert own.active[0] and not own.active[1]
+    shared = getattr(EVASION, impl)(sense(pos, psi, [0, 0, 1], common=True, detection=300.0))
+    assert shared.active[1]
+    assert shared.psi[1] == pytest.approx(shared.psi[0], abs=1e-12)
+    assert shared.gain[1] == 1.0
+
+
+def _crossing(mechanism):
+    sc = load_scenario("crossing")
+    raw = sc.model_dump()
+    for s in raw["swarms"]:
+        s["mechanism"] = mechanism
+    from swarmguard.scenario import parse_scenario
+
+    return build(parse_scenario(raw))
+
+
+def test_decide_switches_weights_and_interval():
+    state, params = _crossing("member")
+    far = knn(state.pos, state.swarm, params.detection, 12, OTHER)
+    d = decide(state.swarm, far, params)  # swarms start 2 km apart: nothing detected
+    np.testing.assert_array_equal(d.weights, params.weights)
+    assert (d.mode == 0).all()
+    # move swarm 2 next to swarm 1: detected and inside the extended distance
+    pos = state.pos.copy()
+    two = state.swarm == 1
+    pos[two] += pos[~two].mean(axis=0) - pos[two].mean(axis=0) + [0.0, 200.0, 0.0]
+    near = knn(pos, state.swarm, params.detection, 12, OTHER)
+    d = decide(state.swarm, near, params)
+    np.testing.assert_array_equal(d.weights, params.weights_member)
+    np.testing.assert_array_equal(d.min_interval, params.expanded_interval)
+    assert (d.mode == 3).all() and not d.common.any()
+    _, p_over = _crossing("overall")
+    d = decide(state.swarm, near, p_over)
+    np.testing.assert_array_equal(d.weights, p_over.weights_overall)
+    np.testing.assert_array_equal(d.min_interval, p_over.min_interval)
+    assert d.common.all() and (d.mode == 1).all()
+
+
+def test_scripted_intruder_flies_its_track_and_turn():
+    sc = load_scenario(
+        "intruder", {"simulation.duration": 10.0, "intruders": [
+            {"name": "x", "start": [0.0, 5000.0, 100.0], "heading_deg": 0.0, "speed": 25.0,
+             "turn_rate_deg_s": 10.0, "turn_start": 2.0, "turn_end": 5.0}
+        ]},
+    )  # fmt: skip
+    state, params = build(sc)
+    k = int(np.flatnonzero(params.scripted)[0])
+    run = simulate(state, params, 200, record_every=1)
+    psi = np.degrees(run.frames_psi[:, k])
+    t = run.frames_t
+    assert np.allclose(psi[t <= 2.0], 0.0)
+    assert psi[np.isclose(t, 5.0)][0] == pytest.approx(30.0, abs=0.6)
+    assert np.allclose(psi[t >= 5.05], psi[np.isclose(t, 5.05)][0])
+    # straight and at its own speed
+    step_len = np.linalg.norm(np.diff(run.frames_pos[:, k], axis=0), axis=1)
+    np.testing.assert_allclose(step_len, 25.0 * 0.05, rtol=1e-9)
+
+
+def test_compiled_and_reference_step_agree_in_an_encounter():
+    state, params = _crossing("overall")
+    pos = state.pos.copy()
+    two = state.swarm == 1
+    pos[two] += pos[~two].mean(axis=0) - pos[two].mean(axis=0) + [300.0, -300.0, 0.0]
+    s = state.evolve(pos=pos)
+    for _ in range(40):
+        a, b = step(s, params), step(s, params, backend="reference")
+        np.testing.assert_allclose(a.pos, b.pos, atol=1e-9)
+        np.testing.assert_array_equal(a.mode, b.mode)
+        s = a
+    assert (s.mode == 1).any()
