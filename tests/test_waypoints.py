@@ -7,7 +7,14 @@ import pytest
 
 from swarmguard.kinematics import unit_velocity
 from swarmguard.state import velocity
-from swarmguard.waypoints import capture, capture_reference, targets, targets_reference
+from swarmguard.waypoints import (
+    capture,
+    capture_reference,
+    route,
+    route_reference,
+    targets,
+    targets_reference,
+)
 
 WAYPOINTS = np.array([[100.0, 0.0, 0.0], [200.0, 0.0, 0.0], [0.0, 500.0, 50.0]])
 
@@ -111,3 +118,22 @@ def test_unit_velocity_matches_state_velocity():
     v = unit_velocity(psi, gamma)
     np.testing.assert_allclose(v, velocity(psi, gamma), rtol=0, atol=1e-15)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, rtol=1e-14)
+
+
+def test_route_is_capture_then_targets():
+    rng = np.random.default_rng(9)
+    n, n_swarms = 60, 3
+    wps = rng.uniform(-500, 500, (3 * n_swarms, 3))
+    swarm = rng.integers(0, n_swarms, n)
+    first, last = 3 * swarm, 3 * swarm + 2
+    waypoint = first + rng.integers(0, 3, n)
+    pos = rng.uniform(-500, 500, (n, 3))
+    origin, look, radius = np.zeros((n, 3)), np.full(n, 100.0), np.full(n, 400.0)
+    wp, tgt = route(pos, swarm, waypoint, wps, first, last, origin, look, radius, n_swarms)
+    np.testing.assert_array_equal(wp, capture(pos, swarm, waypoint, wps, radius, last, n_swarms))
+    np.testing.assert_allclose(
+        tgt, targets(pos, swarm, wp, wps, first, last, origin, look, n_swarms), atol=1e-12
+    )
+    wr, tr = route_reference(pos, swarm, waypoint, wps, first, last, origin, look, radius, n_swarms)
+    np.testing.assert_array_equal(wp, wr)
+    np.testing.assert_allclose(tgt, tr, atol=1e-9)

@@ -16,6 +16,7 @@ re-forms. The mode in force is kept in ``SwarmState.mode`` (see :data:`MODES`).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,10 +50,17 @@ class Decision:
     mode: np.ndarray
 
 
+@functools.lru_cache(maxsize=16)
+def _idle(n: int) -> tuple[np.ndarray, np.ndarray]:
+    common, mode = np.zeros(n, bool), np.zeros(n, np.int8)
+    common.flags.writeable = mode.flags.writeable = False
+    return common, mode
+
+
 def normal_decision(params: FlightParams) -> Decision:
     """Normal weights and interval for every UAV (no mechanism, or nothing detected)."""
-    n = params.n
-    return Decision(params.weights, params.min_interval, np.zeros(n, bool), np.zeros(n, np.int8))
+    common, mode = _idle(params.n)
+    return Decision(params.weights, params.min_interval, common, mode)
 
 
 def decide(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decision:

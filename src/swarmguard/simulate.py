@@ -6,6 +6,7 @@ chosen interval and samples the metrics; it never prints, it reports progress th
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -18,7 +19,7 @@ from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .state import SwarmState, velocity
-from .waypoints import capture, capture_reference, targets, targets_reference
+from .waypoints import route, route_reference
 
 __all__ = ["Run", "draw_partners", "simulate", "step"]
 
@@ -40,8 +41,13 @@ def track_heading(waypoint: np.ndarray, params: FlightParams) -> np.ndarray:
     return np.where(has, np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0]), 0.0)
 
 
+@functools.lru_cache(maxsize=16)
 def _no_threats(n: int) -> Neighbors:
-    return Neighbors(np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf), np.zeros(n, np.int64))
+    """An empty threat picture for ``n`` UAVs (shared and read-only: nothing writes to it)."""
+    out = Neighbors(np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf), np.zeros(n, np.int64))
+    for a in (out.idx, out.dist, out.count):
+        a.flags.writeable = False
+    return out
 
 
 def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
@@ -94,9 +100,10 @@ def step(
     else:  # one swarm and no intruder: nothing to evade
         threats = _no_threats(n)
     decision = decide(state.swarm, threats, params)
-    target = (targets_reference if ref else targets)(
+    waypoint, target = (route_reference if ref else route)(
         state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
-        params.waypoint_last, params.route_origin, params.lookahead, params.n_swarms,
+        params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
+        params.n_swarms,
     )  # fmt: skip
     sense = Sense(
         pos=state.pos,
@@ -143,10 +150,6 @@ def step(
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override
     )
-    waypoint = (capture_reference if ref else capture)(
-        pos, state.swarm, state.waypoint, params.waypoints, params.capture_radius,
-        params.waypoint_last, params.n_swarms,
-    )  # fmt: skip
     n_step = state.step + 1
     partner = state.partner
     if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:

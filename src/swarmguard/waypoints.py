@@ -26,7 +26,14 @@ import numpy as np
 
 from ._jit import jit
 
-__all__ = ["capture", "capture_reference", "targets", "targets_reference"]
+__all__ = [
+    "capture",
+    "capture_reference",
+    "route",
+    "route_reference",
+    "targets",
+    "targets_reference",
+]
 
 
 @jit
@@ -159,3 +166,39 @@ def capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms: i
     cen = _centroids_reference(pos, swarm, n_swarms)[swarm]
     gap = np.linalg.norm(cen - waypoints[np.where(live, waypoint, 0)], axis=1)
     return np.where(live & (gap < radius), waypoint + 1, waypoint)
+
+
+@jit
+def _route_kernel(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, wp_out, tgt
+):  # fmt: skip
+    _capture_kernel(pos, swarm, waypoint, waypoints, radius, last, n_swarms, wp_out)
+    _targets_kernel(pos, swarm, wp_out, waypoints, first, last, origin, lookahead, n_swarms, tgt)
+
+
+def route(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms: int):
+    """Capture, then the homing targets of the (possibly advanced) waypoints, in one compiled call.
+
+    The simulator calls this at the start of a step: a waypoint the swarm reached during the last
+    step is captured now, and the step homes on the next one.
+
+    Returns:
+        ``(waypoint [N], target [N, 3])``.
+    """
+    wp_out = np.empty_like(waypoint)
+    tgt = np.empty((pos.shape[0], 3))
+    _route_kernel(
+        pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead, radius,
+        int(n_swarms), wp_out, tgt,
+    )  # fmt: skip
+    return wp_out, tgt
+
+
+def route_reference(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms
+):
+    """NumPy oracle of :func:`route`."""
+    wp = capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms)
+    return wp, targets_reference(
+        pos, swarm, wp, waypoints, first, last, origin, lookahead, n_swarms
+    )

@@ -20,9 +20,9 @@ from ..neighbors import Neighbors
 __all__ = ["Rule", "RuleOutput", "Sense", "angles_of", "angles_of_reference"]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class Sense:
-    """What every UAV perceives at one step (the rules' only input).
+    """What every UAV perceives at one step (the rules' only input; rules only read it).
 
     Attributes:
         pos: ``[N, 3]`` positions [m].
