@@ -100,6 +100,14 @@ def test_scenarios_and_help():
         assert h.returncode == 0 and "usage" in h.stdout
 
 
+def test_run_with_an_intruder(tmp_path, capsys):
+    out = tmp_path / "i"
+    assert main(["run", "intruder", "--duration", "3", "--out", str(out)]) == 0
+    traj = pq.read_table(out / "trajectories.parquet")
+    assert "intruder" in set(traj.column("swarm_name").to_pylist())
+    assert "min separation in intruder" in capsys.readouterr().out
+
+
 def test_run_with_a_mechanism(tmp_path):
     out = tmp_path / "x"
     argv = ["run", "crossing", "--mechanism", "overall", "--duration", "2", "--out", str(out)]

@@ -147,7 +147,7 @@ def _cmd_run(args) -> int:
     write_run(out, run, sc, summary, csv=args.csv, overwrite=args.overwrite, figures=figures)
     if not args.quiet:
         print(f"{sc.name}: {sc.description}")
-        print(_summary_table(summary, [s.name for s in sc.swarms]))
+        print(_summary_table(summary, sc.group_names))
         print(f"results: {out}/")
     return 0
 

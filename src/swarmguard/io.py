@@ -140,7 +140,7 @@ def write_run(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        names = [s.name for s in scenario.swarms]
+        names = scenario.group_names
         traj = run_table(run, names)
         pq.write_table(traj, tmp / "trajectories.parquet")
         if csv:

@@ -101,7 +101,7 @@ def altitude(run, names: list[str]):
 
 def save_run_figures(folder: Path, run, scenario) -> list[Path]:
     """Write trajectories.png, min_distance.png, swarm_scale.png (and altitude.png for 3-D runs)."""
-    names = [s.name for s in scenario.swarms]
+    names = scenario.group_names
     rc = min(s.distances.collision_radius for s in scenario.swarms)
     dmin = min(s.distances.min_interval for s in scenario.swarms)
     figs = {
