@@ -23,15 +23,25 @@ from swarmguard.scenario import parse_scenario, schedule
 def growing_dispersion(base: Rule) -> Rule:
     """Dispersion whose weight grows as the nearest member closes in (the form of seed eq. 32)."""
 
-    def fn(s):
-        out = base.fn(s)
+    def gain_of(s, active):
         rc = s.collision_radius
         span = s.min_interval - rc
         gap = np.maximum(s.mates.dist[:, 0] - rc, span / 1e6)
-        gain = np.where(out.active, np.maximum(1.0, span / gap), 1.0)
-        return RuleOutput(out.psi, out.gamma, out.active, gain)
+        return np.where(active, np.maximum(1.0, span / gap), 1.0)
 
-    return Rule("dispersion", fn, fn, "variant")
+    def fn(s, out=None):
+        out = base.fn(s, out)
+        gain = gain_of(s, out.active)
+        if out.gain is None:
+            return RuleOutput(out.psi, out.gamma, out.active, gain)
+        out.gain[:] = gain
+        return out
+
+    def reference(s):
+        o = base.reference(s)
+        return RuleOutput(o.psi, o.gamma, o.active, gain_of(s, o.active))
+
+    return Rule("dispersion", fn, reference, "variant")
 
 
 VARIANTS = {
