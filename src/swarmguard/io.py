@@ -6,12 +6,13 @@ renamed into place at the end, so an interrupted or failed run never leaves a ha
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 __all__ = [
+    "atomic_folder",
     "check_out_dir",
     "markdown_table",
     "run_table",
@@ -40,6 +42,24 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
         raise FileExistsError(
             f"--out {out}: expected a new or empty folder, found one with files (pass --overwrite)"
         )
+
+
+@contextlib.contextmanager
+def atomic_folder(out: Path, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a hidden sibling folder to write into; on success it replaces ``out`` whole, on any
+    error it is removed and ``out`` is left as it was."""
+    out = Path(out)
+    check_out_dir(out, overwrite)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def run_table(run, names: list[str]) -> pa.Table:
@@ -135,13 +155,8 @@ def write_run(
     (time series), ``metrics.json`` (summary), ``scenario.toml`` (as resolved, re-runnable), and the
     PNGs that ``figures(folder)`` writes.
     """
-    out = Path(out)
-    check_out_dir(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        names = scenario.group_names
-        traj = run_table(run, names)
+    with atomic_folder(out, overwrite) as tmp:
+        traj = run_table(run, scenario.group_names)
         pq.write_table(traj, tmp / "trajectories.parquet")
         if csv:
             pacsv.write_csv(traj.drop(["swarm_name"]), tmp / "trajectories.csv")
@@ -151,13 +166,7 @@ def write_run(
         (tmp / "scenario.toml").write_text(to_toml(resolved))
         if figures is not None:
             figures(tmp)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
+    return Path(out)
 
 
 def markdown_table(rows: list[dict], digits: int = 2) -> str:
@@ -184,11 +193,7 @@ def write_rows(
 ) -> Path:
     """Write a results folder atomically: ``<stem>.csv``, ``<stem>.md``, ``<stem>.json`` and the
     PNGs that ``figures(folder)`` writes."""
-    out = Path(out)
-    check_out_dir(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_folder(out, overwrite) as tmp:
         pacsv.write_csv(pa.Table.from_pylist(rows), tmp / f"{stem}.csv")
         (tmp / f"{stem}.md").write_text(markdown_table(rows))
         payload = {"rows": rows, **(extra or {})}
@@ -196,10 +201,4 @@ def write_rows(
         (tmp / f"{stem}.json").write_text(text + "\n")
         if figures is not None:
             figures(tmp)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
+    return Path(out)

@@ -111,6 +111,11 @@ def save_run_figures(folder: Path, run, scenario) -> list[Path]:
     }
     if not scenario.simulation.planar:
         figs["altitude.png"] = altitude(run, names)
+    return _save(figs, folder)
+
+
+def _save(figs: dict, folder: Path) -> list[Path]:
+    """Write each figure as ``folder/<name>`` and close it."""
     paths = []
     for name, fig in figs.items():
         path = Path(folder) / name
@@ -205,10 +210,4 @@ def save_encounter_figures(folder: Path, results) -> list[Path]:
             results, "max distance to centroid [m]", scales, "Swarm scale"
         ),
     }  # fmt: skip
-    paths = []
-    for name, fig in figs.items():
-        path = Path(folder) / name
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+    return _save(figs, folder)
