@@ -1,0 +1,13 @@
+"""A small Hamilton–Jacobi–Isaacs reachability library (seed §3.3, §4.1–4.2).
+
+Pure mathematics on grids: it knows nothing of swarms. ``safety.py`` (the simulator's decision layer)
+adapts it. The layout follows the hj_reachability pattern: a dynamics class declares its dynamics and
+its control and disturbance bounds once. The solver derives the Hamiltonian and the optimal controls
+from it. The numerical scheme is a setting, not a branch inside the solver.
+"""
+
+from .dynamics import Air3D, ControlAffineDynamics
+from .grid import Grid
+from .solver import SolverSettings, backward_reachable_tube
+
+__all__ = ["Air3D", "ControlAffineDynamics", "Grid", "SolverSettings", "backward_reachable_tube"]

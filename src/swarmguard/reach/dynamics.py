@@ -1,0 +1,109 @@
+"""Dynamics of a two-player game, declared once; the solver derives the rest.
+
+A control-affine game ``x' = f(x) + G_u(x) u + G_d(x) d`` with box bounds on the control u (the
+UAV, player 1) and the disturbance d (the other UAV, player 2). From that declaration,
+:meth:`ControlAffineDynamics.hamiltonian` gives ``H(x, p) = max_u min_d p·f(x, u, d)`` (the UAV
+avoids, the other pursues) and :meth:`optimal_control` gives the maximising control (the best evasive
+control). The bounds of the dissipation that Lax–Friedrichs needs are derived from the same terms.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Air3D", "ControlAffineDynamics"]
+
+
+class ControlAffineDynamics(ABC):
+    """Base: subclasses define ``open_loop``, ``control_jacobian``, ``disturbance_jacobian`` and the
+    bounds ``u_max``, ``d_max`` (symmetric boxes). ``control_mode``: ``"max"`` (avoid, the default)
+    or ``"min"``; the disturbance plays the other way."""
+
+    u_max: np.ndarray
+    d_max: np.ndarray
+    control_mode: str = "max"
+
+    @abstractmethod
+    def open_loop(self, x: np.ndarray) -> np.ndarray:
+        """f(x): ``[..., D] -> [..., D]``."""
+
+    @abstractmethod
+    def control_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """G_u(x): ``[..., D] -> [..., D, U]``."""
+
+    @abstractmethod
+    def disturbance_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """G_d(x): ``[..., D] -> [..., D, W]``."""
+
+    def _sign(self) -> float:
+        return 1.0 if self.control_mode == "max" else -1.0
+
+    def optimal_control(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The control that extremises p·G_u u over the box: bang-bang, ``[..., U]``."""
+        gu = np.einsum("...d,...du->...u", p, self.control_jacobian(x))
+        return self._sign() * np.sign(gu) * self.u_max
+
+    def optimal_disturbance(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        gd = np.einsum("...d,...dw->...w", p, self.disturbance_jacobian(x))
+        return -self._sign() * np.sign(gd) * self.d_max
+
+    def hamiltonian(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``H(x, p) = p·f(x) + sign·(|p·G_u| u_max) − sign·(|p·G_d| d_max)``, shape ``[...]``."""
+        s = self._sign()
+        gu = np.einsum("...d,...du->...u", p, self.control_jacobian(x))
+        gd = np.einsum("...d,...dw->...w", p, self.disturbance_jacobian(x))
+        return (
+            np.einsum("...d,...d->...", p, self.open_loop(x))
+            + s * (np.abs(gu) * self.u_max).sum(-1)
+            - s * (np.abs(gd) * self.d_max).sum(-1)
+        )
+
+    def partial_max(self, x: np.ndarray) -> np.ndarray:
+        """``[..., D]`` bound on |∂H/∂p_i| = |f_i| + Σ|G_u| u_max + Σ|G_d| d_max (LF dissipation)."""
+        return (
+            np.abs(self.open_loop(x))
+            + np.einsum("...du,u->...d", np.abs(self.control_jacobian(x)), self.u_max)
+            + np.einsum("...dw,w->...d", np.abs(self.disturbance_jacobian(x)), self.d_max)
+        )
+
+
+@dataclass(frozen=True)
+class Air3D(ControlAffineDynamics):
+    """The planar two-aircraft game in the evader's frame (Mitchell, Bayen & Tomlin 2005).
+
+    State (x_r, y_r, ψ_r): the other UAV's position relative to the evader (m) and heading relative to
+    the evader's (rad). Evader speed ``va``, turn rate u ∈ [−u_max, u_max]; pursuer speed ``vb``, turn
+    rate d ∈ [−d_max, d_max]::
+
+        x_r' = −va + vb cos ψ_r + u y_r
+        y_r' =       vb sin ψ_r − u x_r
+        ψ_r' = d − u
+    """
+
+    va: float = 5.0
+    vb: float = 5.0
+    u_bound: float = 1.0
+    d_bound: float = 1.0
+
+    @property
+    def u_max(self) -> np.ndarray:  # type: ignore[override]
+        return np.array([self.u_bound])
+
+    @property
+    def d_max(self) -> np.ndarray:  # type: ignore[override]
+        return np.array([self.d_bound])
+
+    def open_loop(self, x):
+        return np.stack(
+            [-self.va + self.vb * np.cos(x[..., 2]), self.vb * np.sin(x[..., 2]), 0.0 * x[..., 2]], -1
+        )
+
+    def control_jacobian(self, x):
+        return np.stack([x[..., 1], -x[..., 0], -np.ones_like(x[..., 0])], -1)[..., None]
+
+    def disturbance_jacobian(self, x):
+        z = np.zeros_like(x[..., 0])
+        return np.stack([z, z, np.ones_like(z)], -1)[..., None]

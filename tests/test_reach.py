@@ -1,0 +1,111 @@
+"""The HJI level-set solver against closed forms and the air3D game's known properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmguard.reach import Air3D, Grid, SolverSettings, backward_reachable_tube
+from swarmguard.reach.schemes import upwind1, weno5
+
+BOX_LO, BOX_HI = [-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi]
+R = 5.0
+
+
+def air3d_grid(n: int) -> Grid:
+    return Grid.from_bounds(BOX_LO, BOX_HI, (n, n, n), (False, False, True))
+
+
+def collision(g: Grid) -> np.ndarray:
+    x = g.states
+    return np.hypot(x[..., 0], x[..., 1]) - R
+
+
+def no_manoeuvre_exact(g: Grid, horizon: float) -> np.ndarray:
+    """min over t in [0, T] of |p + w t| - R, w = (-va + vb cos psi, vb sin psi): straight flight."""
+    x = g.states
+    w = np.stack([-5 + 5 * np.cos(x[..., 2]), 5 * np.sin(x[..., 2])], -1)
+    p = x[..., :2]
+    ww = (w * w).sum(-1)
+    t = np.clip(-(p * w).sum(-1) / np.where(ww > 0, ww, 1.0), 0.0, horizon)
+    return np.linalg.norm(p + w * t[..., None], axis=-1) - R
+
+
+@pytest.mark.parametrize("scheme", [upwind1, weno5])
+def test_derivatives_of_smooth_functions(scheme):
+    g = Grid.from_bounds([0.0, 0.0], [1.0, 2 * np.pi], (41, 64), (False, True))
+    x = g.states
+    v = x[..., 0] ** 2 + np.sin(x[..., 1])
+    order_tol = {upwind1: 0.06, weno5: 1e-3}[scheme]
+    left, right = scheme(v, 1, float(g.spacing[1]), True)
+    np.testing.assert_allclose(left, np.cos(x[..., 1]), atol=order_tol * 2)
+    np.testing.assert_allclose(right, np.cos(x[..., 1]), atol=order_tol * 2)
+    left, right = scheme(v, 0, float(g.spacing[0]), False)
+    # away from the extrapolated ends (ghost cells are linear there, so the ends are first order)
+    inner = slice(3, -3)
+    np.testing.assert_allclose(left[inner], 2 * x[inner, :, 0], atol=order_tol)
+    np.testing.assert_allclose(right[inner], 2 * x[inner, :, 0], atol=order_tol)
+    assert np.abs(left - 2 * x[..., 0]).max() <= g.spacing[0] + 1e-12
+
+
+@pytest.mark.parametrize("preset", ["low", "high"])
+def test_no_manoeuvre_tube_matches_closed_form(preset):
+    g = air3d_grid(25)
+    _, v = backward_reachable_tube(g, Air3D(u_bound=0.0, d_bound=0.0), collision(g), 2.8, preset)
+    exact = no_manoeuvre_exact(g, 2.8)
+    near = np.abs(exact) < 1.0
+    # to grid accuracy near the boundary of the set: within one cell
+    assert np.abs(v[0] - exact)[near].max() < g.spacing[:2].max()
+    assert ((v[0] < 0) != (exact < 0)).mean() < 0.01
+
+
+@pytest.fixture(scope="module")
+def air3d_25():
+    g = air3d_grid(25)
+    times, v = backward_reachable_tube(
+        g, Air3D(), collision(g), 2.8, "medium", times=np.array([0.0, 1.0, 2.0, 2.8])
+    )
+    return g, times, v
+
+
+def test_air3d_volume_near_the_known_result(air3d_25):
+    g, _, v = air3d_25
+    frac = (v[-1] < 0).mean()
+    assert 0.20 < frac < 0.32  # about 26 % on 51^3 (Mitchell's air3D); 25^3 is coarse
+
+
+def test_air3d_tube_grows_and_is_symmetric(air3d_25):
+    g, _, v = air3d_25
+    sets = v < 0
+    for a, b in zip(sets[:-1], sets[1:], strict=True):
+        assert (a <= b).all()  # a tube: nested in the horizon
+    # (x, y, psi) -> (x, -y, -psi): y axis reversed, psi index i -> (-i) mod n
+    n = g.shape[2]
+    mirror = v[-1][:, ::-1, :][:, :, (-np.arange(n)) % n]
+    np.testing.assert_allclose(v[-1], mirror, atol=1e-8)
+
+
+def test_air3d_tube_inside_the_no_manoeuvre_set(air3d_25):
+    g, _, v = air3d_25
+    _, straight = backward_reachable_tube(g, Air3D(u_bound=0.0), collision(g), 2.8, "medium")
+    assert ((v[-1] < 0) <= (straight[0] < 0)).all()
+
+
+def test_known_points(air3d_25):
+    g, _, v = air3d_25
+    ax = [g.axis(d) for d in range(3)]
+
+    def value(x, y, psi):
+        i = [int(np.argmin(np.abs(ax[d] - c))) for d, c in enumerate((x, y, psi))]
+        return v[-1][tuple(i)]
+
+    assert value(7.0, 0.0, np.pi) < 0  # head-on, on a collision course, close: unavoidable
+    assert value(-5.5, 0.0, np.pi) > 0  # behind the evader and flying away: safe
+    assert value(18.0, 8.0, 0.0) > 0  # far, same heading: safe
+
+
+def test_bad_settings_are_named():
+    with pytest.raises(ValueError, match="scheme"):
+        SolverSettings(scheme="weno9")
+    with pytest.raises(ValueError, match="preset"):
+        backward_reachable_tube(air3d_grid(5), Air3D(), np.zeros((5, 5, 5)), 1.0, "ultra")
