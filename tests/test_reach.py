@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -69,7 +71,7 @@ def air3d_25():
 
 
 def test_air3d_volume_near_the_known_result(air3d_25):
-    g, _, v = air3d_25
+    _, _, v = air3d_25
     frac = (v[-1] < 0).mean()
     assert 0.20 < frac < 0.32  # about 26 % on 51^3 (Mitchell's air3D); 25^3 is coarse
 
@@ -77,7 +79,7 @@ def test_air3d_volume_near_the_known_result(air3d_25):
 def test_air3d_tube_grows_and_is_symmetric(air3d_25):
     g, _, v = air3d_25
     sets = v < 0
-    for a, b in zip(sets[:-1], sets[1:], strict=True):
+    for a, b in itertools.pairwise(sets):
         assert (a <= b).all()  # a tube: nested in the horizon
     # (x, y, psi) -> (x, -y, -psi): y axis reversed, psi index i -> (-i) mod n
     n = g.shape[2]

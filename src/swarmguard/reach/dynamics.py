@@ -98,7 +98,8 @@ class Air3D(ControlAffineDynamics):
 
     def open_loop(self, x):
         return np.stack(
-            [-self.va + self.vb * np.cos(x[..., 2]), self.vb * np.sin(x[..., 2]), 0.0 * x[..., 2]], -1
+            [-self.va + self.vb * np.cos(x[..., 2]), self.vb * np.sin(x[..., 2]), 0.0 * x[..., 2]],
+            -1,
         )
 
     def control_jacobian(self, x):

@@ -31,7 +31,9 @@ class Grid:
         shape = tuple(int(s) for s in shape)
         periodic = tuple(bool(p) for p in (periodic or (False,) * len(shape)))
         if not (lo.shape == hi.shape == (len(shape),) == (len(periodic),)):
-            raise ValueError(f"expected lo, hi, shape, periodic of one length, got {lo}, {hi}, {shape}")
+            raise ValueError(
+                f"expected lo, hi, shape, periodic of one length, got {lo}, {hi}, {shape}"
+            )
         if (hi <= lo).any() or min(shape) < 3:
             raise ValueError(f"expected hi > lo and >= 3 points per axis, got {lo}, {hi}, {shape}")
         return cls(lo, hi, shape, periodic)
