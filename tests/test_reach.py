@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from swarmguard.reach import Air3D, Grid, SolverSettings, backward_reachable_tube
-from swarmguard.reach.schemes import upwind1, weno5
+from swarmguard.reach.schemes import (
+    lax_friedrichs,
+    lax_friedrichs_compiled,
+    one_sided,
+    upwind1,
+    weno5,
+    weno5_reference,
+)
 
 BOX_LO, BOX_HI = [-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi]
 R = 5.0
@@ -111,3 +118,25 @@ def test_bad_settings_are_named():
         SolverSettings(scheme="weno9")
     with pytest.raises(ValueError, match="preset"):
         backward_reachable_tube(air3d_grid(5), Air3D(), np.zeros((5, 5, 5)), 1.0, "ultra")
+
+
+def test_compiled_kernels_match_their_numpy_twins():
+    g = Grid.from_bounds(
+        [-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi], (17, 19, 23), (False, False, True)
+    )
+    x = g.states
+    rng = np.random.default_rng(4)
+    v = collision(g) + 0.3 * np.sin(3 * x[..., 2]) + 0.01 * rng.normal(size=g.shape)
+    for a in range(3):
+        h, per = float(g.spacing[a]), g.periodic[a]
+        for got, want in zip(weno5(v, a, h, per), weno5_reference(v, a, h, per), strict=True):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    left, right = one_sided(g, v, "weno5")
+    for dyn in (Air3D(), Air3D(va=3.0, vb=7.0, u_bound=0.5, d_bound=1.5)):
+        alpha = dyn.partial_max(x)
+        want = lax_friedrichs(dyn.on_grid(x), left, right, alpha)
+        got = lax_friedrichs_compiled(dyn.on_grid_terms(x), left, right, alpha.reshape(-1, 3))
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        # and the precomputed Hamiltonian is the declared one
+        p = rng.normal(size=x.shape)
+        np.testing.assert_allclose(dyn.on_grid(x)(p), dyn.hamiltonian(x, p), atol=1e-12)

@@ -61,6 +61,33 @@ class ControlAffineDynamics(ABC):
             - s * (np.abs(gd) * self.d_max).sum(-1)
         )
 
+    def on_grid_terms(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Flattened ``f [M, D]``, ``G_u [M, D, U]``, ``G_d [M, D, W]``, the signed bounds
+        ``s*u_max [U]`` and ``-s*d_max [W]`` on fixed states: what a compiled solver step needs."""
+        s = self._sign()
+        m, d = int(np.prod(x.shape[:-1])), x.shape[-1]
+        f = np.ascontiguousarray(self.open_loop(x).reshape(m, d))
+        gu = np.ascontiguousarray(self.control_jacobian(x).reshape(m, d, -1))
+        gd = np.ascontiguousarray(self.disturbance_jacobian(x).reshape(m, d, -1))
+        return f, gu, gd, s * np.asarray(self.u_max, float), -s * np.asarray(self.d_max, float)
+
+    def on_grid(self, x: np.ndarray):
+        """``H(p)`` on fixed states ``x`` ``[..., D]``: f, G_u and G_d are evaluated once, so each
+        call is a few multiply-adds per point (the solver calls it several times per step)."""
+        s = self._sign()
+        f, gu, gd = self.open_loop(x), self.control_jacobian(x), self.disturbance_jacobian(x)
+        dims = range(x.shape[-1])
+
+        def hamiltonian(p: np.ndarray) -> np.ndarray:
+            out = sum(p[..., i] * f[..., i] for i in dims)
+            for k in range(gu.shape[-1]):
+                out = out + s * self.u_max[k] * np.abs(sum(p[..., i] * gu[..., i, k] for i in dims))
+            for k in range(gd.shape[-1]):
+                out = out - s * self.d_max[k] * np.abs(sum(p[..., i] * gd[..., i, k] for i in dims))
+            return out
+
+        return hamiltonian
+
     def partial_max(self, x: np.ndarray) -> np.ndarray:
         """``[..., D]`` bound on |∂H/∂p_i| = |f_i| + Σ|G_u| u_max + Σ|G_d| d_max (LF dissipation)."""
         return (

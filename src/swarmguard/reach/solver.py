@@ -20,7 +20,7 @@ import numpy as np
 
 from .dynamics import ControlAffineDynamics
 from .grid import Grid
-from .schemes import DERIVATIVES, INTEGRATORS, lax_friedrichs, one_sided
+from .schemes import DERIVATIVES, INTEGRATORS, lax_friedrichs_compiled, one_sided
 
 __all__ = ["PRESETS", "SolverSettings", "backward_reachable_tube"]
 
@@ -85,10 +85,12 @@ def backward_reachable_tube(
     rate = float((alpha / grid.spacing).sum(-1).max())
     dt_max = settings.cfl / max(rate, 1e-12)
     step = INTEGRATORS[settings.integrator]
+    terms = dynamics.on_grid_terms(x)
+    alpha_flat = np.ascontiguousarray(alpha.reshape(-1, grid.ndim))
 
     def rhs(v):
         left, right = one_sided(grid, v, settings.scheme)
-        return lax_friedrichs(dynamics.hamiltonian, x, left, right, alpha)
+        return lax_friedrichs_compiled(terms, left, right, alpha_flat)
 
     v = target.astype(float).copy()
     out = np.empty((len(times), *grid.shape))
