@@ -6,8 +6,34 @@ its control and disturbance bounds once. The solver derives the Hamiltonian and 
 from it. The numerical scheme is a setting, not a branch inside the solver.
 """
 
+from .domain import (
+    Domain,
+    collision_region,
+    conflict,
+    safe_interval,
+    straight_line_conflict,
+    unavoidable,
+    victory_domain,
+)
 from .dynamics import Air3D, ControlAffineDynamics
 from .grid import Grid
-from .solver import SolverSettings, backward_reachable_tube
+from .interpolate import gradient, interpolate
+from .solver import PRESETS, SolverSettings, backward_reachable_tube
 
-__all__ = ["Air3D", "ControlAffineDynamics", "Grid", "SolverSettings", "backward_reachable_tube"]
+__all__ = [
+    "PRESETS",
+    "Air3D",
+    "ControlAffineDynamics",
+    "Domain",
+    "Grid",
+    "SolverSettings",
+    "backward_reachable_tube",
+    "collision_region",
+    "conflict",
+    "gradient",
+    "interpolate",
+    "safe_interval",
+    "straight_line_conflict",
+    "unavoidable",
+    "victory_domain",
+]
