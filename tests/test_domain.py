@@ -81,3 +81,29 @@ def test_safe_interval_needs_a_scalar_control(domain):
 
     with pytest.raises(ValueError, match="scalar control"):
         safe_interval(domain, Two(), np.zeros((1, 3)))
+
+
+def test_cache_hits_and_rejects_bad_files(tmp_path):
+    from swarmguard.reach.cache import cached_domain
+
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (11, 11, 11), (False, False, True))
+    first, hit = cached_domain(g, Air3D(), R, 1.0, "low", cache_dir=tmp_path)
+    assert not hit
+    (path,) = tmp_path.glob("domain-*.npz")
+    again, hit = cached_domain(g, Air3D(), R, 1.0, "low", cache_dir=tmp_path)
+    assert hit and np.array_equal(again.values, first.values)
+    # other parameters: another key, another file
+    _, hit = cached_domain(g, Air3D(vb=6.0), R, 1.0, "low", cache_dir=tmp_path)
+    assert not hit and len(list(tmp_path.glob("domain-*.npz"))) == 2
+    # a corrupt file is detected, recomputed and replaced, never used
+    path.write_bytes(path.read_bytes()[:100])
+    fixed, hit = cached_domain(g, Air3D(), R, 1.0, "low", cache_dir=tmp_path)
+    assert not hit and np.array_equal(fixed.values, first.values)
+    # tampered values fail the checksum
+    with np.load(path) as npz:
+        data = dict(npz)
+    data["values"] = data["values"] + 1.0
+    np.savez(path, **data)
+    _, hit = cached_domain(g, Air3D(), R, 1.0, "low", cache_dir=tmp_path)
+    assert not hit
+    assert not list(tmp_path.glob(".domain-*"))  # no temporary left behind
