@@ -1,0 +1,71 @@
+"""The decision layer: relative states, classification and the least-restrictive filter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmguard.reach import Air3D, Grid, conflict, victory_domain
+from swarmguard.safety import CONFLICT, EMERGENCY, FREE, SafetyTables, filter_rates, relative_states
+
+
+@pytest.fixture(scope="module")
+def tables():
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (25, 25, 25), (False, False, True))
+    dyn = Air3D()
+    return SafetyTables(
+        victory_domain(g, dyn, 5.0, 2.8, settings="medium"),
+        conflict(g, dyn, 5.0, 2.8, "medium"),
+        dyn,
+    )
+
+
+def test_relative_states_in_the_uav_frame():
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, 10.0, 0.0]])
+    psi = np.array([math.pi / 2, math.pi])  # UAV 0 flies north, UAV 1 west
+    x = relative_states(pos, psi, np.array([[1], [-1]]))
+    np.testing.assert_allclose(x[0, 0], [10.0, 0.0, math.pi / 2], atol=1e-12)  # dead ahead
+    assert np.isnan(x[1, 0]).all()
+
+
+def test_far_pairs_are_free_and_untouched(tables):
+    pos = np.array([[0.0, 0.0, 0.0], [500.0, 0.0, 0.0]])
+    psi = np.array([0.0, math.pi])
+    cmd = np.array([0.3, -0.2])
+    rates, cls = filter_rates(tables, pos, psi, np.array([[1], [0]]), cmd, 0.05)
+    np.testing.assert_array_equal(rates, cmd)
+    assert (cls == FREE).all()
+
+
+def test_head_on_close_is_an_emergency_with_the_best_control(tables):
+    pos = np.array([[0.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
+    psi = np.array([0.0, math.pi])
+    rates, cls = filter_rates(tables, pos, psi, np.array([[1], [0]]), np.zeros(2), 0.05)
+    assert (cls == EMERGENCY).all()
+    assert (np.abs(rates) == 1.0).all()  # bang-bang best max-min control
+
+
+def test_conflict_commands_are_projected_onto_the_safe_interval(tables):
+    g = tables.victory.grid
+    states = g.states.reshape(-1, 3)
+    v = tables.victory.values.reshape(-1)
+    c = tables.conflict.reshape(-1)
+    band = states[(v > 0.1) & (v < 0.4) & (c < 0)][:200]
+    # place UAV 0 at the origin heading east and the other at each relative state
+    n = band.shape[0]
+    pos = np.zeros((2 * n, 3))
+    psi = np.zeros(2 * n)
+    pos[n:, 0], pos[n:, 1] = band[:, 0], band[:, 1]
+    psi[n:] = band[:, 2]
+    nbr = np.full((2 * n, 1), -1)
+    nbr[:n, 0] = np.arange(n, 2 * n)
+    changed = 0
+    for cmd in (1.0, -1.0):
+        rates, cls = filter_rates(tables, pos, psi, nbr, np.full(2 * n, cmd), 0.05)
+        assert (cls[:n] >= CONFLICT).all()
+        assert (np.abs(rates) <= 1.0 + 1e-12).all()
+        changed += int((rates[:n] != cmd).sum())
+    # near the boundary of the victory domain some turn commands are unsafe and get replaced
+    assert n > 50 and changed > 0
