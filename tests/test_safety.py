@@ -69,3 +69,19 @@ def test_conflict_commands_are_projected_onto_the_safe_interval(tables):
         changed += int((rates[:n] != cmd).sum())
     # near the boundary of the victory domain some turn commands are unsafe and get replaced
     assert n > 50 and changed > 0
+
+
+def test_campaign_filter_never_collides_and_off_does():
+    from swarmguard.experiments.campaign import pair_campaign
+    from swarmguard.reach import Air3D, Grid, conflict, victory_domain
+
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (31, 31, 31), (False, False, True))
+    dyn = Air3D()
+    # tables for R + 1 m: the filter's margin against the grid's discretisation (dx = 0.87 m)
+    dom = victory_domain(g, dyn, 6.0, 1.0, grow_until_converged=True, settings="medium")
+    tab = SafetyTables(dom, conflict(g, dyn, 6.0, dom.horizon, "medium"), dyn)
+    on = pair_campaign(tab, 1000, seed=1, safety=True, collision_radius=5.0)
+    off = pair_campaign(tab, 1000, seed=1, safety=False, collision_radius=5.0)
+    assert np.array_equal(on.start, off.start) and (on.start_value >= 0.5).all()
+    assert not on.collided.any()
+    assert off.collided.sum() > 100

@@ -74,7 +74,9 @@ def _load(path: Path, desc: dict, grid: Grid) -> Domain | None:
         return None
     if meta.get("checksum") != _checksum(values):
         return None
-    return Domain(grid, values, meta["horizon"], meta["converged"], tuple(meta["volumes"]))
+    return Domain(
+        grid, values, desc["radius"], meta["horizon"], meta["converged"], tuple(meta["volumes"])
+    )
 
 
 def cached_domain(

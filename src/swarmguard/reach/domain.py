@@ -78,11 +78,12 @@ def straight_line_conflict(grid: Grid, dynamics: Air3D, radius: float, horizon: 
 
 @dataclass(frozen=True, eq=False)
 class Domain:
-    """A victory domain: the value function V (≥ 0 inside the victory domain), its horizon and
-    whether it converged (the discriminating kernel)."""
+    """A victory domain: the value function V (≥ 0 inside the victory domain), the collision radius
+    it was built for, its horizon and whether it converged (the discriminating kernel)."""
 
     grid: Grid
     values: np.ndarray
+    radius: float
     horizon: float
     converged: bool
     volumes: tuple[float, ...]
@@ -104,14 +105,16 @@ def victory_domain(
     target = collision_region(grid, radius)
     if not grow_until_converged:
         v = backward_reachable_tube(grid, dynamics, target, horizon, settings)[1][0]
-        return Domain(grid, v, horizon, False, (float((v < 0).mean()),))
+        return Domain(grid, v, float(radius), horizon, False, (float((v < 0).mean()),))
     times = np.arange(horizon, max_horizon + 1e-9, horizon)
     _, vs = backward_reachable_tube(grid, dynamics, target, float(times[-1]), settings, times=times)
     volumes = [float((v < 0).mean()) for v in vs]
     for k in range(1, len(times)):
         if abs(volumes[k] - volumes[k - 1]) < tol:
-            return Domain(grid, vs[k], float(times[k]), True, tuple(volumes[: k + 1]))
-    return Domain(grid, vs[-1], float(times[-1]), False, tuple(volumes))
+            return Domain(
+                grid, vs[k], float(radius), float(times[k]), True, tuple(volumes[: k + 1])
+            )
+    return Domain(grid, vs[-1], float(radius), float(times[-1]), False, tuple(volumes))
 
 
 def safe_interval(
