@@ -130,3 +130,20 @@ def test_experiment_rejects_unknown_encounters(tmp_path, capsys):
     out = tmp_path / "enc"
     assert main(["experiment", "encounter", "--encounters", "zigzag", "--out", str(out)]) == 2
     assert "--encounters" in capsys.readouterr().err and not out.exists()
+
+
+def test_domain_command_writes_sets_and_figures(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "dom"
+    argv = ["domain", "--grid", "15", "--preset", "low", "--plot", "--out", str(out)]
+    assert main(argv) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"domain.csv", "domain.json", "domain_slices.png", "safe_interval.png"} <= names
+    rows = json.loads((out / "domain.json").read_text())["rows"]
+    vol = {r["set"]: r["volume_fraction"] for r in rows}
+    assert 0 < vol["unavoidable"] < vol["conflict (UAV straight)"] < 1
+    assert "unavoidable" in capsys.readouterr().out
+    # the second run takes the victory domain from the cache
+    assert main([*argv, "--overwrite"]) == 0
+    assert json.loads((out / "domain.json").read_text())["cache_hit"] is True
+    assert main(["domain", "--grid", "5", "--out", str(tmp_path / "bad")]) == 2

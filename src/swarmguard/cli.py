@@ -67,6 +67,31 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
+    dm = sub.add_parser(
+        "domain", help="compute and draw a UAV pair's security domain (HJI reachability)"
+    )
+    dm.add_argument("--speed-a", type=_positive(float), default=5.0, help="UAV speed [m/s]")
+    dm.add_argument("--speed-b", type=_positive(float), default=5.0, help="other's speed [m/s]")
+    dm.add_argument(
+        "--turn-a", type=_positive(float), default=1.0, help="UAV turn-rate bound [rad/s]"
+    )
+    dm.add_argument(
+        "--turn-b", type=_positive(float), default=1.0, help="other's turn-rate bound [rad/s]"
+    )
+    dm.add_argument("--radius", type=_positive(float), default=5.0, help="collision radius [m]")
+    dm.add_argument("--horizon", type=_positive(float), default=2.8, help="time horizon T [s]")
+    dm.add_argument("--grid", type=_positive(int), default=41, help="points per axis")
+    dm.add_argument("--preset", choices=["low", "medium", "high"], default="medium")
+    dm.add_argument("--headings", default="0,90,180", help="relative headings of the slices [deg]")
+    dm.add_argument(
+        "--dt", type=float, default=0.1,
+        help="control period of the safe-interval condition V + dt·min_d ∇V·f >= 0 [s]",
+    )  # fmt: skip
+    dm.add_argument("--plot", action="store_true", help="write the PNG figures")
+    dm.add_argument("--out", type=Path, default=Path("results/domain"), help="results folder")
+    dm.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    dm.add_argument("--quiet", action="store_true", help="no progress and no summary")
+
     x = sub.add_parser("experiment", help="run one of the seed's simulations")
     xs = x.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
     e = xs.add_parser(
@@ -193,6 +218,68 @@ def _cmd_experiment(args) -> int:
     return 0
 
 
+def _cmd_domain(args) -> int:
+    import time
+
+    import numpy as np
+
+    from .io import check_out_dir, write_rows
+    from .plots import save_domain_figures
+    from .reach import Air3D, Grid, conflict, safe_interval, straight_line_conflict
+    from .reach.cache import cached_domain
+    from .scenario import ScenarioError
+
+    try:
+        headings = [float(h) for h in args.headings.split(",") if h.strip()]
+    except ValueError:
+        raise ScenarioError("--headings", args.headings, "comma-separated degrees") from None
+    if args.grid < 11:
+        raise ScenarioError("--grid", args.grid, "at least 11 points per axis")
+    check_out_dir(args.out, args.overwrite)
+    r = args.radius
+    grid = Grid.from_bounds(
+        [-1.2 * r, -2.0 * r, 0.0], [4.0 * r, 2.0 * r, 2 * np.pi], (args.grid,) * 3,
+        (False, False, True),
+    )  # fmt: skip
+    dyn = Air3D(va=args.speed_a, vb=args.speed_b, u_bound=args.turn_a, d_bound=args.turn_b)
+    t0 = time.perf_counter()
+    dom, hit = cached_domain(grid, dyn, r, args.horizon, args.preset)
+    conf = conflict(grid, dyn, r, args.horizon, args.preset)
+    nominal = straight_line_conflict(grid, dyn, r, args.horizon)
+    wall = time.perf_counter() - t0
+    # the safe interval across the UAV's track, 2.4 R ahead, the other flying head-on
+    xs = np.linspace(grid.lo[1], grid.hi[1], 200)
+    line = np.c_[np.full_like(xs, 2.4 * r), xs, np.full_like(xs, np.pi)]
+    if not args.dt >= 0:
+        raise ScenarioError("--dt", args.dt, "a control period >= 0 s")
+    lo, hi, empty, _, _ = safe_interval(dom, dyn, line, args.dt)
+    rows = [
+        {"set": "unavoidable", "volume_fraction": float((dom.values < 0).mean())},
+        {"set": "conflict (UAV straight)", "volume_fraction": float((conf < 0).mean())},
+        {"set": "conflict (both straight)", "volume_fraction": float((nominal < 0).mean())},
+    ]
+    options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    extra = {"options": options, "cache_hit": hit, "wall_time_s": wall}
+    values = {"unavoidable": dom.values, "conflict (UAV straight)": conf,
+              "conflict (both straight)": nominal}  # fmt: skip
+    figures = None
+    if args.plot:
+        label = f"y_r of a head-on other UAV {2.4 * r:g} m ahead (relative heading 180°) [m]"
+
+        def figures(folder):
+            save_domain_figures(
+                folder, grid, values, headings, r, (xs, lo, hi, empty, args.turn_a, label)
+            )
+
+    write_rows(args.out, "domain", rows, extra=extra, overwrite=args.overwrite, figures=figures)
+    if not args.quiet:
+        for row in rows:
+            print(f"  {row['set']:<26} {100 * row['volume_fraction']:6.2f} % of the box")
+        print(f"  computed in {wall:.1f} s{' (victory domain from the cache)' if hit else ''}")
+        print(f"results: {args.out}/")
+    return 0
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios
 
@@ -209,7 +296,12 @@ def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
     try:
-        commands = {"run": _cmd_run, "scenarios": _cmd_scenarios, "experiment": _cmd_experiment}
+        commands = {
+            "run": _cmd_run,
+            "scenarios": _cmd_scenarios,
+            "experiment": _cmd_experiment,
+            "domain": _cmd_domain,
+        }
         return commands[args.command](args)
     except (ScenarioError, FileExistsError) as exc:
         print(f"swarmguard: error: {exc}", file=sys.stderr)

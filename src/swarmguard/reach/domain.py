@@ -152,7 +152,7 @@ def safe_interval(
         root = np.where(b != 0, -a / np.where(b != 0, b, 1.0), 0.0)
     lo = np.where(b > 0, root, -umax)
     hi = np.where(b < 0, root, umax)
-    empty = (lo > umax) | (hi < -umax) | (lo > hi) | ((b == 0) & (a < 0))
+    empty = (value < 0) | (lo > umax) | (hi < -umax) | (lo > hi) | ((b == 0) & (a < 0))
     lo, hi = np.clip(lo, -umax, umax), np.clip(hi, -umax, umax)
     u_star = np.where(b >= 0, umax, -umax)
     return lo, hi, empty, u_star, value
