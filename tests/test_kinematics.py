@@ -70,6 +70,7 @@ def make_params(
         scripted=np.zeros(n, dtype=bool),
         scripted_rate=full(0.0),
         scripted_window=np.zeros((n, 2)),
+        safety_on=np.zeros(n, dtype=bool),
     )
 
 

@@ -85,3 +85,38 @@ def test_campaign_filter_never_collides_and_off_does():
     assert np.array_equal(on.start, off.start) and (on.start_value >= 0.5).all()
     assert not on.collided.any()
     assert off.collided.sum() > 100
+
+
+def _pair_scenario(safety: str, angle: float, offset: float):
+    from swarmguard.scenario import parse_scenario
+
+    a = math.radians(angle)
+    swarm = {"count": 1, "spread": 0.0, "safety": safety}
+    first = {**swarm, "name": "a", "center": [-300.0, 0.0, 100.0], "heading_deg": 0.0}
+    first["waypoints"] = [[3000.0, 0.0, 100.0]]
+    second = {**swarm, "name": "b", "heading_deg": angle}
+    second["center"] = [-300.0 * math.cos(a), offset - 300.0 * math.sin(a), 100.0]
+    second["waypoints"] = [[3000.0 * math.cos(a), offset + 3000.0 * math.sin(a), 100.0]]
+    sim = {"duration": 40.0, "dt": 0.05, "seed": 1, "safety_grid": 41}
+    return parse_scenario({"name": "pair", "simulation": sim, "swarms": [first, second]})
+
+
+@pytest.mark.parametrize(
+    ("angle", "offset"), [(180.0, 0.0), (180.0, 3.0), (90.0, 0.0), (135.0, 0.0)]
+)
+def test_simulator_filter_prevents_pair_collisions(angle, offset, tmp_path_factory, monkeypatch):
+    from swarmguard import build, simulate
+    from swarmguard.scenario import schedule
+
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "safety-cache"))
+    results = {}
+    for safety in ("off", "filter"):
+        sc = _pair_scenario(safety, angle, offset)
+        state, params = build(sc)
+        results[safety] = simulate(state, params, *schedule(sc))
+    # two UAVs homing straight through each other, no evasion rule: they collide...
+    assert results["off"].collisions.sum() > 0
+    # ...unless the decision layer filters their turn commands
+    on = results["filter"]
+    assert on.collisions.sum() == 0 and on.min_across.min() > 5.0
+    assert on.safety_counts[:, 1:].sum() > 0  # the layer did act (conflict or emergency)

@@ -50,6 +50,8 @@ class FlightParams:
         expanded_interval: the member mechanism's expanded minimum interval [m].
         scripted: ``[N]`` bool, a non-cooperative intruder that obeys no rule.
         scripted_rate: its commanded turn rate [rad/s] inside ``scripted_window`` ``[N, 2]`` [s].
+        safety_on: ``[N]`` bool, the decision layer filters this UAV's turn command.
+        safety_tables: the layer's ``safety.SafetyTables`` (None when no swarm filters).
     """
 
     dt: float
@@ -83,6 +85,8 @@ class FlightParams:
     scripted: np.ndarray
     scripted_rate: np.ndarray
     scripted_window: np.ndarray
+    safety_on: np.ndarray
+    safety_tables: object = None
 
     @property
     def n(self) -> int:

@@ -129,6 +129,7 @@ class SwarmConfig(_Model):
     capture_radius: float = Field(100.0, gt=0)
     lookahead: float = Field(0.0, ge=0)
     mechanism: Literal["none", "overall", "member"] = "none"
+    safety: Literal["off", "filter"] = "off"
     uav: UAVConfig = UAVConfig()
     distances: DistancesConfig = DistancesConfig()
     weights: WeightsConfig = WeightsConfig()
@@ -159,6 +160,9 @@ class SimulationConfig(_Model):
     record_interval: float = Field(0.5, gt=0)
     metrics_interval: float | None = Field(None, gt=0)
     max_neighbors: int = Field(12, ge=1, le=256)
+    safety_grid: int = Field(41, ge=11, le=201)
+    safety_preset: Literal["low", "medium", "high"] = "medium"
+    safety_margin: float = Field(2.0, ge=0)
     follow_redraw: float = Field(5.0, gt=0)
 
 
@@ -486,9 +490,52 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         scripted=np.concatenate(scripted),
         scripted_rate=scripted_rate,
         scripted_window=scripted_window,
+        safety_on=np.concatenate(
+            [np.full(s.count, s.safety == "filter") for s in sc.swarms]
+            + [np.zeros(len(sc.intruders), bool)]
+        ),
+        safety_tables=_safety_tables(sc),
         **arr,
     )
     return state, params
+
+
+def _safety_tables(sc: Scenario):
+    """The pair tables of the decision layer, from the on-disk cache (None if no swarm filters).
+
+    One table serves every filtering swarm: the UAV is the slowest-turning filtering airframe, the
+    other the fastest and most agile UAV of the scenario (the worst case). The collision radius is
+    inflated by ``simulation.safety_margin`` against the grid's discretisation.
+    """
+    filtering = [s for s in sc.swarms if s.safety == "filter"]
+    if not filtering:
+        return None
+    from .reach import Air3D, Grid, conflict
+    from .reach.cache import cached_domain
+    from .safety import SafetyTables
+
+    def rate(s):
+        u = s.uav
+        return psi_rate_limit(u.speed, u.max_roll_deg, u.load_factor_yaw, u.min_turn_radius)
+
+    va = max(s.uav.speed for s in filtering)
+    ua = min(rate(s) for s in filtering)
+    vb = max([s.uav.speed for s in sc.swarms] + [i.speed for i in sc.intruders])
+    ub = max(
+        [rate(s) for s in sc.swarms] + [abs(math.radians(i.turn_rate_deg_s)) for i in sc.intruders]
+    )
+    r = max(s.distances.collision_radius for s in sc.swarms) + sc.simulation.safety_margin
+    horizon = 2.0 * math.pi / max(ua, 1e-6) / 2.0  # half a full turn of the UAV
+    reach_len = (va + vb) * horizon
+    box = (
+        [-r - 0.25 * reach_len, -0.6 * reach_len - r, 0.0],
+        [r + reach_len, 0.6 * reach_len + r, 2.0 * math.pi],
+    )
+    n = sc.simulation.safety_grid
+    grid = Grid.from_bounds(box[0], box[1], (n, n, n), (False, False, True))
+    dyn = Air3D(va=va, vb=vb, u_bound=ua, d_bound=max(ub, 1e-9))
+    dom, _ = cached_domain(grid, dyn, r, horizon, sc.simulation.safety_preset)
+    return SafetyTables(dom, conflict(grid, dyn, r, horizon, sc.simulation.safety_preset), dyn)
 
 
 def schedule(sc: Scenario) -> tuple[int, int, int]:

@@ -18,6 +18,7 @@ from .mechanisms import decide
 from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
+from .safety import filter_rates
 from .state import SwarmState, velocity
 from .waypoints import route, route_reference
 
@@ -147,6 +148,19 @@ def step(
         w = params.scripted_window
         on = (state.t >= w[:, 0]) & (state.t < w[:, 1])
         override = np.where(params.scripted, np.where(on, params.scripted_rate, 0.0), np.nan)
+    safety_class = None
+    if params.safety_tables is not None:
+        # the decision layer filters the rule command on every sensed pair, mates and threats
+        command = np.clip(params.k_psi * dpsi, -params.psi_rate_max, params.psi_rate_max)
+        pairs = np.concatenate([mates.idx, threats.idx], axis=1)
+        pairs = np.where(params.safety_on[:, None], pairs, -1)
+        rates, safety_class = filter_rates(
+            params.safety_tables, state.pos, state.psi, pairs, command, params.dt
+        )
+        filtered = np.where(params.safety_on, rates, np.nan)
+        override = (
+            filtered if override is None else np.where(np.isnan(override), filtered, override)
+        )
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override
     )
@@ -165,6 +179,7 @@ def step(
         waypoint=waypoint,
         partner=partner,
         mode=decision.mode,
+        safety=safety_class,
     )
 
 
@@ -179,6 +194,8 @@ class Run:
         min_within: ``[T, S]``; min_across ``[T]``; collisions ``[T]``; scale ``[T, S]`` (see metrics).
         alert: ``[T, S]`` bool, the swarm flew an evasion mode at that sample.
         expanded: ``[T, S]`` bool, the swarm's minimum interval was expanded (member mechanism).
+        safety_counts: ``[T', 3]`` UAVs classed free / conflict / emergency by the decision layer at
+            each metric sample (empty when no swarm filters).
         heading_change: ``[N]`` integrated |psi'| dt per UAV [rad]; path_change: same for gamma.
         peak_turn_rate: ``[N]`` largest |psi'| [rad/s].
         track_cost: ``[N]`` integrated |wrap(psi - psi_track)| dt [rad s], psi_track the heading of
@@ -199,6 +216,7 @@ class Run:
     collisions: list = field(default_factory=list)
     scale: list = field(default_factory=list)
     alert: list = field(default_factory=list)
+    safety_counts: list = field(default_factory=list)
     expanded: list = field(default_factory=list)
     heading_change: np.ndarray | None = None
     peak_turn_rate: np.ndarray | None = None
@@ -220,6 +238,7 @@ class Run:
         self.scale = np.asarray(self.scale, dtype=float).reshape(-1, self.n_swarms)
         self.alert = np.asarray(self.alert, dtype=bool).reshape(-1, self.n_swarms)
         self.expanded = np.asarray(self.expanded, dtype=bool).reshape(-1, self.n_swarms)
+        self.safety_counts = np.asarray(self.safety_counts, dtype=np.int64).reshape(-1, 3)
         return self
 
     @property
@@ -298,6 +317,8 @@ def simulate(
             mode = s.mode if s.mode is not None else np.zeros(s.n, np.int8)
             run.alert.append(np.bincount(s.swarm, weights=mode > 0, minlength=n_swarms) > 0)
             run.expanded.append(np.bincount(s.swarm, weights=mode == 3, minlength=n_swarms) > 0)
+            if s.safety is not None:
+                run.safety_counts.append(np.bincount(s.safety, minlength=3))
 
     peak = np.zeros(state.n)
     track = np.zeros(state.n)

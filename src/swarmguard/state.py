@@ -25,6 +25,8 @@ class SwarmState:
             -1 when the swarm has no target.
         partner: the randomly drawn member each UAV follows (seed, following rule) ``[N]``, -1 if none.
         mode: evasion mode in force during the last step ``[N]`` (int8, ``mechanisms.MODES``).
+        safety: decision-layer class of the last step ``[N]`` (int8: 0 free, 1 conflict,
+            2 emergency; ``safety.FREE`` ...), None when no UAV filters.
     """
 
     t: float
@@ -37,6 +39,7 @@ class SwarmState:
     waypoint: np.ndarray
     partner: np.ndarray
     mode: np.ndarray | None = None
+    safety: np.ndarray | None = None
 
     @property
     def n(self) -> int:
