@@ -19,20 +19,11 @@ import tracemalloc
 
 import numpy as np
 
-from swarmguard.reach import Air3D, Grid, backward_reachable_tube
+from swarmguard.reach import Air3D, Grid, backward_reachable_tube, straight_line_conflict
 
 
 def grid(n: int) -> Grid:
     return Grid.from_bounds([-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi], (n, n, n), (0, 0, 1))
-
-
-def exact_straight(g: Grid, horizon: float) -> np.ndarray:
-    x = g.states
-    w = np.stack([-5 + 5 * np.cos(x[..., 2]), 5 * np.sin(x[..., 2])], -1)
-    p = x[..., :2]
-    ww = (w * w).sum(-1)
-    t = np.clip(-(p * w).sum(-1) / np.where(ww > 0, ww, 1.0), 0.0, horizon)
-    return np.linalg.norm(p + w * t[..., None], axis=-1) - 5.0
 
 
 def main() -> None:
@@ -49,7 +40,7 @@ def main() -> None:
     for n in (int(s) for s in args.sizes.split(",")):
         g = grid(n)
         target = np.hypot(g.states[..., 0], g.states[..., 1]) - 5.0
-        exact = exact_straight(g, 2.8)
+        exact = straight_line_conflict(g, Air3D(), 5.0, 2.8)
         for preset in args.presets.split(","):
             times = []
             for _ in range(args.repeats):
