@@ -140,3 +140,12 @@ def test_compiled_kernels_match_their_numpy_twins():
         # and the precomputed Hamiltonian is the declared one
         p = rng.normal(size=x.shape)
         np.testing.assert_allclose(dyn.on_grid(x)(p), dyn.hamiltonian(x, p), atol=1e-12)
+
+
+def test_library_closed_form_matches_the_independent_one():
+    from swarmguard.reach import straight_line_conflict
+
+    g = air3d_grid(15)
+    np.testing.assert_allclose(
+        straight_line_conflict(g, Air3D(), R, 2.8), no_manoeuvre_exact(g, 2.8), atol=1e-12
+    )
