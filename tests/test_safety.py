@@ -120,3 +120,21 @@ def test_simulator_filter_prevents_pair_collisions(angle, offset, tmp_path_facto
     on = results["filter"]
     assert on.collisions.sum() == 0 and on.min_across.min() > 5.0
     assert on.safety_counts[:, 1:].sum() > 0  # the layer did act (conflict or emergency)
+
+
+@pytest.mark.parametrize("dt", [0.0, 0.05])
+def test_compiled_filter_matches_the_numpy_filter(tables, dt):
+    from swarmguard.neighbors import ANY, knn
+    from swarmguard.safety import filter_rates_air3d
+
+    rng = np.random.default_rng(3)
+    n = 300
+    pos = np.c_[rng.uniform(0, 150, (n, 2)), np.zeros(n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    nbr = knn(pos, 0, 30.0, 6, ANY).idx
+    cmd = rng.uniform(-1, 1, n)
+    r1, c1 = filter_rates(tables, pos, psi, nbr, cmd, dt)
+    r2, c2 = filter_rates_air3d(tables, pos, psi, nbr, cmd, dt)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(r1, r2, atol=1e-12)
+    assert (c1 > FREE).sum() > 50

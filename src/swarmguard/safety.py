@@ -20,16 +20,27 @@ This module is pure array code over ``[N, k]`` pairs: one call classifies and fi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from ._jit import jit, kernel, prange
 from .kinematics import wrap_angle
 from .reach.domain import Domain, safe_interval
 from .reach.dynamics import Air3D
-from .reach.interpolate import interpolate
+from .reach.interpolate import gradient, interpolate
 
-__all__ = ["CONFLICT", "EMERGENCY", "FREE", "SafetyTables", "filter_rates", "relative_states"]
+__all__ = [
+    "CONFLICT",
+    "EMERGENCY",
+    "FREE",
+    "SafetyTables",
+    "filter_rates",
+    "filter_rates_air3d",
+    "relative_states",
+]
 
 FREE, CONFLICT, EMERGENCY = 0, 1, 2
 
@@ -47,6 +58,12 @@ class SafetyTables:
     victory: Domain
     conflict: np.ndarray
     dynamics: Air3D
+
+    @cached_property
+    def gradients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """∇V as three contiguous tables (for the compiled filter)."""
+        g = gradient(self.victory.grid, self.victory.values)
+        return tuple(np.ascontiguousarray(g[..., a]) for a in range(3))
 
 
 def relative_states(pos: np.ndarray, psi: np.ndarray, nbr: np.ndarray) -> np.ndarray:
@@ -119,4 +136,87 @@ def filter_rates(
     rates = np.where(feasible, np.clip(rates, lo_u, hi_u), rates)
     fallback = (conflict_uav & ~feasible) | (cls == EMERGENCY)
     rates = np.where(fallback, crit_u, rates)
+    return rates, cls
+
+
+@jit(inline="always")
+def _trilinear(t, ix, iy, ip, fx, fy, fp, n_p):
+    ip1 = (ip + 1) % n_p
+    c00 = t[ix, iy, ip] * (1 - fp) + t[ix, iy, ip1] * fp
+    c01 = t[ix, iy + 1, ip] * (1 - fp) + t[ix, iy + 1, ip1] * fp
+    c10 = t[ix + 1, iy, ip] * (1 - fp) + t[ix + 1, iy, ip1] * fp
+    c11 = t[ix + 1, iy + 1, ip] * (1 - fp) + t[ix + 1, iy + 1, ip1] * fp
+    return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
+
+
+@kernel
+def _air3d_filter(
+    pos, psi, nbr, command, dt, lo, step, v_tab, c_tab, gx_tab, gy_tab, gp_tab, va, vb, umax, dmax,
+    out_rates, out_cls,
+):  # fmt: skip
+    n_x, n_y, n_p = v_tab.shape
+    two_pi = 2.0 * math.pi
+    for i in prange(pos.shape[0]):
+        lo_u, hi_u, crit_v, crit_u, cls, any_empty = -umax, umax, math.inf, 0.0, 0, False
+        ci, si = math.cos(psi[i]), math.sin(psi[i])
+        for q in range(nbr.shape[1]):
+            j = nbr[i, q]
+            if j < 0:
+                continue
+            dx, dy = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1]
+            xr, yr = ci * dx + si * dy, -si * dx + ci * dy
+            pr = (psi[j] - psi[i]) % two_pi
+            sx, sy = (xr - lo[0]) / step[0], (yr - lo[1]) / step[1]
+            if not (0.0 <= sx <= n_x - 1 and 0.0 <= sy <= n_y - 1):
+                continue  # off the table: too far to matter
+            ix, iy = min(int(sx), n_x - 2), min(int(sy), n_y - 2)
+            sp = ((pr - lo[2]) / step[2]) % n_p
+            ip = min(int(sp), n_p - 1)
+            fx, fy, fp = sx - ix, sy - iy, sp - ip
+            v = _trilinear(v_tab, ix, iy, ip, fx, fy, fp, n_p)
+            c = _trilinear(c_tab, ix, iy, ip, fx, fy, fp, n_p)
+            if c >= 0.0 and v >= 0.0:
+                continue  # free pair
+            gx = _trilinear(gx_tab, ix, iy, ip, fx, fy, fp, n_p)
+            gy = _trilinear(gy_tab, ix, iy, ip, fx, fy, fp, n_p)
+            gp = _trilinear(gp_tab, ix, iy, ip, fx, fy, fp, n_p)
+            # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval)
+            a = gx * (-va + vb * math.cos(pr)) + gy * vb * math.sin(pr) - abs(gp) * dmax
+            b = gx * yr - gy * xr - gp
+            if dt > 0.0:
+                a, b = v + dt * a, dt * b
+            lo_p, hi_p = -umax, umax
+            if b > 0.0:
+                lo_p = -a / b
+            elif b < 0.0:
+                hi_p = -a / b
+            empty = v < 0.0 or lo_p > umax or hi_p < -umax or lo_p > hi_p or (b == 0.0 and a < 0.0)
+            lo_u = max(lo_u, min(max(lo_p, -umax), umax))
+            hi_u = min(hi_u, min(max(hi_p, -umax), umax))
+            any_empty = any_empty or empty
+            cls = max(cls, EMERGENCY if v < 0.0 else CONFLICT)
+            if v < crit_v:
+                crit_v, crit_u = v, (umax if b >= 0.0 else -umax)
+        out_cls[i] = cls
+        rate = command[i]
+        if cls == CONFLICT and lo_u <= hi_u and not any_empty:
+            rate = min(max(rate, lo_u), hi_u)
+        elif cls >= CONFLICT:
+            rate = crit_u
+        out_rates[i] = rate
+
+
+def filter_rates_air3d(tables: SafetyTables, pos, psi, nbr, command, dt):
+    """Compiled :func:`filter_rates` for air3D tables (the same classification and projection)."""
+    g = tables.victory.grid
+    grads = tables.gradients
+    n = pos.shape[0]
+    rates, cls = np.empty(n), np.empty(n, dtype=np.int8)
+    d = tables.dynamics
+    _air3d_filter(
+        np.ascontiguousarray(pos), np.ascontiguousarray(psi), np.ascontiguousarray(nbr),
+        np.ascontiguousarray(command, dtype=float), float(dt), g.lo, g.spacing,
+        tables.victory.values, tables.conflict, grads[0], grads[1], grads[2], float(d.va),
+        float(d.vb), float(d.u_max[0]), float(d.d_max[0]), rates, cls,
+    )  # fmt: skip
     return rates, cls

@@ -18,7 +18,7 @@ from .mechanisms import decide
 from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
-from .safety import filter_rates
+from .safety import filter_rates, filter_rates_air3d
 from .state import SwarmState, velocity
 from .waypoints import route, route_reference
 
@@ -154,7 +154,7 @@ def step(
         command = np.clip(params.k_psi * dpsi, -params.psi_rate_max, params.psi_rate_max)
         pairs = np.concatenate([mates.idx, threats.idx], axis=1)
         pairs = np.where(params.safety_on[:, None], pairs, -1)
-        rates, safety_class = filter_rates(
+        rates, safety_class = (filter_rates if ref else filter_rates_air3d)(
             params.safety_tables, state.pos, state.psi, pairs, command, params.dt
         )
         filtered = np.where(params.safety_on, rates, np.nan)
