@@ -242,9 +242,27 @@ def _cmd_domain(args) -> int:
         (False, False, True),
     )  # fmt: skip
     dyn = Air3D(va=args.speed_a, vb=args.speed_b, u_bound=args.turn_a, d_bound=args.turn_b)
+    from tqdm import tqdm
+
+    bar = None if args.quiet else tqdm(
+        total=2 * args.horizon, unit="s", delay=1.0, file=sys.stderr, leave=False,
+        desc="HJI solve", bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s of horizon",
+    )  # fmt: skip
+
+    def stage(offset):
+        def progress(tau, total):
+            bar.n = offset + tau
+            bar.refresh()
+
+        return None if bar is None else progress
+
     t0 = time.perf_counter()
-    dom, hit = cached_domain(grid, dyn, r, args.horizon, args.preset)
-    conf = conflict(grid, dyn, r, args.horizon, args.preset)
+    try:
+        dom, hit = cached_domain(grid, dyn, r, args.horizon, args.preset, progress=stage(0.0))
+        conf = conflict(grid, dyn, r, args.horizon, args.preset, progress=stage(args.horizon))
+    finally:
+        if bar is not None:
+            bar.close()
     nominal = straight_line_conflict(grid, dyn, r, args.horizon)
     wall = time.perf_counter() - t0
     # the safe interval across the UAV's track, 2.4 R ahead, the other flying head-on

@@ -87,8 +87,11 @@ def cached_domain(
     settings: SolverSettings | str = "high",
     grow_until_converged: bool = False,
     cache_dir: Path | None = None,
+    progress=None,
 ) -> tuple[Domain, bool]:
     """The victory domain from the cache, computed and stored if missing or bad.
+
+    ``progress(tau, horizon)`` is called after every solver step when the table is computed.
 
     Returns:
         ``(domain, hit)``: ``hit`` is True when the table came from disk.

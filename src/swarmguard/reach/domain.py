@@ -98,16 +98,21 @@ def victory_domain(
     tol: float = 1e-3,
     max_horizon: float = 30.0,
     settings: SolverSettings | str = "high",
+    progress=None,
 ) -> Domain:
     """The UAV's victory domain {V ≥ 0} for ``horizon``; with ``grow_until_converged``, the horizon
     is extended in steps of ``horizon`` until the unavoidable set's volume fraction changes by less
     than ``tol`` (or ``max_horizon``): the discriminating kernel."""
     target = collision_region(grid, radius)
     if not grow_until_converged:
-        v = backward_reachable_tube(grid, dynamics, target, horizon, settings)[1][0]
+        v = backward_reachable_tube(grid, dynamics, target, horizon, settings, progress=progress)[
+            1
+        ][0]
         return Domain(grid, v, float(radius), horizon, False, (float((v < 0).mean()),))
     times = np.arange(horizon, max_horizon + 1e-9, horizon)
-    _, vs = backward_reachable_tube(grid, dynamics, target, float(times[-1]), settings, times=times)
+    _, vs = backward_reachable_tube(
+        grid, dynamics, target, float(times[-1]), settings, times=times, progress=progress
+    )
     volumes = [float((v < 0).mean()) for v in vs]
     for k in range(1, len(times)):
         if abs(volumes[k] - volumes[k - 1]) < tol:
