@@ -296,9 +296,10 @@ def _check_relations(sc: Scenario, source: str) -> None:
                 source,
             )
         dim = 2 if sim.planar else 3
-        spacing = _lattice_spacing(s.count, s.spread, dim)
+        side = _lattice_side(s.count, dim)
+        spacing = s.spread / side
         if s.count > 1 and 0.4 * spacing <= d.collision_radius:
-            need = d.collision_radius / 0.4 * math.ceil(s.count ** (1.0 / dim) - 1e-9)
+            need = d.collision_radius / 0.4 * side
             raise ScenarioError(
                 f"swarms[{i}].spread",
                 s.spread,
@@ -357,14 +358,14 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     return parse_scenario(raw, source)
 
 
-def _lattice_spacing(count: int, spread: float, dim: int) -> float:
-    m = max(1, math.ceil(count ** (1.0 / dim) - 1e-9))
-    return spread / m
+def _lattice_side(count: int, dim: int) -> int:
+    """Points per side of the smallest square (cube) lattice holding ``count`` UAVs."""
+    return max(1, math.ceil(count ** (1.0 / dim) - 1e-9))
 
 
 def _initial_positions(s: SwarmConfig, dim: int, rng: np.random.Generator) -> np.ndarray:
     """Jittered lattice in a square (cube) of side ``spread``: no two start closer than 0.4 spacing."""
-    m = max(1, math.ceil(s.count ** (1.0 / dim) - 1e-9))
+    m = _lattice_side(s.count, dim)
     h = s.spread / m
     axes = [(np.arange(m) + 0.5) * h - 0.5 * s.spread] * dim
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
