@@ -9,6 +9,7 @@ import pytest
 
 from swarmguard.reach import Air3D, Grid, SolverSettings, backward_reachable_tube
 from swarmguard.reach.schemes import (
+    FUSED,
     lax_friedrichs,
     lax_friedrichs_compiled,
     one_sided,
@@ -140,6 +141,26 @@ def test_compiled_kernels_match_their_numpy_twins():
         # and the precomputed Hamiltonian is the declared one
         p = rng.normal(size=x.shape)
         np.testing.assert_allclose(dyn.on_grid(x)(p), dyn.hamiltonian(x, p), atol=1e-12)
+
+
+@pytest.mark.parametrize("periodic", [(False, False, True), (True, False, False), (False,) * 3])
+def test_fused_right_hand_side_matches_the_per_axis_path(periodic):
+    g = Grid.from_bounds([-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi], (13, 17, 11), periodic)
+    x = g.states
+    rng = np.random.default_rng(7)
+    # a kinked function (the min of two cones) plus noise exercises all three WENO stencils
+    v = np.minimum(collision(g), np.abs(x[..., 1] - 2.0) - 1.0) + 0.05 * rng.normal(size=g.shape)
+    dyn = Air3D(va=3.0, vb=7.0, u_bound=0.5, d_bound=1.5)
+    terms = dyn.on_grid_terms(x)
+    alpha = np.ascontiguousarray(dyn.partial_max(x).reshape(-1, 3))
+    left, right = one_sided(g, v, "weno5")
+    want = lax_friedrichs(dyn.on_grid(x), left, right, alpha.reshape(*g.shape, 3))
+    got = FUSED[("weno5", 3)](g, terms, alpha)(v)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10)
+    # and a whole tube agrees with the unfused solver
+    _, a = backward_reachable_tube(g, dyn, collision(g), 0.5, "high")
+    _, b = backward_reachable_tube(g, dyn, collision(g), 0.5, "high", fuse=False)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
 
 
 def test_library_closed_form_matches_the_independent_one():

@@ -16,6 +16,7 @@ from .grid import Grid
 
 __all__ = [
     "DERIVATIVES",
+    "FUSED",
     "INTEGRATORS",
     "lax_friedrichs",
     "lax_friedrichs_compiled",
@@ -84,14 +85,25 @@ def weno5_reference(v, axis: int, h: float, periodic: bool) -> tuple[np.ndarray,
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _weno1(v1, v2, v3, v4, v5):
-    p1 = v1 / 3 - 7 * v2 / 6 + 11 * v3 / 6
-    p2 = -v2 / 6 + 5 * v3 / 6 + v4 / 3
-    p3 = v3 / 3 + 5 * v4 / 6 - v5 / 6
-    s1 = 13 / 12 * (v1 - 2 * v2 + v3) ** 2 + 0.25 * (v1 - 4 * v2 + 3 * v3) ** 2
-    s2 = 13 / 12 * (v2 - 2 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
-    s3 = 13 / 12 * (v3 - 2 * v4 + v5) ** 2 + 0.25 * (3 * v3 - 4 * v4 + v5) ** 2
-    eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3, v4 * v4, v5 * v5) + 1e-30
-    a1, a2, a3 = 0.1 / (s1 + eps) ** 2, 0.6 / (s2 + eps) ** 2, 0.3 / (s3 + eps) ** 2
+    """:func:`_weno` for scalars, with one division: the weights a_k = c_k / q_k are brought to a
+    common denominator (q_k = (s_k + eps)², at least 1e-60, so the products cannot underflow), and
+    the constant divisions are multiplications. Divisions dominated the cost of the solver."""
+    p1 = v1 * (1 / 3) - v2 * (7 / 6) + v3 * (11 / 6)
+    p2 = -v2 * (1 / 6) + v3 * (5 / 6) + v4 * (1 / 3)
+    p3 = v3 * (1 / 3) + v4 * (5 / 6) - v5 * (1 / 6)
+    e1, e2, e3 = v1 - 2 * v2 + v3, v2 - 2 * v3 + v4, v3 - 2 * v4 + v5
+    f1, f2, f3 = v1 - 4 * v2 + 3 * v3, v2 - v4, 3 * v3 - 4 * v4 + v5
+    s1 = (13 / 12) * e1 * e1 + 0.25 * f1 * f1
+    s2 = (13 / 12) * e2 * e2 + 0.25 * f2 * f2
+    s3 = (13 / 12) * e3 * e3 + 0.25 * f3 * f3
+    big = v1 * v1
+    big = v2 * v2 if v2 * v2 > big else big  # selects, not max(): they vectorise
+    big = v3 * v3 if v3 * v3 > big else big
+    big = v4 * v4 if v4 * v4 > big else big
+    big = v5 * v5 if v5 * v5 > big else big
+    eps = 1e-6 * big + 1e-30
+    q1, q2, q3 = (s1 + eps) ** 2, (s2 + eps) ** 2, (s3 + eps) ** 2
+    a1, a2, a3 = 0.1 * q2 * q3, 0.6 * q1 * q3, 0.3 * q1 * q2
     return (a1 * p1 + a2 * p2 + a3 * p3) / (a1 + a2 + a3)
 
 
@@ -190,6 +202,146 @@ def lax_friedrichs_compiled(terms, left, right, alpha_flat) -> np.ndarray:
     out = np.empty(lf.shape[1])
     _lf_kernel(lf, rt, *terms, alpha_flat, out)
     return out.reshape(shape)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _pad3(v, periodic, out):
+    """Copy ``v`` [n0, n1, n2] into ``out`` [n0+6, n1+6, n2+6] with the ghost cells of :func:`_pad`
+    along each axis (corners are left unset: no stencil reads them)."""
+    n0, n1, n2 = v.shape
+    g = _GHOST
+    for i in numba.prange(n0):
+        for j in range(n1):
+            for k in range(n2):
+                out[i + g, j + g, k + g] = v[i, j, k]
+            for m in range(g):  # axis 2
+                if periodic[2]:
+                    out[i + g, j + g, g - 1 - m] = v[i, j, n2 - 1 - m]
+                    out[i + g, j + g, n2 + g + m] = v[i, j, m]
+                else:
+                    out[i + g, j + g, g - 1 - m] = v[i, j, 0] + (m + 1) * (v[i, j, 0] - v[i, j, 1])
+                    out[i + g, j + g, n2 + g + m] = v[i, j, n2 - 1] + (m + 1) * (
+                        v[i, j, n2 - 1] - v[i, j, n2 - 2]
+                    )
+        for k in range(n2):
+            for m in range(g):  # axis 1
+                if periodic[1]:
+                    out[i + g, g - 1 - m, k + g] = v[i, n1 - 1 - m, k]
+                    out[i + g, n1 + g + m, k + g] = v[i, m, k]
+                else:
+                    out[i + g, g - 1 - m, k + g] = v[i, 0, k] + (m + 1) * (v[i, 0, k] - v[i, 1, k])
+                    out[i + g, n1 + g + m, k + g] = v[i, n1 - 1, k] + (m + 1) * (
+                        v[i, n1 - 1, k] - v[i, n1 - 2, k]
+                    )
+    for j in numba.prange(n1):
+        for k in range(n2):
+            for m in range(g):  # axis 0
+                if periodic[0]:
+                    out[g - 1 - m, j + g, k + g] = v[n0 - 1 - m, j, k]
+                    out[n0 + g + m, j + g, k + g] = v[m, j, k]
+                else:
+                    out[g - 1 - m, j + g, k + g] = v[0, j, k] + (m + 1) * (v[0, j, k] - v[1, j, k])
+                    out[n0 + g + m, j + g, k + g] = v[n0 - 1, j, k] + (m + 1) * (
+                        v[n0 - 1, j, k] - v[n0 - 2, j, k]
+                    )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _weno_line(am3, am2, am1, a0, ap1, ap2, ap3, h, lo, hi):
+    """WENO5 left and right derivatives along a line of points, from seven rows of padded values
+    shifted by −3 … +3 along the differenced axis (each ``[n]``). An elementwise loop, so the
+    compiler can vectorise it."""
+    for k in range(lo.shape[0]):
+        d0, d1, d2 = (am2[k] - am3[k]) * h, (am1[k] - am2[k]) * h, (a0[k] - am1[k]) * h
+        d3, d4, d5 = (ap1[k] - a0[k]) * h, (ap2[k] - ap1[k]) * h, (ap3[k] - ap2[k]) * h
+        lo[k] = _weno1(d0, d1, d2, d3, d4)
+        hi[k] = _weno1(d5, d4, d3, d2, d1)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def _weno_lf_3d(p, inv_h, f, gu, gd, su, sd, alpha, out):
+    """Fused WENO5 + Lax–Friedrichs right-hand side on a 3-D grid.
+
+    ``p`` is the padded value array (:func:`_pad3`); ``out`` ``[n0, n1, n2]``; the terms are laid
+    out component-first: ``f`` ``[D, M]``, ``gu`` ``[U, D, M]``, ``gd`` ``[W, D, M]``, ``alpha``
+    ``[D, M]``. Line by line along the last axis, the left and right WENO5 derivatives of the three
+    axes go into six short buffers, and the numerical Hamiltonian of :func:`lax_friedrichs` is
+    formed from them; no derivative array of the grid's size is stored.
+    """
+    for i in numba.prange(out.shape[0]):
+        _weno_lf_plane(p, i, inv_h, f, gu, gd, su, sd, alpha, out)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _weno_lf_plane(p, i, inv_h, f, gu, gd, su, sd, alpha, out):
+    """One plane ``out[i]`` of :func:`_weno_lf_3d` (a plain function, so that the parallel loop
+    around it does not turn its inner loops into nested parallel regions)."""
+    n1, n2 = out.shape[1], out.shape[2]
+    nu, nw = gu.shape[0], gd.shape[0]
+    h0, h1, h2 = inv_h[0], inv_h[1], inv_h[2]
+    buf = np.empty((6, n2))
+    a = i + 3
+    for j in range(n1):
+        b = j + 3
+        c = slice(3, n2 + 3)
+        _weno_line(
+            p[a - 3, b, c], p[a - 2, b, c], p[a - 1, b, c], p[a, b, c],
+            p[a + 1, b, c], p[a + 2, b, c], p[a + 3, b, c], h0, buf[0], buf[1],
+        )  # fmt: skip
+        _weno_line(
+            p[a, b - 3, c], p[a, b - 2, c], p[a, b - 1, c], p[a, b, c],
+            p[a, b + 1, c], p[a, b + 2, c], p[a, b + 3, c], h1, buf[2], buf[3],
+        )  # fmt: skip
+        row = p[a, b]
+        _weno_line(
+            row[0:n2], row[1 : n2 + 1], row[2 : n2 + 2], row[3 : n2 + 3],
+            row[4 : n2 + 4], row[5 : n2 + 5], row[6 : n2 + 6], h2, buf[4], buf[5],
+        )  # fmt: skip
+        base = (i * n1 + j) * n2
+        for k in range(n2):
+            m = base + k
+            m0, s0 = 0.5 * (buf[0, k] + buf[1, k]), 0.5 * (buf[1, k] - buf[0, k])
+            m1, s1 = 0.5 * (buf[2, k] + buf[3, k]), 0.5 * (buf[3, k] - buf[2, k])
+            m2, s2 = 0.5 * (buf[4, k] + buf[5, k]), 0.5 * (buf[5, k] - buf[4, k])
+            ham = m0 * f[0, m] + m1 * f[1, m] + m2 * f[2, m]
+            ham += alpha[0, m] * s0 + alpha[1, m] * s1 + alpha[2, m] * s2
+            for q in range(nu):
+                ham += su[q] * abs(m0 * gu[q, 0, m] + m1 * gu[q, 1, m] + m2 * gu[q, 2, m])
+            for q in range(nw):
+                ham += sd[q] * abs(m0 * gd[q, 0, m] + m1 * gd[q, 1, m] + m2 * gd[q, 2, m])
+            out[i, j, k] = ham
+
+
+def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
+    """A right-hand side ``rhs(v)`` for 3-D grids that fuses :func:`weno5` along the three axes with
+    :func:`lax_friedrichs_compiled` in one parallel pass (same numbers to rounding; the tests compare
+    the two). The padded buffer is allocated once and reused by every call."""
+    if grid.ndim != 3:
+        raise ValueError(f"expected a 3-D grid, got {grid.ndim}-D")
+    buf = np.empty(tuple(n + 2 * _GHOST for n in grid.shape))
+    f, gu, gd, su, sd = terms
+    soa = (
+        np.ascontiguousarray(f.T),
+        np.ascontiguousarray(gu.transpose(2, 1, 0)),
+        np.ascontiguousarray(gd.transpose(2, 1, 0)),
+        su,
+        sd,
+        np.ascontiguousarray(alpha_flat.T),
+    )
+    periodic = np.array(grid.periodic, dtype=np.bool_)
+    inv_h = 1.0 / np.asarray(grid.spacing, dtype=float)
+
+    def rhs(v: np.ndarray) -> np.ndarray:
+        _pad3(np.ascontiguousarray(v), periodic, buf)
+        out = np.empty(grid.shape)
+        _weno_lf_3d(buf, inv_h, *soa, out)
+        return out
+
+    return rhs
+
+
+#: fused right-hand sides by (scheme, number of dimensions); other cases use the generic path
+FUSED: dict[tuple[str, int], Callable] = {("weno5", 3): weno5_lax_friedrichs_3d}
 
 
 def euler(rhs, v, dt):

@@ -20,7 +20,7 @@ import numpy as np
 
 from .dynamics import ControlAffineDynamics
 from .grid import Grid
-from .schemes import DERIVATIVES, INTEGRATORS, lax_friedrichs_compiled, one_sided
+from .schemes import DERIVATIVES, FUSED, INTEGRATORS, lax_friedrichs_compiled, one_sided
 
 __all__ = ["PRESETS", "SolverSettings", "backward_reachable_tube"]
 
@@ -60,6 +60,7 @@ def backward_reachable_tube(
     settings: SolverSettings | str = "high",
     times: np.ndarray | None = None,
     progress: Callable[[float, float], None] | None = None,
+    fuse: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Value function of the backward reachable tube of ``target`` ({l < 0}) over ``[0, horizon]``.
 
@@ -67,6 +68,8 @@ def backward_reachable_tube(
         target: ``l`` sampled on the grid, ``grid.shape``.
         times: time-to-go values at which to return V (default: just ``horizon``), ascending.
         progress: called as ``progress(tau, horizon)`` after every step.
+        fuse: use the fused compiled right-hand side where one exists for the scheme and the
+            grid's dimension (``schemes.FUSED``); ``False`` forces the per-axis path (its oracle).
 
     Returns:
         ``(times, values)`` with values shaped ``[len(times), *grid.shape]``.
@@ -88,9 +91,14 @@ def backward_reachable_tube(
     terms = dynamics.on_grid_terms(x)
     alpha_flat = np.ascontiguousarray(alpha.reshape(-1, grid.ndim))
 
-    def rhs(v):
-        left, right = one_sided(grid, v, settings.scheme)
-        return lax_friedrichs_compiled(terms, left, right, alpha_flat)
+    fused = FUSED.get((settings.scheme, grid.ndim)) if fuse else None
+    if fused is not None:
+        rhs = fused(grid, terms, alpha_flat)
+    else:
+
+        def rhs(v):
+            left, right = one_sided(grid, v, settings.scheme)
+            return lax_friedrichs_compiled(terms, left, right, alpha_flat)
 
     v = target.astype(float).copy()
     out = np.empty((len(times), *grid.shape))
