@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -138,3 +139,38 @@ def test_compiled_filter_matches_the_numpy_filter(tables, dt):
     np.testing.assert_array_equal(c1, c2)
     np.testing.assert_allclose(r1, r2, atol=1e-12)
     assert (c1 > FREE).sum() > 50
+    # in 3-D, with a vertical clearance: both filters drop the same vertically separated pairs
+    pos[:, 2] = rng.uniform(0, 30, n)
+    tab3 = dataclasses.replace(tables, vertical_clearance=12.0)
+    r3, c3 = filter_rates(tab3, pos, psi, nbr, cmd, dt)
+    r4, c4 = filter_rates_air3d(tab3, pos, psi, nbr, cmd, dt)
+    np.testing.assert_array_equal(c3, c4)
+    np.testing.assert_allclose(r3, r4, atol=1e-12)
+    assert 0 < (c3 > FREE).sum() < (c1 > FREE).sum()
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_vertically_separated_pairs_are_free(tables, backend):
+    from swarmguard.safety import filter_rates_air3d, vertical_clearance
+
+    fn = filter_rates if backend == "numpy" else filter_rates_air3d
+    clear = vertical_clearance(5.0, 1.0, 1.5, 2.0)
+    assert clear == pytest.approx(10.0)
+    tab = dataclasses.replace(tables, vertical_clearance=clear)
+    psi = np.array([0.0, math.pi])
+    cmd = np.array([0.3, -0.2])
+    nbr = np.array([[1], [0]])
+    for dz, want in (
+        (clear, FREE),
+        (clear + 50.0, FREE),
+        (clear - 0.1, EMERGENCY),
+        (0.0, EMERGENCY),
+    ):
+        # head-on at 8 m horizontally: an emergency in the plane
+        pos = np.array([[0.0, 0.0, 100.0], [8.0, 0.0, 100.0 + dz]])
+        rates, cls = fn(tab, pos, psi, nbr, cmd, 0.05)
+        assert (cls == want).all(), dz
+        if want == FREE:
+            np.testing.assert_array_equal(rates, cmd)
+    with pytest.raises(ValueError, match="climb rates >= 0"):
+        vertical_clearance(5.0, -1.0, 1.0, 2.0)

@@ -40,6 +40,7 @@ __all__ = [
     "filter_rates",
     "filter_rates_air3d",
     "relative_states",
+    "vertical_clearance",
 ]
 
 FREE, CONFLICT, EMERGENCY = 0, 1, 2
@@ -53,17 +54,35 @@ class SafetyTables:
         victory: victory domain (V ≥ 0 inside) of the UAV against the other, worst case.
         conflict: no-manoeuvre conflict set's value function C on the same grid (C < 0 inside).
         dynamics: the pair's game (speeds, turn-rate bounds).
+        vertical_clearance: a pair whose altitudes differ by at least this [m] is free whatever its
+            horizontal state: it cannot close vertically to the collision radius within the
+            tables' horizon (see :func:`vertical_clearance`). ``inf``: every pair is planar.
     """
 
     victory: Domain
     conflict: np.ndarray
     dynamics: Air3D
+    vertical_clearance: float = math.inf
 
     @cached_property
     def gradients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """∇V as three contiguous tables (for the compiled filter)."""
         g = gradient(self.victory.grid, self.victory.values)
         return tuple(np.ascontiguousarray(g[..., a]) for a in range(3))
+
+
+def vertical_clearance(radius: float, climb_a: float, climb_b: float, horizon: float) -> float:
+    """The altitude gap [m] above which a pair is vertically separated for ``horizon`` [s]:
+    ``radius + (climb_a + climb_b) * horizon``, with ``climb_*`` the UAVs' largest vertical speeds
+    V sin γ_max [m/s]. The collision ball of radius R lies inside the cylinder {ρ < R, |Δz| < R},
+    so a pair this far apart in altitude cannot collide within ``horizon`` whatever both do, and
+    the horizontal game need not constrain it this step (docs/model.md §10)."""
+    if not (radius > 0 and climb_a >= 0 and climb_b >= 0 and horizon > 0):
+        raise ValueError(
+            "expected radius > 0, climb rates >= 0 and horizon > 0, "
+            f"got {radius}, {climb_a}, {climb_b}, {horizon}"
+        )
+    return float(radius + (climb_a + climb_b) * horizon)
 
 
 def relative_states(pos: np.ndarray, psi: np.ndarray, nbr: np.ndarray) -> np.ndarray:
@@ -92,7 +111,8 @@ def filter_rates(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Filter the commanded heading rates ``[N]`` [rad/s] on the pairs in ``nbr`` ``[N, k]``.
 
-    Pairs whose relative state lies outside the tables' grid are free (too far to matter).
+    Pairs whose relative state lies outside the tables' grid are free (too far to matter), and so
+    are pairs whose altitudes differ by ``tables.vertical_clearance`` or more.
 
     Returns:
         ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair).
@@ -104,8 +124,10 @@ def filter_rates(
         return rates, cls
     x = relative_states(pos, psi, nbr).reshape(-1, 3)
     g = tables.victory.grid
+    dz = np.abs(pos[np.maximum(nbr, 0), 2] - pos[:, None, 2]).reshape(-1)
     inside = (
         np.isfinite(x).all(axis=1)
+        & (dz < tables.vertical_clearance)
         & (x[:, 0] >= g.lo[0]) & (x[:, 0] <= g.hi[0])
         & (x[:, 1] >= g.lo[1]) & (x[:, 1] <= g.hi[1])
     )  # fmt: skip
@@ -152,7 +174,7 @@ def _trilinear(t, ix, iy, ip, fx, fy, fp, n_p):
 @kernel
 def _air3d_filter(
     pos, psi, nbr, command, dt, lo, step, v_tab, c_tab, gx_tab, gy_tab, gp_tab, va, vb, umax, dmax,
-    out_rates, out_cls,
+    z_clear, out_rates, out_cls,
 ):  # fmt: skip
     n_x, n_y, n_p = v_tab.shape
     two_pi = 2.0 * math.pi
@@ -161,8 +183,8 @@ def _air3d_filter(
         ci, si = math.cos(psi[i]), math.sin(psi[i])
         for q in range(nbr.shape[1]):
             j = nbr[i, q]
-            if j < 0:
-                continue
+            if j < 0 or abs(pos[j, 2] - pos[i, 2]) >= z_clear:
+                continue  # no pair, or vertically separated
             dx, dy = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1]
             xr, yr = ci * dx + si * dy, -si * dx + ci * dy
             pr = (psi[j] - psi[i]) % two_pi
@@ -217,6 +239,7 @@ def filter_rates_air3d(tables: SafetyTables, pos, psi, nbr, command, dt):
         np.ascontiguousarray(pos), np.ascontiguousarray(psi), np.ascontiguousarray(nbr),
         np.ascontiguousarray(command, dtype=float), float(dt), g.lo, g.spacing,
         tables.victory.values, tables.conflict, grads[0], grads[1], grads[2], float(d.va),
-        float(d.vb), float(d.u_max[0]), float(d.d_max[0]), rates, cls,
+        float(d.vb), float(d.u_max[0]), float(d.d_max[0]), float(tables.vertical_clearance),
+        rates, cls,
     )  # fmt: skip
     return rates, cls
