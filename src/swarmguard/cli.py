@@ -92,6 +92,24 @@ def _parser() -> argparse.ArgumentParser:
     dm.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
     dm.add_argument("--quiet", action="store_true", help="no progress and no summary")
 
+    sb = sub.add_parser(
+        "stability",
+        help="eigenvalue stability of a swarm's formation (seed 4.3), from the simulator",
+    )
+    sb.add_argument(
+        "scenario", nargs="?", default="single-swarm",
+        help="built-in scenario name or TOML file (default: single-swarm)",
+    )  # fmt: skip
+    sb.add_argument("--swarm", type=_nonneg_int, default=0, help="index of the swarm to analyse")
+    sb.add_argument("--count", type=_positive(int), help="number of members (default: the swarm's)")
+    sb.add_argument(
+        "--sweep", metavar="KEY=START:STOP:COUNT",
+        help="draw the largest real part against a weight (or k_psi, k_gamma, speed, min_interval)",
+    )  # fmt: skip
+    sb.add_argument("--out", type=Path, default=Path("results/stability"), help="results folder")
+    sb.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    sb.add_argument("--quiet", action="store_true", help="no table and no progress")
+
     x = sub.add_parser("experiment", help="run one of the seed's simulations")
     xs = x.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
     e = xs.add_parser(
@@ -298,6 +316,38 @@ def _cmd_domain(args) -> int:
     return 0
 
 
+def _cmd_stability(args) -> int:
+    from . import stability as st
+    from .io import check_out_dir, write_rows
+    from .scenario import load_scenario
+
+    sweep = st.parse_sweep(args.sweep) if args.sweep is not None else None
+    sc = load_scenario(args.scenario)
+    check_out_dir(args.out, args.overwrite)
+    case = st.case_from_scenario(sc, args.swarm, args.count)
+    if sweep is not None:
+        key, values = sweep
+        rows = st.sweep(sc, key, values, args.swarm, args.count)
+        extra = {"scenario": sc.name, "sweep": args.sweep, "notes": list(case.notes)}
+        write_rows(
+            args.out, "sweep", rows, extra=extra, overwrite=args.overwrite,
+            figures=lambda folder: st.save_sweep_figure(folder, rows, key, sc.name),
+        )  # fmt: skip
+        if not args.quiet:
+            print("\n".join(st.sweep_lines(rows, key)))
+            print(f"results: {args.out}/")
+        return 0
+    res = st.stability(case)
+    write_rows(
+        args.out, "stability", res.rows(), extra=st.summary(case, res), overwrite=args.overwrite,
+        figures=lambda folder: st.save_eigenvalue_figure(folder, res, sc.name),
+    )  # fmt: skip
+    if not args.quiet:
+        print("\n".join(st.report_lines(case, res)))
+        print(f"results: {args.out}/")
+    return 0
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios
 
@@ -319,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
             "scenarios": _cmd_scenarios,
             "experiment": _cmd_experiment,
             "domain": _cmd_domain,
+            "stability": _cmd_stability,
         }
         return commands[args.command](args)
     except (ScenarioError, FileExistsError) as exc:

@@ -34,6 +34,8 @@ from .state import SwarmState
 
 __all__ = [
     "ANALYSED_RULES",
+    "SWEEP_KEYS",
+    "VERDICTS",
     "Equilibrium",
     "PairAnalysis",
     "RingAnalysis",
@@ -45,15 +47,21 @@ __all__ = [
     "comoving_field",
     "eigenvalue_figure",
     "find_equilibrium",
+    "fit_rate",
     "guess",
     "jacobian",
     "pair_analysis",
     "parse_sweep",
+    "report_lines",
     "ring_analysis",
+    "save_eigenvalue_figure",
+    "save_sweep_figure",
     "simulated_decay",
     "stability",
+    "summary",
     "sweep",
     "sweep_figure",
+    "sweep_lines",
     "symmetry_basis",
     "vector_field",
 ]
@@ -498,6 +506,12 @@ def guess(c: StabilityCase, clockwise: bool = True) -> tuple[np.ndarray, float]:
     """
     n, v = c.n, c.speed
     sgn = 1.0 if clockwise else -1.0
+    if c.weight("cohesion") + c.weight("following") <= 0:
+        # nothing pulls the members together: a line abreast, flying one heading, outside d_min
+        gap = 1.5 * float(c.params.min_interval[0])
+        pos = np.c_[np.zeros(n), gap * (np.arange(n) - 0.5 * (n - 1))]
+        pos = np.c_[pos, np.full(n, float(c.template.pos[0, 2]))]
+        return _flat(c, pos, np.zeros(n)), 0.0
     if n == 2:
         pa = c.pair()
         w = max(abs(pa.omega), 1e-9)
@@ -667,6 +681,8 @@ class StabilityResult:
         ]
         for i, (mu, kind) in enumerate(zip(self.eigenvalues, self.kinds, strict=True)):
             out.append({"mode": f"{i + 1}", "real": mu.real, "imag": mu.imag, "kind": kind})
+        if not self.equilibrium.converged:
+            out = [{"mode": "-", "real": math.nan, "imag": math.nan, "kind": self.verdict}]
         return out
 
 
@@ -983,7 +999,10 @@ def eigenvalue_figure(result: StabilityResult, title: str = ""):
     ax.set_xlabel("Re μ [1/s]")
     ax.set_ylabel("Im μ [1/s]")
     ax.set_title(title or f"{result.verdict}; slowest decay rate {result.decay_rate:.4g} 1/s")
-    ax.legend(fontsize=8, loc="best")
+    if not result.equilibrium.converged:
+        ax.text(0.5, 0.5, result.verdict, transform=ax.transAxes, ha="center", va="center")
+    else:
+        ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     return fig
 
@@ -1012,3 +1031,101 @@ def sweep_figure(rows: list[dict], key: str, title: str = ""):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig
+
+
+# --------------------------------------------------------------------------------------------
+# what the command prints and writes
+
+
+def summary(c: StabilityCase, res: StabilityResult) -> dict:
+    """JSON-ready record of one analysis: the case, the equilibrium, the verdict."""
+    eq = res.equilibrium
+    out = {
+        "n": c.n,
+        "planar": c.planar,
+        "speed_m_s": c.speed,
+        "k_psi": c.k_psi,
+        "k_gamma": c.k_gamma,
+        "weights": {r: c.weight(r) for r in ANALYSED_RULES},
+        "min_interval_m": float(c.params.min_interval[0]),
+        "verdict": res.verdict,
+        "slowest_decay_rate_1_s": res.decay_rate,
+        "equilibrium": {
+            "turn_rate_rad_s": eq.omega,
+            "size_m": _size(c, eq.x),
+            "residual": eq.residual,
+            "converged": eq.converged,
+        },
+        "symmetry_modes": list(res.symmetry),
+        "margins_m": res.margins,
+        "notes": list(res.notes),
+    }
+    if c.n == 2 and c.weight("cohesion") + c.weight("following") > 0:
+        pa = c.pair()
+        out["closed_form"] = {
+            "valid": pa.valid,
+            "distance_m": pa.distance,
+            "eigenvalues": [[m.real, m.imag] for m in pa.eigenvalues],
+            "conditions": {k: {"holds": ok, "text": t} for k, (ok, t) in pa.conditions.items()},
+        }
+    return out
+
+
+def report_lines(c: StabilityCase, res: StabilityResult) -> list[str]:
+    """The eigenvalue table, the slowest decay rate and the verdict, as printed by the command."""
+    w = ", ".join(f"{r} {c.weight(r):g}" for r in ANALYSED_RULES)
+    lines = [
+        f"{c.n} members, V = {c.speed:g} m/s, k_psi = {c.k_psi:g}, k_gamma = {c.k_gamma:g} 1/s, "
+        f"{'planar' if c.planar else '3-D'}; weights: {w}",
+    ]
+    eq = res.equilibrium
+    if eq.converged:
+        lines.append(
+            f"relative equilibrium: turning at {eq.omega:+.4g} rad/s, radius {_size(c, eq.x):.4g} m"
+            f" (residual {eq.residual:.1e})"
+        )
+        lines.append(f"  {'mode':<14} {'Re [1/s]':>12} {'Im [1/s]':>12}  kind")
+        for row in res.rows():
+            lines.append(
+                f"  {row['mode']:<14} {row['real']:>12.6g} {row['imag']:>12.6g}  {row['kind']}"
+            )
+        lines.append(f"slowest decay rate: {res.decay_rate:.6g} 1/s")
+    lines.append(f"verdict: {res.verdict}")
+    lines += [f"note: {n}" for n in res.notes]
+    return lines
+
+
+def sweep_lines(rows: list[dict], key: str) -> list[str]:
+    """The sweep as a small table."""
+    out = [f"  {key:>12} {'max Re [1/s]':>14}  verdict"]
+    for r in rows:
+        out.append(f"  {r[key]:>12.4g} {r['max_real']:>14.6g}  {r['verdict']}")
+    return out
+
+
+def save_eigenvalue_figure(folder, res: StabilityResult, name: str = "") -> list:
+    """Write ``stability_eigenvalues.png`` into ``folder``."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    path = Path(folder) / "stability_eigenvalues.png"
+    fig = eigenvalue_figure(
+        res, f"{name}: {res.verdict}, slowest decay rate {res.decay_rate:.4g} 1/s" if name else ""
+    )
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]
+
+
+def save_sweep_figure(folder, rows: list[dict], key: str, name: str = "") -> list:
+    """Write ``stability_sweep.png`` into ``folder``."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    path = Path(folder) / "stability_sweep.png"
+    fig = sweep_figure(rows, key, f"{name}: largest real part against {key}")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]
