@@ -402,8 +402,11 @@ def case(
     max_neighbors: int | None = None,
     dt: float = 0.05,
     seed: int = 0,
+    uav: dict | None = None,
 ) -> StabilityCase:
     """A case from parameters (weights default to cohesion 1, the other rules 0).
+
+    ``uav`` holds further keys of the scenario's ``uav`` table (e.g. ``max_roll_deg``).
 
     ``max_neighbors`` defaults to ``n - 1`` (every member senses every other). The other
     distances of the scenario are placed between ``min_interval`` and ``detection``.
@@ -421,7 +424,7 @@ def case(
         "swarms": [{
             "count": n, "spread": 10.0 * rc * (n + 1),
             "uav": {"speed": speed, "k_psi": k_psi, "k_gamma": k_gamma,
-                    "min_turn_radius": min_turn_radius},
+                    "min_turn_radius": min_turn_radius, **(uav or {})},
             "distances": {
                 "detection": detection, "extended": min_interval + 0.75 * span,
                 "evasion": min_interval + 0.5 * span, "min_interval": min_interval,
