@@ -523,6 +523,7 @@ def guess(c: StabilityCase, clockwise: bool = True) -> tuple[np.ndarray, float]:
         if not math.isfinite(r) or w > wmax:  # saturated: radius from the turn-rate limit
             w = min(w, wmax)
             r = 2.0 * v * math.sin(theta) / w
+        r = min(r, 0.9 * float(c.params.detection[0]))  # a ring out of range is no ring
         phi = np.array([math.pi, 0.0])
         pos = 0.5 * r * np.c_[np.cos(phi), np.sin(phi)]
         psi = sgn * np.array([theta, -theta])
@@ -757,6 +758,10 @@ def analyse(
     sat = tuple(
         int(i) for i in np.flatnonzero(np.abs(rates) >= c.params.psi_rate_max * (1 - 1e-12))
     )
+    p = _positions(c, eq.x)
+    dist = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.diag(np.full(c.n, np.inf))
+    if np.any(dist.min(axis=1) >= c.params.detection):
+        notes.append("some members sense no other member: nothing couples them (neutral modes)")
     if sat:
         notes.append(f"turn rate saturated for members {list(sat)} (|psi'| = psi_rate_max)")
     return StabilityResult(
@@ -1093,6 +1098,8 @@ def report_lines(c: StabilityCase, res: StabilityResult) -> list[str]:
                 f"  {row['mode']:<14} {row['real']:>12.6g} {row['imag']:>12.6g}  {row['kind']}"
             )
         lines.append(f"slowest decay rate: {res.decay_rate:.6g} 1/s")
+        if res.decay_rate < 0:
+            lines[-1] += f" (it grows: e-folding time {-1 / res.decay_rate:.3g} s)"
     lines.append(f"verdict: {res.verdict}")
     lines += [f"note: {n}" for n in res.notes]
     return lines
@@ -1114,7 +1121,7 @@ def save_eigenvalue_figure(folder, res: StabilityResult, name: str = "") -> list
 
     path = Path(folder) / "stability_eigenvalues.png"
     fig = eigenvalue_figure(
-        res, f"{name}: {res.verdict}, slowest decay rate {res.decay_rate:.4g} 1/s" if name else ""
+        res, f"{name}: {res.verdict}, largest Re μ = {-res.decay_rate:.4g} 1/s" if name else ""
     )
     fig.savefig(path, dpi=120)
     plt.close(fig)
