@@ -124,6 +124,25 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     e.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
     e.add_argument("--quiet", action="store_true", help="no progress and no table")
+    c = xs.add_parser(
+        "campaign",
+        help="Monte-Carlo safety campaign: pair encounters against adversarial pursuers, "
+        "filter against off, through the simulator",
+    )
+    c.add_argument("--out", type=Path, default=Path("results/campaign"), help="results folder")
+    c.add_argument("--n", type=_positive(int), default=1000, help="encounters per campaign")
+    c.add_argument(
+        "--pursuers", default="victory,conflict,pursuit",
+        help="comma-separated pursuer policies (default: all three)",
+    )  # fmt: skip
+    c.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the encounter draw")
+    c.add_argument("--duration", type=_positive(float), default=20.0, help="seconds per encounter")
+    c.add_argument(
+        "--altitude-gap", type=float, default=0.0,
+        help="fly in 3-D with altitude offsets uniform in +-this [m] (default 0: planar)",
+    )  # fmt: skip
+    c.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    c.add_argument("--quiet", action="store_true", help="no progress and no table")
     return p
 
 
@@ -196,6 +215,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_experiment(args) -> int:
+    if args.experiment == "campaign":
+        return _cmd_campaign(args)
     from tqdm import tqdm
 
     from .experiments import encounter as enc
@@ -232,6 +253,48 @@ def _cmd_experiment(args) -> int:
     )  # fmt: skip
     if not args.quiet:
         print(markdown_table(rows, digits=1))
+        print(f"results: {args.out}/")
+    return 0
+
+
+def _cmd_campaign(args) -> int:
+    from tqdm import tqdm
+
+    from .experiments import campaign as cp
+    from .io import check_out_dir, markdown_table, write_rows
+    from .plots import save_campaign_figures
+    from .scenario import ScenarioError
+
+    pursuers = tuple(n.strip() for n in args.pursuers.split(",") if n.strip())
+    if not pursuers or any(p not in cp.PURSUERS for p in pursuers):
+        raise ScenarioError(
+            "--pursuers", args.pursuers, f"a comma-separated subset of {', '.join(cp.PURSUERS)}"
+        )
+    if not args.altitude_gap >= 0:
+        raise ScenarioError("--altitude-gap", args.altitude_gap, "a value >= 0 [m]")
+    check_out_dir(args.out, args.overwrite)
+    bar = None if args.quiet else tqdm(total=2 * len(pursuers), unit="campaign", file=sys.stderr)
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar.set_description(label)
+        bar.update(1)
+
+    try:
+        results = cp.run_campaigns(
+            args.n, pursuers, args.seed, args.duration, args.altitude_gap,
+            progress=None if bar is None else progress,
+        )  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = [r.row() for r in results]
+    extra = {"seed": args.seed, "duration_s": args.duration, "altitude_gap_m": args.altitude_gap}
+    write_rows(
+        args.out, "campaign", rows, extra=extra, overwrite=args.overwrite,
+        figures=lambda folder: save_campaign_figures(folder, results),
+    )  # fmt: skip
+    if not args.quiet:
+        print(markdown_table(rows, digits=2))
         print(f"results: {args.out}/")
     return 0
 

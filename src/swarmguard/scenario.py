@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_serializer
 
 from .kinematics import gamma_rate_limit, psi_rate_limit, wrap_angle
 from .mechanisms import MECHANISMS
@@ -166,15 +166,46 @@ class SimulationConfig(_Model):
     follow_redraw: float = Field(5.0, gt=0)
 
 
+class MPCConfig(_Model):
+    """Options of the model-predictive controllers (``controllers/mpc.py``, docs/model.md)."""
+
+    horizon: int = Field(12, ge=1, le=100)
+    step: float = Field(0.5, gt=0)
+    separation: float = Field(20.0, gt=0)
+    max_neighbors: int = Field(6, ge=0, le=64)
+    max_threats: int = Field(4, ge=0, le=64)
+    w_homing: float = Field(1.0, ge=0)
+    w_cohesion: float = Field(0.5, ge=0)
+    w_dispersion: float = Field(10.0, ge=0)
+    w_effort: float = Field(0.1, ge=0)
+    w_slack: float = Field(1000.0, ge=0)
+    max_iter: int = Field(100, ge=0)
+    tol: float = Field(1e-4, gt=0)
+
+
 class Scenario(_Model):
     """A whole scenario file, validated."""
 
     name: str = "scenario"
     description: str = ""
+    #: who flies the swarms: the rules, or a model-predictive baseline (seed §5.3)
+    controller: Literal["rules", "mpc-central", "mpc-distributed"] = "rules"
     simulation: SimulationConfig = SimulationConfig()
+    mpc: MPCConfig = MPCConfig()
     defaults: dict[str, Any] = Field(default_factory=dict)
     swarms: list[SwarmConfig] = Field(min_length=1)
     intruders: list[IntruderConfig] = Field(default_factory=list)
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # the controller keys appear only when they differ from the default, so a rules run's
+        # resolved scenario is written as before
+        out = handler(self)
+        if out.get("controller") == "rules":
+            out.pop("controller")
+        if "mpc" in out and self.mpc == MPCConfig():
+            out.pop("mpc")
+        return out
 
     @property
     def n_uav(self) -> int:
@@ -276,6 +307,23 @@ def _check_relations(sc: Scenario, source: str) -> None:
         raise ScenarioError(
             "simulation.metrics_interval", sim.metrics_interval, f">= dt ({sim.dt} s)", source
         )
+    if sc.controller != "rules":
+        if not sim.planar:
+            raise ScenarioError(
+                "controller", sc.controller, "'rules' when simulation.planar = false "
+                "(the MPC controllers are planar)", source,
+            )  # fmt: skip
+        m = sc.mpc.step / sim.dt
+        if abs(m - round(m)) > 1e-6 or round(m) < 1:
+            raise ScenarioError(
+                "mpc.step", sc.mpc.step, f"a whole multiple of simulation.dt ({sim.dt} s)", source
+            )
+        for i, s in enumerate(sc.swarms):
+            if s.safety != "off":
+                raise ScenarioError(
+                    f"swarms[{i}].safety", s.safety, f"'off' with controller {sc.controller!r}",
+                    source,
+                )  # fmt: skip
     for i, s in enumerate(sc.swarms):
         d = s.distances
         chain = ["detection", "extended", "evasion", "min_interval", "collision_radius"]
@@ -506,14 +554,16 @@ def _safety_tables(sc: Scenario):
 
     One table serves every filtering swarm: the UAV is the slowest-turning filtering airframe, the
     other the fastest and most agile UAV of the scenario (the worst case). The collision radius is
-    inflated by ``simulation.safety_margin`` against the grid's discretisation.
+    inflated by ``simulation.safety_margin``, and by at least one grid cell's diagonal in the
+    plane, against the grid's discretisation. Off the plane,
+    pairs at least :func:`~swarmguard.safety.vertical_clearance` apart in altitude are free.
     """
     filtering = [s for s in sc.swarms if s.safety == "filter"]
     if not filtering:
         return None
     from .reach import Air3D, Grid, conflict
     from .reach.cache import cached_domain
-    from .safety import SafetyTables
+    from .safety import SafetyTables, vertical_clearance
 
     def rate(s):
         u = s.uav
@@ -525,18 +575,38 @@ def _safety_tables(sc: Scenario):
     ub = max(
         [rate(s) for s in sc.swarms] + [abs(math.radians(i.turn_rate_deg_s)) for i in sc.intruders]
     )
-    r = max(s.distances.collision_radius for s in sc.swarms) + sc.simulation.safety_margin
+    radius = max(s.distances.collision_radius for s in sc.swarms)
     horizon = 2.0 * math.pi / max(ua, 1e-6) / 2.0  # half a full turn of the UAV
+    # the box holds the unavoidable set with room to spare: for near-equal airframes it reaches
+    # about 2.4 turn radii ahead, 0.8 to the side and 0.1 behind (docs/model.md §10); beyond the
+    # box a pair is free. It is capped by how far the pair can close within the horizon.
     reach_len = (va + vb) * horizon
-    box = (
-        [-r - 0.25 * reach_len, -0.6 * reach_len - r, 0.0],
-        [r + reach_len, 0.6 * reach_len + r, 2.0 * math.pi],
-    )
+    rho = max(va / max(ua, 1e-6), vb / max(ub, 1e-6))  # the larger turn radius [m]
+    ahead, behind = min(reach_len, 3.5 * rho), min(0.25 * reach_len, 0.75 * rho)
+    side = min(0.6 * reach_len, 1.5 * rho)
     n = sc.simulation.safety_grid
-    grid = Grid.from_bounds(box[0], box[1], (n, n, n), (False, False, True))
+
+    def grid_for(r: float):
+        lo, hi = [-r - behind, -r - side, 0.0], [r + ahead, r + side, 2.0 * math.pi]
+        return Grid.from_bounds(lo, hi, (n, n, n), (False, False, True))
+
+    # the tables' radius is inflated by the margin, and by at least one cell's diagonal in the
+    # plane: a filter on a grid is accurate only to about a cell (docs/model.md §10)
+    margin = sc.simulation.safety_margin
+    cell = float(np.hypot(*grid_for(radius + margin).spacing[:2]))
+    r = radius + max(margin, cell)
+    grid = grid_for(r)
     dyn = Air3D(va=va, vb=vb, u_bound=ua, d_bound=max(ub, 1e-9))
     dom, _ = cached_domain(grid, dyn, r, horizon, sc.simulation.safety_preset)
-    return SafetyTables(dom, conflict(grid, dyn, r, horizon, sc.simulation.safety_preset), dyn)
+    clear = math.inf  # planar: every pair shares one altitude
+    if not sc.simulation.planar:
+        # intruders fly level (gamma_max 0); the climbing UAV is the steepest of the scenario
+        climb = max(
+            s.uav.speed * math.sin(math.radians(s.uav.max_path_angle_deg)) for s in sc.swarms
+        )
+        clear = vertical_clearance(r, climb, climb, dom.horizon)
+    table_c = conflict(grid, dyn, r, horizon, sc.simulation.safety_preset)
+    return SafetyTables(dom, table_c, dyn, vertical_clearance=clear)
 
 
 def schedule(sc: Scenario) -> tuple[int, int, int]:
