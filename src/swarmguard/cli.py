@@ -58,6 +58,10 @@ def _parser() -> argparse.ArgumentParser:
         help="set every swarm's evasion mechanism",
     )  # fmt: skip
     r.add_argument("--out", type=Path, help="run folder to write (default: results/<scenario>)")
+    r.add_argument(
+        "--controller", choices=["rules", "mpc-central", "mpc-distributed"],
+        help="who flies the swarms: the rules or a model-predictive baseline (CasADi/IPOPT)",
+    )  # fmt: skip
     r.add_argument("--seed", type=_nonneg_int, help="override simulation.seed")
     r.add_argument("--duration", type=_positive(float), help="override simulation.duration [s]")
     r.add_argument("--csv", action="store_true", help="also write trajectories.csv")
@@ -143,6 +147,34 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     c.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
     c.add_argument("--quiet", action="store_true", help="no progress and no table")
+    rt = xs.add_parser(
+        "runtime",
+        help="simulation 3 (Fig. 7): decision time vs N, rule mechanisms vs MPC (CasADi/IPOPT)",
+    )
+    rt.add_argument("--out", type=Path, default=Path("results/runtime"), help="results folder")
+    rt.add_argument(
+        "--sizes", default="2,4,6,8,10,12,14,16,18,20", help="swarm sizes for every controller"
+    )
+    rt.add_argument(
+        "--rule-sizes", default="100,1000,10000", help="further sizes for the rule mechanisms only"
+    )
+    rt.add_argument(
+        "--max-n-mpc", type=_positive(int), default=20, help="largest swarm the MPCs fly"
+    )
+    rt.add_argument(
+        "--controllers", default="overall,member,mpc-central,mpc-distributed",
+        help="comma-separated controllers (default: all four)",
+    )  # fmt: skip
+    rt.add_argument(
+        "--duration", type=_positive(float), default=24.0, help="seconds flown per measurement"
+    )
+    rt.add_argument(
+        "--repeats", type=_positive(int), default=1,
+        help="flights (seeds) per controller and size; every decision cycle of each is timed",
+    )  # fmt: skip
+    rt.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the first flight")
+    rt.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    rt.add_argument("--quiet", action="store_true", help="no progress and no table")
     return p
 
 
@@ -176,6 +208,8 @@ def _cmd_run(args) -> int:
         overrides["simulation.seed"] = args.seed
     if args.duration is not None:
         overrides["simulation.duration"] = args.duration
+    if args.controller is not None:
+        overrides["controller"] = args.controller
     sc = load_scenario(args.scenario, overrides)
     if args.mechanism is not None:
         from .experiments.encounter import with_mechanism
@@ -195,10 +229,15 @@ def _cmd_run(args) -> int:
         bar.update(done - bar.n)
 
     t0 = time.perf_counter()
+    controller = None
+    if sc.controller != "rules":
+        from .controllers import from_scenario
+
+        controller = from_scenario(sc, state, params)
     try:
         run = simulate(
             state, params, n_steps, record_every, metrics_every,
-            progress=None if bar is None else progress,
+            progress=None if bar is None else progress, controller=controller,
         )  # fmt: skip
     finally:
         if bar is not None:
@@ -210,6 +249,12 @@ def _cmd_run(args) -> int:
     if not args.quiet:
         print(f"{sc.name}: {sc.description}")
         print(_summary_table(summary, sc.group_names))
+        if controller is not None:
+            c = summary["controller"]
+            print(
+                f"  {c['controller']}: {c['solves']} solves, {c['solver_failures']} failed "
+                f"(fallback), median decision cycle {c['cycle_time_median_ms']:.1f} ms"
+            )
         print(f"results: {out}/")
     return 0
 
@@ -217,6 +262,8 @@ def _cmd_run(args) -> int:
 def _cmd_experiment(args) -> int:
     if args.experiment == "campaign":
         return _cmd_campaign(args)
+    if args.experiment == "runtime":
+        return _cmd_runtime(args)
     from tqdm import tqdm
 
     from .experiments import encounter as enc
@@ -253,6 +300,56 @@ def _cmd_experiment(args) -> int:
     )  # fmt: skip
     if not args.quiet:
         print(markdown_table(rows, digits=1))
+        print(f"results: {args.out}/")
+    return 0
+
+
+def _cmd_runtime(args) -> int:
+    from tqdm import tqdm
+
+    from .experiments import runtime as rt
+    from .io import check_out_dir, markdown_table, write_rows
+    from .scenario import ScenarioError
+
+    def sizes(key, text):
+        try:
+            out = [int(float(v)) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ScenarioError(key, text, "comma-separated swarm sizes") from None
+        if any(n < 1 for n in out):
+            raise ScenarioError(key, text, "swarm sizes >= 1")
+        return out
+
+    ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not ctrls or any(c not in rt.CONTROLLERS for c in ctrls):
+        raise ScenarioError("--controllers", args.controllers, f"a subset of {rt.CONTROLLERS}")
+    ns, big = sizes("--sizes", args.sizes), sizes("--rule-sizes", args.rule_sizes)
+    check_out_dir(args.out, args.overwrite)
+    bar = None if args.quiet else tqdm(total=1, unit="flight", file=sys.stderr, leave=False)
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar.total = total
+        bar.set_description(label)
+        bar.update(done - bar.n)
+
+    try:
+        ms = rt.run_all(
+            ns, big, ctrls, args.max_n_mpc, args.duration, args.seed, args.repeats,
+            progress=None if bar is None else progress,
+        )  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.close()
+    options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    rows, extra = rt.results(ms, options)
+    write_rows(
+        args.out, "runtime", rows, extra=extra, overwrite=args.overwrite,
+        figures=lambda folder: rt.save_figure(folder, ms),
+    )  # fmt: skip
+    if not args.quiet:
+        print(markdown_table(rows, digits=3))
+        print(markdown_table(extra["exponents"], digits=2))
+        print("  ".join(f"{k}: {v:.0f}x" for k, v in extra["speed_ratio"].items()))
         print(f"results: {args.out}/")
     return 0
 

@@ -7,6 +7,7 @@ chosen interval and samples the metrics; it never prints, it reports progress th
 from __future__ import annotations
 
 import functools
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -77,6 +78,7 @@ def step(
     params: FlightParams,
     rules: Sequence[Rule] = RULES,
     backend: str = "compiled",
+    controller=None,
 ) -> SwarmState:
     """Advance every UAV by one ``params.dt``.
 
@@ -85,6 +87,10 @@ def step(
         params: per-UAV parameters; ``params.weights`` has one column per rule in ``rules``.
         rules: the rule table to compose (default: the seed's five).
         backend: ``"compiled"`` (Numba kernels) or ``"reference"`` (NumPy + cKDTree oracles).
+        controller: None (the rules fly) or a stateful controller (``controllers.mpc``) whose
+            ``command(state, params, target, mates, threats)`` turn rates replace the rule command
+            wherever they are not NaN (scripted intruders keep their script). With a controller
+            the step is no longer pure: the controller keeps its plans.
     """
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
@@ -161,6 +167,9 @@ def step(
         override = (
             filtered if override is None else np.where(np.isnan(override), filtered, override)
         )
+    if controller is not None:
+        planned = controller.command(state, params, target, mates, threats)
+        override = planned if override is None else np.where(np.isnan(override), planned, override)
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override
     )
@@ -202,6 +211,8 @@ class Run:
             the UAV's current route leg (0 for UAVs without a route).
         path_length: ``[N]`` distance flown [m].
         final: the last state.
+        controller: the controller's statistics (``MPCController.summary``), None for the rules.
+        step_time: ``[K]`` wall time of each step [s] when :func:`simulate` was asked to time them.
     """
 
     swarm: np.ndarray
@@ -224,6 +235,8 @@ class Run:
     path_change: np.ndarray | None = None
     path_length: np.ndarray | None = None
     final: SwarmState | None = None
+    controller: dict | None = None
+    step_time: np.ndarray | None = None
 
     def finish(self) -> Run:
         """Turn the recorded lists into arrays (called once by :func:`simulate`)."""
@@ -247,6 +260,7 @@ class Run:
 
     def summary(self) -> dict:
         """Run-level numbers (JSON-ready): worst separations, collisions, scale, manoeuvre cost."""
+        extra = {} if self.controller is None else {"controller": self.controller}
         mw = self.min_within.min(axis=0) if self.min_within.size else np.full(self.n_swarms, np.inf)
         return {
             "duration_s": round(float(self.final.t), 9) if self.final is not None else 0.0,
@@ -266,6 +280,7 @@ class Run:
             "mean_track_cost_rad_s": float(np.mean(self.track_cost)),
             "mean_path_angle_change_rad": float(np.mean(self.path_change)),
             "mean_path_length_m": float(np.mean(self.path_length)),
+            **extra,
         }
 
 
@@ -282,6 +297,8 @@ def simulate(
     rules: Sequence[Rule] = RULES,
     backend: str = "compiled",
     progress: Callable[[int, int], None] | None = None,
+    controller=None,
+    time_steps: bool = False,
 ) -> Run:
     """Run ``n_steps`` steps from ``state``.
 
@@ -289,6 +306,9 @@ def simulate(
         record_every: record the state every this many steps (and always the first and last).
         metrics_every: sample the metrics every this many steps (and always the first and last).
         progress: called as ``progress(steps_done, n_steps)`` about 100 times over the run.
+        controller: passed to every :func:`step` (None: the rules fly); its statistics end up in
+            ``Run.controller``.
+        time_steps: record the wall time of every step in ``Run.step_time``.
     """
     if n_steps < 0 or record_every < 1 or metrics_every < 1:
         raise ValueError(
@@ -323,8 +343,14 @@ def simulate(
     peak = np.zeros(state.n)
     track = np.zeros(state.n)
     observe(state, 0)
+    clock = [] if time_steps else None
     for k in range(1, n_steps + 1):
-        new = step(state, params, rules, backend)
+        if clock is None:
+            new = step(state, params, rules, backend, controller)
+        else:
+            t0 = time.perf_counter()
+            new = step(state, params, rules, backend, controller)
+            clock.append(time.perf_counter() - t0)
         dpsi = np.abs(wrap_angle(new.psi - state.psi))
         heading += dpsi
         np.maximum(peak, dpsi / params.dt, out=peak)
@@ -341,4 +367,8 @@ def simulate(
     run.heading_change, run.path_change, run.path_length = heading, pathang, length
     run.peak_turn_rate, run.track_cost = peak, track
     run.final = state
+    if controller is not None:
+        run.controller = controller.summary()
+    if clock is not None:
+        run.step_time = np.asarray(clock)
     return run.finish()
