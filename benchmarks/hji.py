@@ -5,7 +5,9 @@ given grid sizes and presets. It reports the wall time (median of the repeats, f
 separately), the tracemalloc peak, the tube's volume fraction (about 26 % is the known result), and
 the no-manoeuvre tube's error against its closed form near the zero level set.
 
-    .venv/bin/python benchmarks/hji.py --sizes 51 --presets high
+    .venv/bin/python benchmarks/hji.py --sizes 51,101 --presets high --unfused --memory
+
+Max RSS is the process's high-water mark so far (it includes the earlier rows).
 """
 
 from __future__ import annotations
@@ -13,10 +15,12 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import statistics
 import time
 import tracemalloc
 
+import numba
 import numpy as np
 
 from swarmguard.reach import Air3D, Grid, backward_reachable_tube, straight_line_conflict
@@ -26,37 +30,54 @@ def grid(n: int) -> Grid:
     return Grid.from_bounds([-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi], (n, n, n), (0, 0, 1))
 
 
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="51")
     ap.add_argument("--presets", default="low,medium,high")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument(
+        "--unfused", action="store_true",
+        help="also time the per-axis path (the fused kernel's oracle) in the same run",
+    )  # fmt: skip
+    ap.add_argument("--memory", action="store_true", help="one more run under tracemalloc")
     args = ap.parse_args()
     print(f"# HJI benchmark, {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}"
-          f", {os.cpu_count()} CPUs\n")  # fmt: skip
-    backward_reachable_tube(grid(9), Air3D(), np.ones((9, 9, 9)), 0.1, "high")  # compile
-    print("| grid | preset | wall s (median) | peak MB | tube volume | no-manoeuvre error near 0 |")
-    print("|---|---|---|---|---|---|")
+          f", {os.cpu_count()} CPUs, numba threads {numba.get_num_threads()}\n")  # fmt: skip
+    for fuse in (True, False):  # compile both paths
+        backward_reachable_tube(grid(9), Air3D(), np.ones((9, 9, 9)), 0.1, "high", fuse=fuse)
+    print("| grid | preset | path | wall s (median) | peak MB (tracemalloc) | max RSS MB "
+          "| tube volume | no-manoeuvre error near 0 |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for n in (int(s) for s in args.sizes.split(",")):
         g = grid(n)
         target = np.hypot(g.states[..., 0], g.states[..., 1]) - 5.0
         exact = straight_line_conflict(g, Air3D(), 5.0, 2.8)
         for preset in args.presets.split(","):
-            times = []
-            for _ in range(args.repeats):
-                tracemalloc.start()
-                t0 = time.perf_counter()
-                _, v = backward_reachable_tube(g, Air3D(), target, 2.8, preset)
-                times.append(time.perf_counter() - t0)
-                peak = tracemalloc.get_traced_memory()[1] / 2**20
-                tracemalloc.stop()
-            _, s = backward_reachable_tube(g, Air3D(u_bound=0.0, d_bound=0.0), target, 2.8, preset)
-            err = np.abs(s[0] - exact)[np.abs(exact) < 1.0].max()
-            print(
-                f"| {n}^3 | {preset} | {statistics.median(times):.2f} | {peak:.0f} "
-                f"| {(v[0] < 0).mean():.4f} | {err:.3f} |",
-                flush=True,
-            )
+            for fuse in (True, False) if args.unfused else (True,):
+                times = []
+                for _ in range(args.repeats):
+                    t0 = time.perf_counter()
+                    _, v = backward_reachable_tube(g, Air3D(), target, 2.8, preset, fuse=fuse)
+                    times.append(time.perf_counter() - t0)
+                peak = "-"
+                if args.memory:
+                    tracemalloc.start()
+                    backward_reachable_tube(g, Air3D(), target, 2.8, preset, fuse=fuse)
+                    peak = f"{tracemalloc.get_traced_memory()[1] / 2**20:.0f}"
+                    tracemalloc.stop()
+                still = Air3D(u_bound=0.0, d_bound=0.0)
+                _, s = backward_reachable_tube(g, still, target, 2.8, preset, fuse=fuse)
+                err = np.abs(s[0] - exact)[np.abs(exact) < 1.0].max()
+                print(
+                    f"| {n}^3 | {preset} | {'fused' if fuse else 'per-axis'} "
+                    f"| {statistics.median(times):.2f} | {peak} | {_peak_rss_mb():.0f} "
+                    f"| {(v[0] < 0).mean():.4f} | {err:.3f} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
