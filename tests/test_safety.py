@@ -149,6 +149,31 @@ def test_compiled_filter_matches_the_numpy_filter(tables, dt):
     assert 0 < (c3 > FREE).sum() < (c1 > FREE).sum()
 
 
+def test_simulator_entry_point_matches_its_oracle(tables):
+    from swarmguard.neighbors import OTHER, SAME, knn
+    from swarmguard.safety import filter_commands, filter_commands_reference
+
+    rng = np.random.default_rng(8)
+    n = 240
+    pos = np.c_[rng.uniform(0, 120, (n, 2)), rng.uniform(0, 20, n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    swarm = (np.arange(n) % 3).astype(np.int64)
+    mates = knn(pos, swarm, 30.0, 4, SAME).idx
+    threats = knn(pos, swarm, 30.0, 3, OTHER).idx
+    on = swarm != 2  # swarm 2 does not filter
+    gain, dpsi, rmax = rng.uniform(0.5, 2, n), rng.uniform(-2, 2, n), np.full(n, 0.8)
+    tab = dataclasses.replace(tables, vertical_clearance=15.0)
+    args = (tab, pos, psi, mates, threats, on, gain, dpsi, rmax, 0.05)
+    r1, c1 = filter_commands_reference(*args)
+    r2, c2 = filter_commands(*args)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(r1, r2, atol=1e-12)  # NaN where not filtered, in both
+    assert np.isnan(r2[~on]).all() and np.isfinite(r2[on]).all() and (c2[on] > FREE).sum() > 20
+    # a free UAV keeps its saturated command
+    free = on & (c2 == FREE)
+    np.testing.assert_allclose(r2[free], np.clip(gain * dpsi, -0.8, 0.8)[free])
+
+
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
 def test_vertically_separated_pairs_are_free(tables, backend):
     from swarmguard.safety import filter_rates_air3d, vertical_clearance

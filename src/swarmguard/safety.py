@@ -37,6 +37,8 @@ __all__ = [
     "EMERGENCY",
     "FREE",
     "SafetyTables",
+    "filter_commands",
+    "filter_commands_reference",
     "filter_rates",
     "filter_rates_air3d",
     "relative_states",
@@ -63,6 +65,18 @@ class SafetyTables:
     conflict: np.ndarray
     dynamics: Air3D
     vertical_clearance: float = math.inf
+
+    @cached_property
+    def kernel_terms(self) -> tuple:
+        """The tables as the compiled filter reads them (built once: a step should not pay for
+        it)."""
+        g, d = self.victory.grid, self.dynamics
+        return (
+            np.ascontiguousarray(g.lo, dtype=float), np.ascontiguousarray(g.spacing, dtype=float),
+            np.ascontiguousarray(self.victory.values), np.ascontiguousarray(self.conflict),
+            *self.gradients, float(d.va), float(d.vb), float(d.u_max[0]), float(d.d_max[0]),
+            float(self.vertical_clearance),
+        )  # fmt: skip
 
     @cached_property
     def gradients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,16 +187,22 @@ def _trilinear(t, ix, iy, ip, fx, fy, fp, n_p):
 
 @kernel
 def _air3d_filter(
-    pos, psi, nbr, command, dt, lo, step, v_tab, c_tab, gx_tab, gy_tab, gp_tab, va, vb, umax, dmax,
-    z_clear, out_rates, out_cls,
+    pos, psi, nbr_a, nbr_b, on, gain, dpsi, rate_max, dt, lo, step, v_tab, c_tab, gx_tab, gy_tab,
+    gp_tab, va, vb, umax, dmax, z_clear, out_rates, out_cls,
 ):  # fmt: skip
+    # pairs are the rows of nbr_a then nbr_b (mates, then threats); a UAV with on[i] False is not
+    # filtered (rate NaN, class free); its command is gain * dpsi saturated at rate_max
     n_x, n_y, n_p = v_tab.shape
     two_pi = 2.0 * math.pi
+    ka, kb = nbr_a.shape[1], nbr_b.shape[1]
     for i in prange(pos.shape[0]):
+        if not on[i]:
+            out_rates[i], out_cls[i] = math.nan, 0
+            continue
         lo_u, hi_u, crit_v, crit_u, cls, any_empty = -umax, umax, math.inf, 0.0, 0, False
         ci, si = math.cos(psi[i]), math.sin(psi[i])
-        for q in range(nbr.shape[1]):
-            j = nbr[i, q]
+        for q in range(ka + kb):
+            j = nbr_a[i, q] if q < ka else nbr_b[i, q - ka]
             if j < 0 or abs(pos[j, 2] - pos[i, 2]) >= z_clear:
                 continue  # no pair, or vertically separated
             dx, dy = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1]
@@ -220,7 +240,7 @@ def _air3d_filter(
             if v < crit_v:
                 crit_v, crit_u = v, (umax if b >= 0.0 else -umax)
         out_cls[i] = cls
-        rate = command[i]
+        rate = min(max(gain[i] * dpsi[i], -rate_max[i]), rate_max[i])
         if cls == CONFLICT and lo_u <= hi_u and not any_empty:
             rate = min(max(rate, lo_u), hi_u)
         elif cls >= CONFLICT:
@@ -230,16 +250,36 @@ def _air3d_filter(
 
 def filter_rates_air3d(tables: SafetyTables, pos, psi, nbr, command, dt):
     """Compiled :func:`filter_rates` for air3D tables (the same classification and projection)."""
-    g = tables.victory.grid
-    grads = tables.gradients
+    n = pos.shape[0]
+    return filter_commands(
+        tables, pos, psi, nbr, np.full((n, 0), -1, np.int64), np.ones(n, np.bool_),
+        np.ones(n), command, np.full(n, np.inf), dt,
+    )  # fmt: skip
+
+
+def filter_commands(tables: SafetyTables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt):
+    """The decision layer as one compiled call, for the simulator: UAV i's command
+    ``clip(gain·dpsi, ±rate_max)`` [rad/s] is filtered on its pairs ``mates`` ``[N, k]`` and
+    ``threats`` ``[N, k']`` if ``on[i]``.
+
+    Returns:
+        ``(rates [N], class [N])``: the filtered rates (NaN where ``on`` is False: not filtered) and
+        each UAV's class. :func:`filter_commands_reference` is its NumPy oracle.
+    """
     n = pos.shape[0]
     rates, cls = np.empty(n), np.empty(n, dtype=np.int8)
-    d = tables.dynamics
     _air3d_filter(
-        np.ascontiguousarray(pos), np.ascontiguousarray(psi), np.ascontiguousarray(nbr),
-        np.ascontiguousarray(command, dtype=float), float(dt), g.lo, g.spacing,
-        tables.victory.values, tables.conflict, grads[0], grads[1], grads[2], float(d.va),
-        float(d.vb), float(d.u_max[0]), float(d.d_max[0]), float(tables.vertical_clearance),
+        pos, psi, mates, threats, on, gain, dpsi, rate_max, float(dt), *tables.kernel_terms,
         rates, cls,
     )  # fmt: skip
     return rates, cls
+
+
+def filter_commands_reference(
+    tables: SafetyTables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt
+):
+    """NumPy oracle of :func:`filter_commands` (through :func:`filter_rates`)."""
+    command = np.clip(gain * dpsi, -rate_max, rate_max)
+    pairs = np.where(on[:, None], np.concatenate([mates, threats], axis=1), -1)
+    rates, cls = filter_rates(tables, pos, psi, pairs, command, dt)
+    return np.where(on, rates, np.nan), cls

@@ -19,7 +19,7 @@ from .mechanisms import decide
 from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
-from .safety import filter_rates, filter_rates_air3d
+from .safety import filter_commands, filter_commands_reference
 from .state import SwarmState, velocity
 from .waypoints import route, route_reference
 
@@ -157,13 +157,10 @@ def step(
     safety_class = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
-        command = np.clip(params.k_psi * dpsi, -params.psi_rate_max, params.psi_rate_max)
-        pairs = np.concatenate([mates.idx, threats.idx], axis=1)
-        pairs = np.where(params.safety_on[:, None], pairs, -1)
-        rates, safety_class = (filter_rates if ref else filter_rates_air3d)(
-            params.safety_tables, state.pos, state.psi, pairs, command, params.dt
-        )
-        filtered = np.where(params.safety_on, rates, np.nan)
+        filtered, safety_class = (filter_commands_reference if ref else filter_commands)(
+            params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
+            params.k_psi, dpsi, params.psi_rate_max, params.dt,
+        )  # fmt: skip
         override = (
             filtered if override is None else np.where(np.isnan(override), filtered, override)
         )
