@@ -344,19 +344,36 @@ def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
 FUSED: dict[tuple[str, int], Callable] = {("weno5", 3): weno5_lax_friedrichs_3d}
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _lincomb(a, x, b, y, c, z, out):
+    """``out = a x + b y + c z`` over flat arrays, in one pass (NumPy would make four)."""
+    for i in numba.prange(out.shape[0]):
+        out[i] = a * x[i] + b * y[i] + c * z[i]
+
+
+def _comb(a, x, b, y, c, z):
+    out = np.empty(x.shape)
+    _lincomb(float(a), x.reshape(-1), float(b), y.reshape(-1), float(c), z.reshape(-1),
+             out.reshape(-1))  # fmt: skip
+    return out
+
+
 def euler(rhs, v, dt):
-    return v + dt * rhs(v)
+    """Forward Euler: ``v + dt·L(v)``."""
+    return _comb(1.0, v, 0.0, v, dt, rhs(v))
 
 
 def rk2(rhs, v, dt):
-    v1 = v + dt * rhs(v)
-    return 0.5 * v + 0.5 * (v1 + dt * rhs(v1))
+    """TVD RK2 (Shu & Osher 1988): Heun's method as a convex combination of Euler steps."""
+    v1 = _comb(1.0, v, 0.0, v, dt, rhs(v))
+    return _comb(0.5, v, 0.5, v1, 0.5 * dt, rhs(v1))
 
 
 def rk3(rhs, v, dt):
-    v1 = v + dt * rhs(v)
-    v2 = 0.75 * v + 0.25 * (v1 + dt * rhs(v1))
-    return v / 3 + 2 / 3 * (v2 + dt * rhs(v2))
+    """TVD RK3 (Shu & Osher 1988), three Euler stages combined convexly."""
+    v1 = _comb(1.0, v, 0.0, v, dt, rhs(v))
+    v2 = _comb(0.75, v, 0.25, v1, 0.25 * dt, rhs(v1))
+    return _comb(1 / 3, v, 2 / 3, v2, 2 / 3 * dt, rhs(v2))
 
 
 #: TVD time integrators by name

@@ -108,7 +108,7 @@ def backward_reachable_tube(
         k += 1
     while k < len(times):
         dt = min(dt_max, times[k] - tau)
-        v = np.minimum(step(rhs, v, dt), v)
+        v = np.minimum(step(rhs, v, dt), v, out=np.empty_like(v))
         tau += dt
         if progress is not None:
             progress(tau, float(times[-1]))
