@@ -121,6 +121,27 @@ def test_decide_switches_weights_and_interval():
     assert d.common.all() and (d.mode == 1).all()
 
 
+def test_compiled_decide_matches_its_numpy_twin():
+    from swarmguard.mechanisms import decide_reference
+
+    state, params = _crossing("member")
+    rng = np.random.default_rng(11)
+    n = state.n
+    # mixed mechanisms per UAV's swarm, and a random threat picture
+    mech = np.where(state.swarm == 0, 1, 2).astype(np.int8)
+    params = params.evolve(mechanism=mech)
+    for trial in range(20):
+        idx = np.where(rng.random((n, 3)) < 0.2 * (trial % 3), rng.integers(0, n, (n, 3)), -1)
+        dist = np.where(idx >= 0, rng.uniform(0, 500, (n, 3)), np.inf)
+        threats = type(knn(state.pos, state.swarm, 1.0, 3, OTHER))(idx, dist, (idx >= 0).sum(1))
+        got, want = (
+            decide(state.swarm, threats, params),
+            decide_reference(state.swarm, threats, params),
+        )
+        for field in ("weights", "min_interval", "common", "mode"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
+
+
 def test_scripted_intruder_flies_its_track_and_turn():
     sc = load_scenario(
         "intruder", {"simulation.duration": 10.0, "intruders": [

@@ -21,10 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._jit import jit
 from .neighbors import Neighbors
 from .params import FlightParams
 
-__all__ = ["MECHANISMS", "MODES", "Decision", "decide", "normal_decision"]
+__all__ = ["MECHANISMS", "MODES", "Decision", "decide", "decide_reference", "normal_decision"]
 
 #: scenario names of the mechanisms, by code
 MECHANISMS = ("none", "overall", "member")
@@ -63,7 +64,48 @@ def normal_decision(params: FlightParams) -> Decision:
     return Decision(params.weights, params.min_interval, common, mode)
 
 
+@jit
+def _decide_kernel(swarm, idx, dist, mech, extended_d, w_normal, w_overall, w_member, d_normal,
+                   d_expanded, n_swarms, weights, interval, common, mode):  # fmt: skip
+    # two passes: what each swarm senses, then what each member flies
+    detected = np.zeros(n_swarms, np.bool_)
+    extended = np.zeros(n_swarms, np.bool_)
+    n = swarm.shape[0]
+    for i in range(n):
+        if idx[i] >= 0:
+            detected[swarm[i]] = True
+            if dist[i] < extended_d[i]:
+                extended[swarm[i]] = True
+    for i in range(n):
+        s = swarm[i]
+        overall = mech[i] == 1 and detected[s]
+        member = mech[i] == 2 and detected[s]
+        expanded = mech[i] == 2 and extended[s]
+        src = w_overall if overall else (w_member if member else w_normal)
+        for r in range(weights.shape[1]):
+            weights[i, r] = src[i, r]
+        interval[i] = d_expanded[i] if expanded else d_normal[i]
+        common[i] = overall
+        mode[i] = 1 if overall else (3 if expanded else (2 if member else 0))
+
+
 def decide(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decision:
+    """Apply every swarm's mechanism to this step's threat picture: one compiled pass over the
+    UAVs (:func:`decide_reference` is its NumPy oracle)."""
+    if not params.any_mechanism:
+        return normal_decision(params)
+    n = swarm.shape[0]
+    weights, interval = np.empty_like(params.weights), np.empty(n)
+    common, mode = np.empty(n, np.bool_), np.empty(n, np.int8)
+    _decide_kernel(
+        swarm, threats.idx[:, 0], threats.dist[:, 0], params.mechanism, params.extended,
+        params.weights, params.weights_overall, params.weights_member, params.min_interval,
+        params.expanded_interval, params.n_swarms, weights, interval, common, mode,
+    )  # fmt: skip
+    return Decision(weights=weights, min_interval=interval, common=common, mode=mode)
+
+
+def decide_reference(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decision:
     """Apply every swarm's mechanism to this step's threat picture (vectorised over UAVs)."""
     mech = params.mechanism
     if not params.any_mechanism:

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import metrics as _metrics
 from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
-from .mechanisms import decide
+from .mechanisms import decide, decide_reference
 from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
@@ -106,7 +106,7 @@ def step(
         threats = find(state.pos, state.swarm, params.detection, params.max_neighbors, OTHER)
     else:  # one swarm and no intruder: nothing to evade
         threats = _no_threats(n)
-    decision = decide(state.swarm, threats, params)
+    decision = (decide_reference if ref else decide)(state.swarm, threats, params)
     waypoint, target = (route_reference if ref else route)(
         state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
         params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
