@@ -142,6 +142,21 @@ def test_compiled_decide_matches_its_numpy_twin():
             np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
 
 
+def test_scripted_rates_match_their_numpy_twin():
+    from swarmguard.simulate import scripted_rates, scripted_rates_reference
+
+    scripted = np.array([False, True, True, True, False])
+    rate = np.array([0.0, 0.2, -0.3, 0.1, 0.0])
+    window = np.array([[0, 0], [2.0, 5.0], [0.0, np.inf], [5.0, 5.0], [0, 0]])
+    for t in (0.0, 1.99, 2.0, 4.99, 5.0, 1e9):  # window edges: start in, end out
+        got = scripted_rates(t, scripted, rate, window)
+        np.testing.assert_array_equal(got, scripted_rates_reference(t, scripted, rate, window))
+        assert np.isnan(got[~scripted]).all()
+    np.testing.assert_array_equal(
+        scripted_rates(2.0, scripted, rate, window)[1:4], [0.2, -0.3, 0.0]
+    )
+
+
 def test_scripted_intruder_flies_its_track_and_turn():
     sc = load_scenario(
         "intruder", {"simulation.duration": 10.0, "intruders": [

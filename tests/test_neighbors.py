@@ -296,3 +296,23 @@ def test_reference_breaks_ties_by_index():
     nb = knn_reference(CROSS, 0, 5.0, 2, SAME)
     idx, _ = brute_oracle(CROSS, 0, 5.0, 2, SAME)
     np.testing.assert_array_equal(nb.idx, idx)
+
+
+@pytest.mark.parametrize("n", [1, 2, 11, _BRUTE_FORCE_MAX_N, _BRUTE_FORCE_MAX_N + 1, 400])
+def test_mates_and_threats_is_both_pictures_in_one_call(n):
+    from swarmguard.neighbors import mates_and_threats, mates_and_threats_reference
+
+    rng = np.random.default_rng(n)
+    pos = rng.uniform(0, 300, (n, 3))
+    pos[:3] = pos[0]  # a few coincident UAVs: ties broken by index in both paths
+    group = rng.integers(0, 3, n)
+    radius = rng.uniform(50, 150, n)
+    got = mates_and_threats(pos, group, radius, 5)
+    want = (knn(pos, group, radius, 5, SAME), knn(pos, group, radius, 5, OTHER))
+    oracle = mates_and_threats_reference(pos, group, radius, 5)
+    for g, w, o in zip(got, want, oracle, strict=True):
+        np.testing.assert_array_equal(g.idx, w.idx)
+        np.testing.assert_array_equal(g.dist, w.dist)
+        np.testing.assert_array_equal(g.count, w.count)
+        np.testing.assert_array_equal(g.count, o.count)
+        np.testing.assert_allclose(g.dist, o.dist, rtol=1e-12)

@@ -21,7 +21,16 @@ from scipy.spatial import cKDTree
 
 from ._jit import jit, kernel, prange
 
-__all__ = ["ANY", "OTHER", "SAME", "Neighbors", "knn", "knn_reference"]
+__all__ = [
+    "ANY",
+    "OTHER",
+    "SAME",
+    "Neighbors",
+    "knn",
+    "knn_reference",
+    "mates_and_threats",
+    "mates_and_threats_reference",
+]
 
 #: which UAVs count as neighbours of UAV i: same group, other groups only, or any.
 SAME, OTHER, ANY = 0, 1, 2
@@ -84,6 +93,32 @@ def _brute(pos, group, radius, mode, k):
                 _insert(idx, d2out, i, k, j, d2)
     _finish(d2out, idx, count)
     return idx, d2out, count
+
+
+@jit
+def _brute_both(pos, group, radius, k):
+    """:func:`_brute` for SAME and OTHER in one scan (one call for both pictures, small N)."""
+    n = pos.shape[0]
+    idx_s, idx_o = np.full((n, k), -1, dtype=np.int64), np.full((n, k), -1, dtype=np.int64)
+    d2_s, d2_o = np.full((n, k), np.inf), np.full((n, k), np.inf)
+    count_s, count_o = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        r2 = radius[i] * radius[i]
+        for j in range(n):
+            if j == i:
+                continue
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            dz = pos[j, 2] - pos[i, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 <= r2:
+                if group[j] == group[i]:
+                    _insert(idx_s, d2_s, i, k, j, d2)
+                else:
+                    _insert(idx_o, d2_o, i, k, j, d2)
+    _finish(d2_s, idx_s, count_s)
+    _finish(d2_o, idx_o, count_o)
+    return idx_s, d2_s, count_s, idx_o, d2_o, count_o
 
 
 @kernel
@@ -224,6 +259,21 @@ def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
     )  # fmt: skip
     _finish(d2, idx, count)
     return Neighbors(idx=idx, dist=d2, count=count)
+
+
+def mates_and_threats(pos, group, radius, k: int) -> tuple[Neighbors, Neighbors]:
+    """``(knn(..., SAME), knn(..., OTHER))`` with one validation, and for small N one scan: the
+    simulator needs both pictures every step when there is more than one group."""
+    pos, group, radius = _validate(pos, group, radius, k)
+    if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
+        i_s, d_s, c_s, i_o, d_o, c_o = _brute_both(pos, group, radius, k)
+        return Neighbors(idx=i_s, dist=d_s, count=c_s), Neighbors(idx=i_o, dist=d_o, count=c_o)
+    return knn(pos, group, radius, k, SAME), knn(pos, group, radius, k, OTHER)
+
+
+def mates_and_threats_reference(pos, group, radius, k: int) -> tuple[Neighbors, Neighbors]:
+    """Oracle of :func:`mates_and_threats`: two :func:`knn_reference` calls."""
+    return knn_reference(pos, group, radius, k, SAME), knn_reference(pos, group, radius, k, OTHER)
 
 
 def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:

@@ -102,6 +102,11 @@ class FlightParams:
         return bool((self.mechanism > 0).any())
 
     @cached_property
+    def any_scripted(self) -> bool:
+        """Whether any UAV is a scripted intruder (checked every step)."""
+        return bool(self.scripted.any())
+
+    @cached_property
     def silent_rules(self) -> np.ndarray:
         """``[R]`` bool: rules with weight 0 for every UAV in every schedule its swarm can fly
         (their output cannot matter, so the simulator skips them)."""

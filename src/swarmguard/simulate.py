@@ -14,16 +14,31 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import metrics as _metrics
+from ._jit import jit
 from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
 from .mechanisms import decide, decide_reference
-from .neighbors import OTHER, SAME, Neighbors, knn, knn_reference
+from .neighbors import (
+    SAME,
+    Neighbors,
+    knn,
+    knn_reference,
+    mates_and_threats,
+    mates_and_threats_reference,
+)
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .safety import filter_commands, filter_commands_reference
 from .state import SwarmState, velocity
 from .waypoints import route, route_reference
 
-__all__ = ["Run", "draw_partners", "simulate", "step"]
+__all__ = [
+    "Run",
+    "draw_partners",
+    "scripted_rates",
+    "scripted_rates_reference",
+    "simulate",
+    "step",
+]
 
 BACKENDS = ("compiled", "reference")
 _NO_THREATS = Neighbors(
@@ -50,6 +65,32 @@ def _no_threats(n: int) -> Neighbors:
     for a in (out.idx, out.dist, out.count):
         a.flags.writeable = False
     return out
+
+
+@jit
+def _scripted_kernel(t, scripted, rate, window, out):
+    for i in range(out.shape[0]):
+        if not scripted[i]:
+            out[i] = np.nan
+        elif window[i, 0] <= t < window[i, 1]:
+            out[i] = rate[i]
+        else:
+            out[i] = 0.0
+
+
+def scripted_rates(t: float, scripted, rate, window) -> np.ndarray:
+    """Turn-rate override [rad/s] ``[N]`` of the scripted intruders at time ``t`` [s]: their rate
+    inside their window ``[N, 2]``, 0 outside it, NaN for every UAV that is not scripted (the rules
+    fly it). :func:`scripted_rates_reference` is its NumPy twin."""
+    out = np.empty(scripted.shape[0])
+    _scripted_kernel(float(t), scripted, rate, window, out)
+    return out
+
+
+def scripted_rates_reference(t: float, scripted, rate, window) -> np.ndarray:
+    """NumPy oracle of :func:`scripted_rates`."""
+    on = (t >= window[:, 0]) & (t < window[:, 1])
+    return np.where(scripted, np.where(on, rate, 0.0), np.nan)
 
 
 def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
@@ -100,11 +141,13 @@ def step(
         )
     ref = backend == "reference"
     n = state.n
-    find = knn_reference if ref else knn
-    mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
     if params.n_swarms > 1:
-        threats = find(state.pos, state.swarm, params.detection, params.max_neighbors, OTHER)
+        mates, threats = (mates_and_threats_reference if ref else mates_and_threats)(
+            state.pos, state.swarm, params.detection, params.max_neighbors
+        )
     else:  # one swarm and no intruder: nothing to evade
+        find = knn_reference if ref else knn
+        mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
         threats = _no_threats(n)
     decision = (decide_reference if ref else decide)(state.swarm, threats, params)
     waypoint, target = (route_reference if ref else route)(
@@ -150,10 +193,10 @@ def step(
         psi_k, gamma_k, active_k, gain_k, decision.weights, state.psi, state.gamma
     )
     override = None
-    if params.scripted.any():
-        w = params.scripted_window
-        on = (state.t >= w[:, 0]) & (state.t < w[:, 1])
-        override = np.where(params.scripted, np.where(on, params.scripted_rate, 0.0), np.nan)
+    if params.any_scripted:
+        override = (scripted_rates_reference if ref else scripted_rates)(
+            state.t, params.scripted, params.scripted_rate, params.scripted_window
+        )
     safety_class = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
