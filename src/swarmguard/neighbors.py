@@ -70,52 +70,49 @@ def _insert(idx, d2out, i, k, j, d2):
 
 
 @jit
-def _brute(pos, group, radius, mode, k):
-    """Direct O(N^2) scan for small N, allocating and finishing its own outputs (one call)."""
-    n = pos.shape[0]
-    idx = np.full((n, k), -1, dtype=np.int64)
-    d2out = np.full((n, k), np.inf)
-    count = np.zeros(n, dtype=np.int64)
+def _scan(pos, group, radius, mode, split, idx_a, d2_a, idx_b, d2_b):
+    """Direct O(N^2) scan for small N. ``split`` False: the neighbours ``mode`` admits go to
+    ``a``; True: same-group neighbours go to ``a`` and the others to ``b``."""
+    n, k = pos.shape[0], idx_a.shape[1]
     for i in range(n):
         r2 = radius[i] * radius[i]
         for j in range(n):
             if j == i:
                 continue
-            if mode == 0 and group[j] != group[i]:
-                continue
-            if mode == 1 and group[j] == group[i]:
+            same = group[j] == group[i]
+            if not split and ((mode == 0 and not same) or (mode == 1 and same)):
                 continue
             dx = pos[j, 0] - pos[i, 0]
             dy = pos[j, 1] - pos[i, 1]
             dz = pos[j, 2] - pos[i, 2]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 <= r2:
-                _insert(idx, d2out, i, k, j, d2)
+                if split and not same:
+                    _insert(idx_b, d2_b, i, k, j, d2)
+                else:
+                    _insert(idx_a, d2_a, i, k, j, d2)
+
+
+@jit
+def _brute(pos, group, radius, mode, k):
+    """:func:`_scan` for one mode, allocating and finishing its own outputs (one call)."""
+    n = pos.shape[0]
+    idx = np.full((n, k), -1, dtype=np.int64)
+    d2out = np.full((n, k), np.inf)
+    count = np.zeros(n, dtype=np.int64)
+    _scan(pos, group, radius, mode, False, idx, d2out, idx[:0], d2out[:0])
     _finish(d2out, idx, count)
     return idx, d2out, count
 
 
 @jit
 def _brute_both(pos, group, radius, k):
-    """:func:`_brute` for SAME and OTHER in one scan (one call for both pictures, small N)."""
+    """:func:`_scan` for SAME and OTHER at once (one call for both pictures)."""
     n = pos.shape[0]
     idx_s, idx_o = np.full((n, k), -1, dtype=np.int64), np.full((n, k), -1, dtype=np.int64)
     d2_s, d2_o = np.full((n, k), np.inf), np.full((n, k), np.inf)
     count_s, count_o = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        r2 = radius[i] * radius[i]
-        for j in range(n):
-            if j == i:
-                continue
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            dz = pos[j, 2] - pos[i, 2]
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 <= r2:
-                if group[j] == group[i]:
-                    _insert(idx_s, d2_s, i, k, j, d2)
-                else:
-                    _insert(idx_o, d2_o, i, k, j, d2)
+    _scan(pos, group, radius, 0, True, idx_s, d2_s, idx_o, d2_o)
     _finish(d2_s, idx_s, count_s)
     _finish(d2_o, idx_o, count_o)
     return idx_s, d2_s, count_s, idx_o, d2_o, count_o

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from collections import Counter
 from dataclasses import dataclass
 
@@ -284,7 +285,7 @@ def _lower_bounds(
     return np.where(on, 0.0, -np.inf)
 
 
-class MPCController:
+class MPCController(ABC):
     """Shared machinery: the re-planning schedule, the plans, the fallback and the statistics.
 
     Call :meth:`command` once per simulator step (``simulate.step`` does); it re-plans every
@@ -329,12 +330,14 @@ class MPCController:
         self._build(params, state)
         self.build_time = time.perf_counter() - t0
 
-    # -- to implement ------------------------------------------------------------------------
+    # -- what each variant defines -------------------------------------------------------------
+    @abstractmethod
     def _build(self, params: FlightParams, state: SwarmState) -> None:
-        raise NotImplementedError
+        """Build the variant's NLPs once (CasADi), for these parameters."""
 
+    @abstractmethod
     def _replan(self, state, params, target, mates, threats, guess, predicted) -> None:
-        raise NotImplementedError
+        """Re-solve from the current state, warm-started from ``guess``."""
 
     # -- shared -------------------------------------------------------------------------------
     def command(
