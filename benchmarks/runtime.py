@@ -50,6 +50,7 @@ def _git_revision() -> str:
 def checks(rows: list[dict]) -> list[str]:
     """PASS/FAIL/SKIP lines for the targets."""
     med = {(r["controller"], r["n"]): r["median_ms"] for r in rows}
+    step = {(r["controller"], r["n"]): r["step_median_ms"] for r in rows}
     out = []
     central = med.get(("mpc-central", T_RATIO_N))
     for c in ("overall", "member"):
@@ -59,9 +60,11 @@ def checks(rows: list[dict]) -> list[str]:
             continue
         ratio = central / mine
         verdict = "PASS" if ratio >= T_RATIO else "FAIL"
+        whole = step[(c, T_RATIO_N)]
         out.append(
-            f"- {verdict}: {c} >= {T_RATIO:,.0f}x faster than mpc-central at N={T_RATIO_N}: "
-            f"{central:.1f} / {mine:.4f} ms = {ratio:,.0f}x"
+            f"- {verdict}: {c} >= {T_RATIO:,.0f}x faster than mpc-central at N={T_RATIO_N} "
+            f"(decision against decision): {central:.1f} / {mine:.4f} ms = {ratio:,.0f}x; "
+            f"against the rules' whole step ({whole:.4f} ms): {central / whole:,.0f}x"
         )
     for c in ("overall", "member"):
         worst = [v for (k, n), v in med.items() if k == c and n <= T_SEED_N]

@@ -168,6 +168,13 @@ def test_runtime_experiment_measures_every_controller(tmp_path):
     by = {(r["controller"], r["n"]): r for r in rows}
     assert by[("overall", 2)]["cycles"] == 40 and by[("mpc-central", 2)]["cycles"] == 4
     assert all(r["p10_ms"] <= r["median_ms"] <= r["p90_ms"] for r in rows)
+    # the rules' decision is part of their whole step; the MPCs have no whole-step time
+    for m in ms:
+        if m.controller.startswith("mpc"):
+            assert m.step_times is None and math.isnan(by[(m.controller, m.n)]["step_median_ms"])
+        else:
+            assert m.step_times.shape == m.cycle_times.shape
+            assert (m.cycle_times < m.step_times).all()
     assert (
         extra["speed_ratio"]["overall_vs_mpc_central_at_10"]
         != extra["speed_ratio"]["overall_vs_mpc_central_at_10"]

@@ -120,6 +120,7 @@ def step(
     rules: Sequence[Rule] = RULES,
     backend: str = "compiled",
     controller=None,
+    clock: list | None = None,
 ) -> SwarmState:
     """Advance every UAV by one ``params.dt``.
 
@@ -132,6 +133,10 @@ def step(
             ``command(state, params, target, mates, threats)`` turn rates replace the rule command
             wherever they are not NaN (scripted intruders keep their script). With a controller
             the step is no longer pure: the controller keeps its plans.
+        clock: if a list, the wall time [s] of this step's decision is appended to it: the
+            mechanisms, the rules, the blend and the safety filter, from the sensed picture and
+            the route target to the commanded rates. It is the rules' counterpart of an MPC
+            controller's cycle time (``controller.command``), which starts from the same inputs.
     """
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
@@ -149,12 +154,19 @@ def step(
         find = knn_reference if ref else knn
         mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
         threats = _no_threats(n)
-    decision = (decide_reference if ref else decide)(state.swarm, threats, params)
     waypoint, target = (route_reference if ref else route)(
         state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
         params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
         params.n_swarms,
     )  # fmt: skip
+    override = None
+    if params.any_scripted:  # intruders fly their script, not a decision
+        override = (scripted_rates_reference if ref else scripted_rates)(
+            state.t, params.scripted, params.scripted_rate, params.scripted_window
+        )
+    # the swarm's decision: from the sensed picture and the route target to commanded rates
+    decision_start = time.perf_counter() if clock is not None else 0.0
+    decision = (decide_reference if ref else decide)(state.swarm, threats, params)
     sense = Sense(
         pos=state.pos,
         vel=velocity(state.psi, state.gamma) if ref else unit_velocity(state.psi, state.gamma),
@@ -192,11 +204,6 @@ def step(
     dpsi, dgamma = (blend_reference if ref else blend)(
         psi_k, gamma_k, active_k, gain_k, decision.weights, state.psi, state.gamma
     )
-    override = None
-    if params.any_scripted:
-        override = (scripted_rates_reference if ref else scripted_rates)(
-            state.t, params.scripted, params.scripted_rate, params.scripted_window
-        )
     safety_class = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
@@ -207,6 +214,8 @@ def step(
         override = (
             filtered if override is None else np.where(np.isnan(override), filtered, override)
         )
+    if clock is not None:
+        clock.append(time.perf_counter() - decision_start)
     if controller is not None:
         planned = controller.command(state, params, target, mates, threats)
         override = planned if override is None else np.where(np.isnan(override), planned, override)
@@ -252,7 +261,9 @@ class Run:
         path_length: ``[N]`` distance flown [m].
         final: the last state.
         controller: the controller's statistics (``MPCController.summary``), None for the rules.
-        step_time: ``[K]`` wall time of each step [s] when :func:`simulate` was asked to time them.
+        step_time: ``[K]`` wall time of each step [s] when :func:`simulate` was asked to time them;
+            decision_time ``[K]`` the part of each step that decides the commands (see
+            :func:`step`'s ``clock``).
     """
 
     swarm: np.ndarray
@@ -277,6 +288,7 @@ class Run:
     final: SwarmState | None = None
     controller: dict | None = None
     step_time: np.ndarray | None = None
+    decision_time: np.ndarray | None = None
 
     def finish(self) -> Run:
         """Turn the recorded lists into arrays (called once by :func:`simulate`)."""
@@ -348,7 +360,8 @@ def simulate(
         progress: called as ``progress(steps_done, n_steps)`` about 100 times over the run.
         controller: passed to every :func:`step` (None: the rules fly); its statistics end up in
             ``Run.controller``.
-        time_steps: record the wall time of every step in ``Run.step_time``.
+        time_steps: record the wall time of every step in ``Run.step_time``, and of its decision
+            in ``Run.decision_time``.
     """
     if n_steps < 0 or record_every < 1 or metrics_every < 1:
         raise ValueError(
@@ -384,12 +397,13 @@ def simulate(
     track = np.zeros(state.n)
     observe(state, 0)
     clock = [] if time_steps else None
+    decisions = [] if time_steps else None
     for k in range(1, n_steps + 1):
         if clock is None:
             new = step(state, params, rules, backend, controller)
         else:
             t0 = time.perf_counter()
-            new = step(state, params, rules, backend, controller)
+            new = step(state, params, rules, backend, controller, decisions)
             clock.append(time.perf_counter() - t0)
         dpsi = np.abs(wrap_angle(new.psi - state.psi))
         heading += dpsi
@@ -410,5 +424,5 @@ def simulate(
     if controller is not None:
         run.controller = controller.summary()
     if clock is not None:
-        run.step_time = np.asarray(clock)
+        run.step_time, run.decision_time = np.asarray(clock), np.asarray(decisions)
     return run.finish()

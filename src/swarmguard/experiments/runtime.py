@@ -6,9 +6,15 @@ at about ``CROSS_TIME`` s, so every controller has a threat to avoid and mates t
 The same encounter is flown under four controllers, in one process on one machine:
 
 - ``overall`` and ``member``: the rules with the seed's two evasion mechanisms; one decision cycle
-  is one simulator step for the whole swarm (``simulate.step``: sensing, rules, blend, motion);
+  is the decision part of one simulator step for the whole swarm (``simulate.step``'s ``clock``:
+  the mechanisms, the rules, the blend and the safety filter);
 - ``mpc-central`` and ``mpc-distributed``: the CasADi/IPOPT baselines (``controllers.mpc``); one
   decision cycle is one re-plan for the whole swarm (all its NLPs, solved one after the other).
+
+Both start from the same inputs, the sensed neighbours and threats and the route target, and end
+at the commanded turn rates; neither includes the sensing, the route or the motion. The rules' whole
+simulator step (sensing and motion included) is measured too (``step_median_ms``, and
+:func:`speed_ratio` with ``whole_step=True``), so the comparison can be read either way.
 
 Every decision cycle of the flight is timed (the median over them is the cycle time, the 10th–90th
 percentile range its spread), and the same runs give each controller's safety (smallest separation,
@@ -102,6 +108,7 @@ class Measurement:
     cycle_times: np.ndarray
     summary: dict
     wall_s: float
+    step_times: np.ndarray | None = None  # the rules' whole simulator steps [s]
 
     def row(self) -> dict:
         """The table row (times in ms)."""
@@ -116,6 +123,9 @@ class Measurement:
             "median_ms": float(np.median(t)),
             "p10_ms": float(np.percentile(t, 10)),
             "p90_ms": float(np.percentile(t, 90)),
+            "step_median_ms": math.nan
+            if self.step_times is None
+            else float(np.median(self.step_times) * 1e3),
             "max_ms": float(t.max()),
             "min_sep_within_m": math.nan if within is None else float(within),
             "min_sep_intruder_m": math.nan
@@ -143,12 +153,13 @@ def measure(n: int, controller: str, duration: float = DURATION, seed: int = 0) 
         time_steps=ctrl is None,
     )  # fmt: skip
     wall = time.perf_counter() - t0
-    times = np.asarray(run.step_time if ctrl is None else ctrl.cycle_times, dtype=float)
+    times = np.asarray(run.decision_time if ctrl is None else ctrl.cycle_times, dtype=float)
     members = run.swarm == 0
     summary = run.summary()
     summary["mean_track_cost_rad_s"] = float(run.track_cost[members].mean())
     summary["peak_turn_rate_rad_s"] = float(run.peak_turn_rate[members].max())
-    return Measurement(controller, n, times, summary, wall)
+    steps = np.asarray(run.step_time, dtype=float) if ctrl is None else None
+    return Measurement(controller, n, times, summary, wall, steps)
 
 
 def _merge(ms: Sequence[Measurement]) -> Measurement:
@@ -172,7 +183,8 @@ def _merge(ms: Sequence[Measurement]) -> Measurement:
         for key in ("solves", "solver_failures", "cycles"):
             s["controller"][key] = sum(m.summary["controller"][key] for m in ms)
     times = np.concatenate([m.cycle_times for m in ms])
-    return Measurement(ms[0].controller, ms[0].n, times, s, sum(m.wall_s for m in ms))
+    steps = None if ms[0].step_times is None else np.concatenate([m.step_times for m in ms])
+    return Measurement(ms[0].controller, ms[0].n, times, s, sum(m.wall_s for m in ms), steps)
 
 
 def warm_up() -> None:
@@ -245,9 +257,15 @@ def exponents(measurements: Sequence[Measurement], max_n: int = 20) -> list[dict
     return out
 
 
-def speed_ratio(measurements: Sequence[Measurement], n: int = 10) -> dict:
-    """mpc-central's median cycle time over each rule mechanism's, at ``n`` UAVs."""
-    med = {m.controller: float(np.median(m.cycle_times)) for m in measurements if m.n == n}
+def speed_ratio(measurements: Sequence[Measurement], n: int = 10, whole_step: bool = False) -> dict:
+    """mpc-central's median cycle time over each other controller's, at ``n`` UAVs; with
+    ``whole_step``, over the rules' whole simulator step instead of their decision."""
+
+    def median(m: Measurement) -> float:
+        use_step = whole_step and m.step_times is not None
+        return float(np.median(m.step_times if use_step else m.cycle_times))
+
+    med = {m.controller: median(m) for m in measurements if m.n == n}
     ref = med.get("mpc-central")
     return {
         f"{c}_vs_mpc_central_at_{n}": (ref / med[c] if ref is not None and c in med else math.nan)
@@ -337,6 +355,7 @@ def results(measurements: Sequence[Measurement], options: dict) -> tuple[list[di
     extra = {
         "exponents": exponents(measurements),
         "speed_ratio": speed_ratio(measurements),
+        "speed_ratio_whole_step": speed_ratio(measurements, whole_step=True),
         "machine": machine(),
         "options": options,
         "mpc_status": {
