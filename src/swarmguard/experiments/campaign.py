@@ -30,7 +30,7 @@ import numpy as np
 
 from ..kinematics import psi_rate_limit, wrap_angle
 from ..reach.interpolate import gradient, interpolate
-from ..safety import SafetyTables, filter_rates
+from ..safety import SafetyTables, filter_rates, relative_states
 
 __all__ = [
     "PURSUERS",
@@ -134,10 +134,9 @@ def pursuer_rates(
     rate = np.clip(err / dt, -bound, bound)
     if policy == "pursuit":
         return rate
-    d = pos[other, :2] - pos[uav, :2]
-    c, s_ = np.cos(psi[uav]), np.sin(psi[uav])
-    x = np.stack([c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1],
-                  np.mod(psi[other] - psi[uav], 2 * np.pi)], -1)  # fmt: skip
+    nbr = np.full((pos.shape[0], 1), -1, dtype=np.int64)
+    nbr[uav, 0] = other
+    x = relative_states(pos, psi, nbr)[uav, 0]  # the pursuer in its UAV's frame
     g = tables.victory.grid
     on = (x[:, 0] >= g.lo[0]) & (x[:, 0] <= g.hi[0]) & (x[:, 1] >= g.lo[1]) & (x[:, 1] <= g.hi[1])
     table = grads[0] if policy == "victory" else grads[1]
