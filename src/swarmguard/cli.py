@@ -7,6 +7,7 @@ exit with status 2; nothing is written in that case.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -259,15 +260,48 @@ def _cmd_run(args) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _experiment_progress(quiet: bool, unit: str):
+    """A progress bar on stderr behind an experiment's ``progress(done, total, label)`` callback
+    (None when ``quiet``), closed however the experiment ends."""
+    if quiet:
+        yield None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=1, unit=unit, file=sys.stderr, leave=False)
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar.total = total
+        bar.set_description(label)
+        bar.update(done - bar.n)
+
+    try:
+        yield progress
+    finally:
+        bar.close()
+
+
+def _write_experiment(args, stem, rows, figures, extra=None, digits=2, tables=()) -> int:
+    """Write an experiment's folder atomically (table, JSON, figures) and print its table."""
+    from .io import markdown_table, write_rows
+
+    write_rows(args.out, stem, rows, extra=extra, overwrite=args.overwrite, figures=figures)
+    if not args.quiet:
+        print(markdown_table(rows, digits=digits))
+        for text in tables:
+            print(text)
+        print(f"results: {args.out}/")
+    return 0
+
+
 def _cmd_experiment(args) -> int:
     if args.experiment == "campaign":
         return _cmd_campaign(args)
     if args.experiment == "runtime":
         return _cmd_runtime(args)
-    from tqdm import tqdm
-
     from .experiments import encounter as enc
-    from .io import check_out_dir, markdown_table, write_rows
+    from .io import check_out_dir
     from .plots import save_encounter_figures
 
     names = tuple(n.strip() for n in args.encounters.split(",") if n.strip())
@@ -281,34 +315,17 @@ def _cmd_experiment(args) -> int:
             f"a comma-separated subset of {', '.join(enc.ENCOUNTERS)}",
         )
     check_out_dir(args.out, args.overwrite)
-    total = len(names) * len(enc.MECHANISM_ORDER)
-    bar = None if args.quiet else tqdm(total=total, unit="run", file=sys.stderr, leave=False)
-
-    def progress(done: int, total: int, label: str) -> None:
-        bar.set_description(label)
-        bar.update(1)
-
-    try:
-        results = enc.run_all(names, seed=args.seed, progress=None if bar is None else progress)
-    finally:
-        if bar is not None:
-            bar.close()
+    with _experiment_progress(args.quiet, "run") as progress:
+        results = enc.run_all(names, seed=args.seed, progress=progress)
     rows = [enc.row(e) for e in results]
-    write_rows(
-        args.out, "encounter", rows, overwrite=args.overwrite,
-        figures=lambda folder: save_encounter_figures(folder, results),
-    )  # fmt: skip
-    if not args.quiet:
-        print(markdown_table(rows, digits=1))
-        print(f"results: {args.out}/")
-    return 0
+    return _write_experiment(
+        args, "encounter", rows, lambda folder: save_encounter_figures(folder, results), digits=1
+    )
 
 
 def _cmd_runtime(args) -> int:
-    from tqdm import tqdm
-
     from .experiments import runtime as rt
-    from .io import check_out_dir, markdown_table, write_rows
+    from .io import check_out_dir, markdown_table
     from .scenario import ScenarioError
 
     def sizes(key, text):
@@ -325,40 +342,23 @@ def _cmd_runtime(args) -> int:
         raise ScenarioError("--controllers", args.controllers, f"a subset of {rt.CONTROLLERS}")
     ns, big = sizes("--sizes", args.sizes), sizes("--rule-sizes", args.rule_sizes)
     check_out_dir(args.out, args.overwrite)
-    bar = None if args.quiet else tqdm(total=1, unit="flight", file=sys.stderr, leave=False)
-
-    def progress(done: int, total: int, label: str) -> None:
-        bar.total = total
-        bar.set_description(label)
-        bar.update(done - bar.n)
-
-    try:
+    with _experiment_progress(args.quiet, "flight") as progress:
         ms = rt.run_all(
             ns, big, ctrls, args.max_n_mpc, args.duration, args.seed, args.repeats,
-            progress=None if bar is None else progress,
+            progress=progress,
         )  # fmt: skip
-    finally:
-        if bar is not None:
-            bar.close()
     options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
     rows, extra = rt.results(ms, options)
-    write_rows(
-        args.out, "runtime", rows, extra=extra, overwrite=args.overwrite,
-        figures=lambda folder: rt.save_figure(folder, ms),
-    )  # fmt: skip
-    if not args.quiet:
-        print(markdown_table(rows, digits=3))
-        print(markdown_table(extra["exponents"], digits=2))
-        print("  ".join(f"{k}: {v:.0f}x" for k, v in extra["speed_ratio"].items()))
-        print(f"results: {args.out}/")
-    return 0
+    ratios = "  ".join(f"{k}: {v:.0f}x" for k, v in extra["speed_ratio"].items())
+    tables = (markdown_table(extra["exponents"], digits=2), ratios)
+    return _write_experiment(
+        args, "runtime", rows, lambda folder: rt.save_figure(folder, ms), extra, 3, tables
+    )
 
 
 def _cmd_campaign(args) -> int:
-    from tqdm import tqdm
-
     from .experiments import campaign as cp
-    from .io import check_out_dir, markdown_table, write_rows
+    from .io import check_out_dir
     from .plots import save_campaign_figures
     from .scenario import ScenarioError
 
@@ -370,30 +370,15 @@ def _cmd_campaign(args) -> int:
     if not args.altitude_gap >= 0:
         raise ScenarioError("--altitude-gap", args.altitude_gap, "a value >= 0 [m]")
     check_out_dir(args.out, args.overwrite)
-    bar = None if args.quiet else tqdm(total=2 * len(pursuers), unit="campaign", file=sys.stderr)
-
-    def progress(done: int, total: int, label: str) -> None:
-        bar.set_description(label)
-        bar.update(1)
-
-    try:
+    with _experiment_progress(args.quiet, "campaign") as progress:
         results = cp.run_campaigns(
-            args.n, pursuers, args.seed, args.duration, args.altitude_gap,
-            progress=None if bar is None else progress,
-        )  # fmt: skip
-    finally:
-        if bar is not None:
-            bar.close()
+            args.n, pursuers, args.seed, args.duration, args.altitude_gap, progress=progress
+        )
     rows = [r.row() for r in results]
     extra = {"seed": args.seed, "duration_s": args.duration, "altitude_gap_m": args.altitude_gap}
-    write_rows(
-        args.out, "campaign", rows, extra=extra, overwrite=args.overwrite,
-        figures=lambda folder: save_campaign_figures(folder, results),
-    )  # fmt: skip
-    if not args.quiet:
-        print(markdown_table(rows, digits=2))
-        print(f"results: {args.out}/")
-    return 0
+    return _write_experiment(
+        args, "campaign", rows, lambda folder: save_campaign_figures(folder, results), extra
+    )
 
 
 def _cmd_domain(args) -> int:
