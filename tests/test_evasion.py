@@ -143,7 +143,7 @@ def test_compiled_decide_matches_its_numpy_twin():
 
 
 def test_scripted_rates_match_their_numpy_twin():
-    from swarmguard.simulate import scripted_rates, scripted_rates_reference
+    from swarmguard.intruders import scripted_rates, scripted_rates_reference
 
     scripted = np.array([False, True, True, True, False])
     rate = np.array([0.0, 0.2, -0.3, 0.1, 0.0])

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from swarmguard.kinematics import wrap_angle
 from swarmguard.neighbors import OTHER, SAME, knn
 from swarmguard.rules import RULE_NAMES, RULES, Sense, blend, blend_reference, rule
-from swarmguard.simulate import draw_partners
+from swarmguard.rules.following import draw_partners
 from swarmguard.state import velocity
 
 BY_NAME = {r.name: r for r in RULES}

@@ -9,8 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import swarmguard
+from swarmguard.rules.following import draw_partners
 from swarmguard.scenario import parse_scenario
-from swarmguard.simulate import draw_partners, step
+from swarmguard.simulate import step
 from swarmguard.state import SwarmState
 
 FIELDS = ("pos", "psi", "gamma", "speed", "swarm", "waypoint", "partner")

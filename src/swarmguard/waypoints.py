@@ -33,6 +33,7 @@ __all__ = [
     "route_reference",
     "targets",
     "targets_reference",
+    "track_heading",
 ]
 
 
@@ -202,3 +203,15 @@ def route_reference(
     return wp, targets_reference(
         pos, swarm, wp, waypoints, first, last, origin, lookahead, n_swarms
     )
+
+
+def track_heading(waypoint: np.ndarray, params) -> np.ndarray:
+    """Heading [rad] of each UAV's current route leg ``[N]`` (its last leg once the route is done;
+    the current heading is not used, so UAVs without a route get 0 and a meaningless track cost)."""
+    first, last = params.waypoint_first, params.waypoint_last
+    w = np.clip(waypoint, first, last)
+    has = first >= 0
+    w = np.where(has, w, 0)
+    b = params.waypoints[w]
+    a = np.where((w > first)[:, None], params.waypoints[np.maximum(w - 1, 0)], params.route_origin)
+    return np.where(has, np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0]), 0.0)

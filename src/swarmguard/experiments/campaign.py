@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinematics import psi_rate_limit, wrap_angle
+from ..kinematics import wrap_angle
 from ..reach.interpolate import gradient, interpolate
 from ..safety import SafetyTables, filter_rates, relative_states
 
@@ -228,7 +228,8 @@ def simulator_campaign(
     depends only on ``seed``, so "filter" and "off" fly the same encounters. ``altitude_gap`` > 0
     flies the campaign in 3-D with the intruder's altitude offset uniform in ±``altitude_gap`` [m].
     """
-    from ..scenario import _safety_tables, build
+    from ..safety.tables import pair_tables
+    from ..scenario import UAVConfig, airframe_turn_rate, build, table_spec
     from ..simulate import step
 
     if safety not in ("filter", "off"):
@@ -245,10 +246,10 @@ def simulator_campaign(
            "safety_margin": safety_margin, "planar": planar,
            "record_interval": duration}  # fmt: skip
     # the tables the UAV would use (the same for "off": the starts and the pursuer need them)
-    bound = psi_rate_limit(speed, 60.0, 3.0, 30.0)  # the default airframe's bound
+    bound = airframe_turn_rate(UAVConfig(speed=float(speed)))  # the default airframe's bound
     probe = _campaign_scenario(1, "filter", speed, bound, [(100.0, 0.0, math.pi)], [0.0], [0.0],
                                2000.0, sim)  # fmt: skip
-    tables = _safety_tables(probe)
+    tables = pair_tables(table_spec(probe))
     g = tables.victory.grid
     rng = np.random.default_rng([seed, 0xCA4])
     got: list[np.ndarray] = []

@@ -14,19 +14,31 @@ import hashlib
 import json
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .domain import Domain, victory_domain
-from .dynamics import ControlAffineDynamics
+from .domain import Domain, conflict, victory_domain
+from .dynamics import Air3D, ControlAffineDynamics
 from .grid import Grid
 from .solver import PRESETS, SolverSettings
 
-__all__ = ["FORMAT", "cached_domain", "default_cache_dir", "describe"]
+__all__ = [
+    "FORMAT",
+    "CacheWarning",
+    "cached_conflict",
+    "cached_domain",
+    "default_cache_dir",
+    "describe",
+]
 
 #: bump when the solver's output for the same parameters changes
 FORMAT = 1
+
+
+class CacheWarning(UserWarning):
+    """The table cache could not be written; the tables were computed and used uncached."""
 
 
 def default_cache_dir() -> Path:
@@ -63,7 +75,8 @@ def _checksum(values: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(values, dtype=np.float64).tobytes()).hexdigest()
 
 
-def _load(path: Path, desc: dict, grid: Grid) -> Domain | None:
+def _read(path: Path, desc: dict, grid: Grid) -> tuple[np.ndarray, dict] | None:
+    """The values and metadata stored at ``path`` if they are whole and describe ``desc``."""
     try:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
@@ -74,9 +87,51 @@ def _load(path: Path, desc: dict, grid: Grid) -> Domain | None:
         return None
     if meta.get("checksum") != _checksum(values):
         return None
-    return Domain(
-        grid, values, desc["radius"], meta["horizon"], meta["converged"], tuple(meta["volumes"])
-    )
+    return values, meta
+
+
+def _write(folder: Path, path: Path, values: np.ndarray, meta: dict) -> bool:
+    """Store a table atomically; on a folder that cannot be written, warn and return False (the
+    caller goes on with the table it computed, uncached)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".npz", dir=folder)
+    except OSError as exc:
+        warnings.warn(
+            f"cache folder {folder} cannot be written ({exc.strerror or exc}); "
+            "going on without caching (set SWARMGUARD_CACHE to a writable folder)",
+            CacheWarning,
+            stacklevel=3,
+        )
+        return False
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(
+                fh,
+                values=values,
+                meta=np.array(json.dumps({**meta, "checksum": _checksum(values)})),
+            )
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        warnings.warn(
+            f"cache file {path} could not be written ({exc.strerror or exc}); going on without it",
+            CacheWarning,
+            stacklevel=3,
+        )
+        return False
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return True
+
+
+def _path(kind: str, desc: dict, cache_dir: Path | None) -> tuple[Path, Path]:
+    key = hashlib.sha256(json.dumps({"kind": kind, **desc}, sort_keys=True).encode()).hexdigest()
+    if kind == "domain":  # the victory tables keep the key they had before C was cached too
+        key = hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return folder, folder / f"{kind}-{key[:32]}.npz"
 
 
 def cached_domain(
@@ -97,13 +152,14 @@ def cached_domain(
         ``(domain, hit)``: ``hit`` is True when the table came from disk.
     """
     desc = describe(grid, dynamics, radius, horizon, settings, grow_until_converged)
-    key = hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:32]
-    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    path = folder / f"domain-{key}.npz"
-    if path.exists():
-        found = _load(path, desc, grid)
-        if found is not None:
-            return found, True
+    folder, path = _path("domain", desc, cache_dir)
+    found = _read(path, desc, grid) if path.exists() else None
+    if found is not None:
+        values, meta = found
+        dom = Domain(
+            grid, values, desc["radius"], meta["horizon"], meta["converged"], tuple(meta["volumes"])
+        )
+        return dom, True
     dom = victory_domain(
         grid,
         dynamics,
@@ -111,21 +167,38 @@ def cached_domain(
         horizon,
         grow_until_converged=grow_until_converged,
         settings=settings,
+        progress=progress,
     )
     meta = {
         "description": desc,
-        "checksum": _checksum(dom.values),
         "horizon": dom.horizon,
         "converged": dom.converged,
         "volumes": list(dom.volumes),
     }
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".domain-", suffix=".npz", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, values=dom.values, meta=np.array(json.dumps(meta)))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    _write(folder, path, dom.values, meta)
     return dom, False
+
+
+def cached_conflict(
+    grid: Grid,
+    dynamics: Air3D,
+    radius: float,
+    horizon: float,
+    settings: SolverSettings | str = "high",
+    cache_dir: Path | None = None,
+    progress=None,
+) -> tuple[np.ndarray, bool]:
+    """The no-manoeuvre conflict table C (:func:`~.domain.conflict`) from the cache, computed and
+    stored if missing or bad; keyed like :func:`cached_domain` and checked the same way.
+
+    Returns:
+        ``(values, hit)``: ``hit`` is True when the table came from disk.
+    """
+    desc = describe(grid, dynamics, radius, horizon, settings, False)
+    folder, path = _path("conflict", desc, cache_dir)
+    found = _read(path, desc, grid) if path.exists() else None
+    if found is not None:
+        return found[0], True
+    values = conflict(grid, dynamics, radius, horizon, settings, progress=progress)
+    _write(folder, path, values, {"description": desc})
+    return values, False

@@ -16,7 +16,7 @@ import numpy as np
 from .._jit import kernel, prange
 from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
-__all__ = ["FOLLOWING"]
+__all__ = ["FOLLOWING", "draw_partners"]
 
 
 @kernel
@@ -57,3 +57,24 @@ def following_reference(s: Sense) -> RuleOutput:
 
 
 FOLLOWING = Rule("following", following, following_reference, "seed eqs (14)-(17)")
+
+
+def draw_partners(swarm: np.ndarray, seed: int, draw: int) -> np.ndarray:
+    """For each UAV, a member of its own swarm drawn uniformly among the others (-1 if alone).
+
+    Deterministic in ``(seed, draw)``; vectorised (no loop over UAVs).
+    """
+    n = swarm.shape[0]
+    if n == 0:
+        return np.empty(0, dtype=np.int64)
+    rng = np.random.default_rng([int(seed), 0x5EED, int(draw)])
+    order = np.argsort(swarm, kind="stable")
+    counts = np.bincount(swarm)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n) - starts[swarm[order]]
+    cnt = counts[swarm]
+    pick = np.floor(rng.random(n) * np.maximum(cnt - 1, 1)).astype(np.int64)
+    pick += pick >= rank  # skip oneself
+    partner = order[np.minimum(starts[swarm] + pick, n - 1)]
+    return np.where(cnt > 1, partner, -1).astype(np.int64)

@@ -26,11 +26,11 @@ from functools import cached_property
 
 import numpy as np
 
-from ._jit import jit, kernel, prange
-from .kinematics import wrap_angle
-from .reach.domain import Domain, safe_interval
-from .reach.dynamics import Air3D
-from .reach.interpolate import gradient, interpolate
+from .._jit import jit, kernel, prange
+from ..kinematics import wrap_angle
+from ..reach.domain import Domain, safe_interval
+from ..reach.dynamics import Air3D
+from ..reach.interpolate import gradient, interpolate
 
 __all__ = [
     "CONFLICT",

@@ -1,0 +1,112 @@
+"""Which pair tables the decision layer needs, built once and cached on disk.
+
+:class:`TableSpec` names the pair of airframes a table is for (plain numbers: this module knows
+nothing of scenario files); :func:`pair_tables` sizes the grid, inflates the collision radius, and
+loads or computes the victory domain V and the no-manoeuvre conflict table C through
+``reach.cache``. Both tables are cached: a warm cache solves nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..reach.cache import cached_conflict, cached_domain
+from ..reach.dynamics import Air3D
+from ..reach.grid import Grid
+from .filter import SafetyTables, vertical_clearance
+
+__all__ = ["TableSpec", "pair_tables", "table_grid", "table_radius"]
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """The pair game a table set is solved for (SI units).
+
+    Attributes:
+        va, ua: the filtering UAV's speed [m/s] and turn-rate bound [rad/s] (the slowest-turning
+            filtering airframe: the worst case for the UAV).
+        vb, ub: the other UAV's speed and turn-rate bound (the fastest, most agile of the run).
+        radius: the collision radius R [m], before inflation.
+        n: grid points per axis; preset: the solver's accuracy preset.
+        margin: the radius inflation asked for [m]; the tables use at least one cell's diagonal.
+        climb: the largest vertical speed V sin γmax of the run [m/s]; None for planar runs.
+    """
+
+    va: float
+    ua: float
+    vb: float
+    ub: float
+    radius: float
+    n: int = 41
+    preset: str = "medium"
+    margin: float = 2.0
+    climb: float | None = None
+
+    @property
+    def horizon(self) -> float:
+        """Half a full turn of the UAV [s]."""
+        return math.pi / max(self.ua, 1e-6)
+
+
+def _box(spec: TableSpec) -> tuple[float, float, float]:
+    """How far the box reaches ahead, behind and to the side of the collision disc [m].
+
+    The box holds the unavoidable set with room to spare: for near-equal airframes it reaches about
+    2.4 turn radii ahead, 0.8 to the side and 0.1 behind (docs/model.md §10); beyond the box a pair
+    is free. It is capped by how far the pair can close within the horizon.
+    """
+    reach_len = (spec.va + spec.vb) * spec.horizon
+    rho = max(spec.va / max(spec.ua, 1e-6), spec.vb / max(spec.ub, 1e-6))  # larger turn radius
+    ahead, behind = min(reach_len, 3.5 * rho), min(0.25 * reach_len, 0.75 * rho)
+    return ahead, behind, min(0.6 * reach_len, 1.5 * rho)
+
+
+def table_grid(spec: TableSpec, r: float) -> Grid:
+    """The air3D grid of a table for the inflated radius ``r`` [m]."""
+    ahead, behind, side = _box(spec)
+    lo, hi = [-r - behind, -r - side, 0.0], [r + ahead, r + side, 2.0 * math.pi]
+    return Grid.from_bounds(lo, hi, (spec.n,) * 3, (False, False, True))
+
+
+def _cell(grid: Grid) -> float:
+    return float(np.hypot(*grid.spacing[:2]))
+
+
+def table_radius(spec: TableSpec) -> float:
+    """The tables' collision radius r [m]: ``R + max(margin, cell)``, with ``cell`` the diagonal
+    of one cell in the plane of the grid that r itself sizes. A filter on a grid is accurate only
+    to about a cell (docs/model.md §10), so ``r − R`` is never below the final grid's cell.
+
+    The cell grows with r (the box holds the collision disc), so r is the fixed point of
+    ``r = R + max(margin, cell(r))``, reached from below; the map contracts (its slope is about
+    2√2/(n − 1)), so a few iterations suffice.
+    """
+    r = spec.radius + spec.margin
+    for _ in range(200):
+        cell = _cell(table_grid(spec, r))
+        if r - spec.radius >= cell:
+            return r
+        r = spec.radius + cell * (1.0 + 1e-9)
+    raise RuntimeError(f"table radius did not settle for {spec}")  # unreachable for n >= 11
+
+
+def pair_tables(spec: TableSpec, cache_dir: Path | None = None, progress=None) -> SafetyTables:
+    """The decision layer's tables for ``spec``, from the cache (computed and stored if missing).
+
+    ``progress(tau, horizon)`` is called by the solver while a table is computed.
+    """
+    r = table_radius(spec)
+    grid = table_grid(spec, r)
+    dyn = Air3D(va=spec.va, vb=spec.vb, u_bound=spec.ua, d_bound=max(spec.ub, 1e-9))
+    dom, _ = cached_domain(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,
+                           progress=progress)  # fmt: skip
+    table_c, _ = cached_conflict(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,
+                                 progress=progress)  # fmt: skip
+    clear = math.inf  # planar: every pair shares one altitude
+    if spec.climb is not None:
+        clear = vertical_clearance(r, spec.climb, spec.climb, dom.horizon)
+    return SafetyTables(dom, table_c, dyn, vertical_clearance=clear)

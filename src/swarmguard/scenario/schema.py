@@ -1,0 +1,218 @@
+"""The scenario schema: every key a scenario file may hold, its type, bounds and default.
+
+The records are frozen pydantic models; values a swarm leaves out come from the file's ``[defaults]``
+table (see :mod:`.load`), then from the defaults below (their sources are given in docs/model.md).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_serializer
+
+from ..rules import RULE_NAMES
+
+__all__ = [
+    "DistancesConfig",
+    "IntruderConfig",
+    "MPCConfig",
+    "MemberWeightsConfig",
+    "OverallWeightsConfig",
+    "Scenario",
+    "ScenarioError",
+    "SimulationConfig",
+    "SwarmConfig",
+    "UAVConfig",
+    "WeightsConfig",
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario value is wrong: ``key`` (dotted path), the ``value`` given, what was ``expected``."""
+
+    def __init__(self, key: str, value: Any, expected: str, source: str = "") -> None:
+        self.key, self.value, self.expected, self.source = key, value, expected, source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{key}: expected {expected}, got {value!r}")
+
+
+#: a point [x, y, z] in m
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+class UAVConfig(_Model):
+    """Airframe of one swarm's UAVs (seed 2.2). Units: m/s, 1/s, degrees, g, m."""
+
+    speed: float = Field(20.0, gt=0)
+    k_psi: float = Field(1.0, gt=0)
+    k_gamma: float = Field(1.0, gt=0)
+    max_roll_deg: float = Field(60.0, gt=0, lt=90)
+    load_factor_yaw: float = Field(3.0, gt=0)
+    load_factor_pitch: float = Field(2.5, gt=1)
+    min_turn_radius: float = Field(30.0, gt=0)
+    max_path_angle_deg: float = Field(30.0, ge=0, lt=90)
+
+
+class DistancesConfig(_Model):
+    """Sensing and separation distances [m] (seed 2.2 and 3.2).
+
+    Order required: detection > extended > evasion > min_interval > collision_radius, and
+    min_interval <= expanded_interval < detection.
+    """
+
+    detection: float = Field(500.0, gt=0)
+    extended: float = Field(300.0, gt=0)
+    evasion: float = Field(150.0, gt=0)
+    min_interval: float = Field(60.0, gt=0)
+    expanded_interval: float = Field(120.0, gt=0)
+    collision_radius: float = Field(5.0, gt=0)
+
+
+class WeightsConfig(_Model):
+    """Normal-flight rule weights (seed eqs 8–9), >= 0. One field per rule of ``rules.RULES``."""
+
+    cohesion: float = Field(0.5, ge=0)
+    following: float = Field(0.25, ge=0)
+    homing: float = Field(1.0, ge=0)
+    dispersion: float = Field(10.0, ge=0)
+    alliance: float = Field(1.0, ge=0)
+    evasion: float = Field(0.0, ge=0)
+
+
+class OverallWeightsConfig(WeightsConfig):
+    """Weights while the overall mechanism evades (§3.1): a large cohesion weight."""
+
+    cohesion: float = Field(2.0, ge=0)
+    following: float = Field(0.0, ge=0)
+    homing: float = Field(0.5, ge=0)
+    dispersion: float = Field(10.0, ge=0)
+    alliance: float = Field(2.0, ge=0)
+    evasion: float = Field(20.0, ge=0)
+
+
+class MemberWeightsConfig(WeightsConfig):
+    """Weights while the member mechanism evades (§3.2): cohesion reduced."""
+
+    cohesion: float = Field(0.1, ge=0)
+    following: float = Field(0.0, ge=0)
+    homing: float = Field(1.0, ge=0)
+    dispersion: float = Field(10.0, ge=0)
+    alliance: float = Field(0.5, ge=0)
+    evasion: float = Field(20.0, ge=0)
+
+
+class SwarmConfig(_Model):
+    """One swarm: size, initial scatter, route and its UAV/distance/weight tables."""
+
+    name: str = "swarm"
+    count: int = Field(10, ge=1)
+    center: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 100.0])
+    spread: float = Field(200.0, ge=0)
+    heading_deg: float = 0.0
+    heading_spread_deg: float = Field(0.0, ge=0, le=180)
+    waypoints: list[Vec3] = Field(default_factory=list)
+    capture_radius: float = Field(100.0, gt=0)
+    lookahead: float = Field(0.0, ge=0)
+    mechanism: Literal["none", "overall", "member"] = "none"
+    safety: Literal["off", "filter"] = "off"
+    uav: UAVConfig = UAVConfig()
+    distances: DistancesConfig = DistancesConfig()
+    weights: WeightsConfig = WeightsConfig()
+    weights_overall: OverallWeightsConfig = OverallWeightsConfig()
+    weights_member: MemberWeightsConfig = MemberWeightsConfig()
+
+
+class IntruderConfig(_Model):
+    """A non-cooperative UAV: flies a fixed track or a scripted turn, obeys no rule."""
+
+    name: str = "intruder"
+    start: Vec3
+    heading_deg: float = 0.0
+    speed: float = Field(20.0, gt=0)
+    turn_rate_deg_s: float = 0.0
+    turn_start: float = Field(0.0, ge=0)
+    turn_end: float | None = Field(None, ge=0)
+    collision_radius: float = Field(5.0, gt=0)
+
+
+class SimulationConfig(_Model):
+    """Time and sensing settings of a run."""
+
+    duration: float = Field(120.0, gt=0)
+    dt: float = Field(0.05, gt=0)
+    seed: int = Field(0, ge=0)
+    planar: bool = True
+    record_interval: float = Field(0.5, gt=0)
+    metrics_interval: float | None = Field(None, gt=0)
+    max_neighbors: int = Field(12, ge=1, le=256)
+    safety_grid: int = Field(41, ge=11, le=201)
+    safety_preset: Literal["low", "medium", "high"] = "medium"
+    safety_margin: float = Field(2.0, ge=0)
+    follow_redraw: float = Field(5.0, gt=0)
+
+
+class MPCConfig(_Model):
+    """Options of the model-predictive controllers (``controllers/mpc.py``, docs/model.md)."""
+
+    horizon: int = Field(12, ge=1, le=100)
+    step: float = Field(0.5, gt=0)
+    separation: float = Field(20.0, gt=0)
+    max_neighbors: int = Field(6, ge=0, le=64)
+    max_threats: int = Field(4, ge=0, le=64)
+    w_homing: float = Field(1.0, ge=0)
+    w_cohesion: float = Field(0.5, ge=0)
+    w_dispersion: float = Field(10.0, ge=0)
+    w_effort: float = Field(0.1, ge=0)
+    w_slack: float = Field(1000.0, ge=0)
+    max_iter: int = Field(100, ge=0)
+    tol: float = Field(1e-4, gt=0)
+
+
+class Scenario(_Model):
+    """A whole scenario file, validated."""
+
+    name: str = "scenario"
+    description: str = ""
+    #: who flies the swarms: the rules, or a model-predictive baseline (seed §5.3)
+    controller: Literal["rules", "mpc-central", "mpc-distributed"] = "rules"
+    simulation: SimulationConfig = SimulationConfig()
+    mpc: MPCConfig = MPCConfig()
+    defaults: dict[str, Any] = Field(default_factory=dict)
+    swarms: list[SwarmConfig] = Field(min_length=1)
+    intruders: list[IntruderConfig] = Field(default_factory=list)
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # the controller keys appear only when they differ from the default, so a rules run's
+        # resolved scenario is written as before
+        out = handler(self)
+        if out.get("controller") == "rules":
+            out.pop("controller")
+        if "mpc" in out and self.mpc == MPCConfig():
+            out.pop("mpc")
+        return out
+
+    @property
+    def n_uav(self) -> int:
+        """UAVs in the run: swarm members and intruders."""
+        return sum(s.count for s in self.swarms) + len(self.intruders)
+
+    @property
+    def group_names(self) -> list[str]:
+        """Names of the swarms, then of the intruders: the run's groups by id."""
+        return [s.name for s in self.swarms] + [i.name for i in self.intruders]
+
+
+assert tuple(WeightsConfig.model_fields) == RULE_NAMES, "WeightsConfig must list every rule"
+
+_SUBTABLES = {
+    "uav": UAVConfig,
+    "distances": DistancesConfig,
+    "weights": WeightsConfig,
+    "weights_overall": OverallWeightsConfig,
+    "weights_member": MemberWeightsConfig,
+}

@@ -1,0 +1,214 @@
+"""Building the world of a validated scenario: the initial :class:`SwarmState` and the per-UAV
+:class:`FlightParams` (deterministic in the scenario's seed), and the step schedule.
+
+The decision layer's pair tables are asked of :mod:`swarmguard.safety.tables`, which builds and
+caches them; this module only says which airframes they are for.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..kinematics import gamma_rate_limit, psi_rate_limit, wrap_angle
+from ..mechanisms import MECHANISMS
+from ..params import FlightParams
+from ..rules import RULE_NAMES
+from ..rules.following import draw_partners
+from ..safety.tables import TableSpec, pair_tables
+from ..state import SwarmState
+from .load import lattice_side
+from .schema import DistancesConfig, Scenario, SwarmConfig
+
+__all__ = ["airframe_turn_rate", "build", "schedule", "table_spec"]
+
+
+def _initial_positions(s: SwarmConfig, dim: int, rng: np.random.Generator) -> np.ndarray:
+    """Jittered lattice in a square (cube) of side ``spread``: no two start closer than 0.4 spacing."""
+    m = lattice_side(s.count, dim)
+    h = s.spread / m
+    axes = [(np.arange(m) + 0.5) * h - 0.5 * s.spread] * dim
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    pick = grid[rng.permutation(grid.shape[0])[: s.count]]
+    pick = pick + rng.uniform(-0.3 * h, 0.3 * h, size=pick.shape)
+    pos = np.tile(np.asarray(s.center, dtype=float), (s.count, 1))
+    pos[:, :dim] += pick
+    return pos
+
+
+def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
+    """Initial state and per-UAV parameters of a validated scenario (deterministic in its seed)."""
+    sim = sc.simulation
+    rng = np.random.default_rng([sim.seed, 0xB111])
+    dim = 2 if sim.planar else 3
+    pos, psi, swarm, wp, wp_last, wps = [], [], [], [], [], []
+    per_uav: dict[str, list] = {
+        k: []
+        for k in (
+            "k_psi k_gamma psi_rate_max gamma_rate_max gamma_max detection min_interval "
+            "collision_radius capture_radius speed lookahead extended evasion expanded_interval"
+        ).split()
+    }
+    weights, w_overall, w_member, mech, first_wp, origin = [], [], [], [], [], []
+    for sid, s in enumerate(sc.swarms):
+        n, u, d = s.count, s.uav, s.distances
+        pos.append(_initial_positions(s, dim, rng))
+        psi.append(np.radians(s.heading_deg + rng.uniform(-1, 1, n) * s.heading_spread_deg))
+        swarm.append(np.full(n, sid, dtype=np.int64))
+        first = len(wps)
+        wps.extend(list(map(list, s.waypoints)))
+        wp.append(np.full(n, first if s.waypoints else -1, dtype=np.int64))
+        first_wp.append(np.full(n, first if s.waypoints else -1, dtype=np.int64))
+        origin.append(np.tile(np.asarray(s.center, dtype=float), (n, 1)))
+        wp_last.append(np.full(n, len(wps) - 1 if s.waypoints else -1, dtype=np.int64))
+        values = {
+            "k_psi": u.k_psi,
+            "k_gamma": u.k_gamma,
+            "psi_rate_max": airframe_turn_rate(u),
+            "gamma_rate_max": gamma_rate_limit(u.speed, u.load_factor_pitch, u.min_turn_radius),
+            "gamma_max": math.radians(u.max_path_angle_deg),
+            "detection": d.detection,
+            "min_interval": d.min_interval,
+            "collision_radius": d.collision_radius,
+            "capture_radius": s.capture_radius,
+            "speed": u.speed,
+            "lookahead": s.lookahead,
+            "extended": d.extended,
+            "evasion": d.evasion,
+            "expanded_interval": d.expanded_interval,
+        }
+        for k, v in values.items():
+            per_uav[k].append(np.full(n, float(v)))
+        weights.append(np.tile([getattr(s.weights, r) for r in RULE_NAMES], (n, 1)))
+        w_overall.append(np.tile([getattr(s.weights_overall, r) for r in RULE_NAMES], (n, 1)))
+        w_member.append(np.tile([getattr(s.weights_member, r) for r in RULE_NAMES], (n, 1)))
+        mech.append(np.full(n, MECHANISMS.index(s.mechanism), dtype=np.int8))
+    # intruders: one-UAV groups after the swarms, no rule weights, a scripted turn-rate schedule
+    base = DistancesConfig()
+    scripted, rate, window = [np.zeros(sc.n_uav - len(sc.intruders), bool)], [], []
+    for k, it in enumerate(sc.intruders):
+        sid = len(sc.swarms) + k
+        pos.append(np.asarray([it.start], dtype=float))
+        psi.append(np.radians([it.heading_deg]))
+        swarm.append(np.array([sid], dtype=np.int64))
+        wp.append(np.array([-1]))
+        wp_last.append(np.array([-1]))
+        first_wp.append(np.array([-1]))
+        origin.append(np.asarray([it.start], dtype=float))
+        values = {
+            "k_psi": 1.0, "k_gamma": 1.0, "psi_rate_max": 10.0, "gamma_rate_max": 10.0,
+            "gamma_max": 0.0, "detection": base.detection, "min_interval": base.min_interval,
+            "collision_radius": it.collision_radius, "capture_radius": 1.0, "speed": it.speed,
+            "lookahead": 0.0, "extended": base.extended, "evasion": base.evasion,
+            "expanded_interval": base.expanded_interval,
+        }  # fmt: skip
+        for key, v in values.items():
+            per_uav[key].append(np.array([float(v)]))
+        for table in (weights, w_overall, w_member):
+            table.append(np.zeros((1, len(RULE_NAMES))))
+        mech.append(np.zeros(1, dtype=np.int8))
+        scripted.append(np.ones(1, bool))
+        rate.append(math.radians(it.turn_rate_deg_s))
+        end = math.inf if it.turn_end is None else it.turn_end
+        window.append([it.turn_start, end])
+    n_members = sc.n_uav - len(sc.intruders)
+    scripted_rate = np.concatenate([np.zeros(n_members), np.asarray(rate, dtype=float)])
+    scripted_window = np.concatenate(
+        [np.zeros((n_members, 2)), np.asarray(window, dtype=float).reshape(-1, 2)]
+    )
+    arr = {k: np.concatenate(v) for k, v in per_uav.items()}
+    swarm_ids = np.concatenate(swarm)
+    n_total = swarm_ids.size
+    state = SwarmState(
+        t=0.0,
+        step=0,
+        pos=np.concatenate(pos),
+        psi=wrap_angle(np.concatenate(psi)),
+        gamma=np.zeros(n_total),
+        speed=arr.pop("speed"),
+        swarm=swarm_ids,
+        waypoint=np.concatenate(wp),
+        partner=draw_partners(swarm_ids, sim.seed, 0),
+    )
+    params = FlightParams(
+        dt=float(sim.dt),
+        planar=bool(sim.planar),
+        max_neighbors=int(sim.max_neighbors),
+        follow_redraw_steps=max(1, round(sim.follow_redraw / sim.dt)),
+        seed=int(sim.seed),
+        n_swarms=len(sc.swarms) + len(sc.intruders),
+        rule_names=RULE_NAMES,
+        weights=np.concatenate(weights).astype(float),
+        waypoints=np.asarray(wps, dtype=float).reshape(-1, 3),
+        waypoint_last=np.concatenate(wp_last),
+        waypoint_first=np.concatenate(first_wp),
+        route_origin=np.concatenate(origin),
+        mechanism=np.concatenate(mech),
+        weights_overall=np.concatenate(w_overall).astype(float),
+        weights_member=np.concatenate(w_member).astype(float),
+        scripted=np.concatenate(scripted),
+        scripted_rate=scripted_rate,
+        scripted_window=scripted_window,
+        safety_on=np.concatenate(
+            [np.full(s.count, s.safety == "filter") for s in sc.swarms]
+            + [np.zeros(len(sc.intruders), bool)]
+        ),
+        safety_tables=_tables(sc),
+        **arr,
+    )
+    return state, params
+
+
+def schedule(sc: Scenario) -> tuple[int, int, int]:
+    """``(n_steps, record_every, metrics_every)`` in steps, from the scenario's times."""
+    sim = sc.simulation
+    n_steps = max(1, round(sim.duration / sim.dt))
+    record_every = max(1, round(sim.record_interval / sim.dt))
+    metrics_every = max(1, round((sim.metrics_interval or sim.dt) / sim.dt))
+    return n_steps, record_every, metrics_every
+
+
+def airframe_turn_rate(u) -> float:
+    """The turn-rate bound [rad/s] of an airframe table (``schema.UAVConfig``), seed eq. (7)."""
+    return psi_rate_limit(u.speed, u.max_roll_deg, u.load_factor_yaw, u.min_turn_radius)
+
+
+def table_spec(sc: Scenario) -> TableSpec | None:
+    """The pair game the decision layer's tables are solved for (None if no swarm filters).
+
+    One table serves every filtering swarm: the UAV is the slowest-turning filtering airframe, the
+    other the fastest and most agile UAV of the scenario (the worst case). The collision radius is
+    inflated by ``simulation.safety_margin``, and by at least one grid cell's diagonal
+    (``safety.tables.table_radius``). Off the plane, pairs at least
+    :func:`~swarmguard.safety.vertical_clearance` apart in altitude are free; intruders fly level,
+    and the climbing UAV is the steepest of the scenario.
+    """
+    filtering = [s for s in sc.swarms if s.safety == "filter"]
+    if not filtering:
+        return None
+    sim = sc.simulation
+    climb = None
+    if not sim.planar:
+        climb = max(
+            s.uav.speed * math.sin(math.radians(s.uav.max_path_angle_deg)) for s in sc.swarms
+        )
+    return TableSpec(
+        va=max(s.uav.speed for s in filtering),
+        ua=min(airframe_turn_rate(s.uav) for s in filtering),
+        vb=max([s.uav.speed for s in sc.swarms] + [i.speed for i in sc.intruders]),
+        ub=max(
+            [airframe_turn_rate(s.uav) for s in sc.swarms]
+            + [abs(math.radians(i.turn_rate_deg_s)) for i in sc.intruders]
+        ),
+        radius=max(s.distances.collision_radius for s in sc.swarms),
+        n=sim.safety_grid,
+        preset=sim.safety_preset,
+        margin=sim.safety_margin,
+        climb=climb,
+    )
+
+
+def _tables(sc: Scenario):
+    spec = table_spec(sc)
+    return None if spec is None else pair_tables(spec)
