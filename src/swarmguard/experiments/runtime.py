@@ -302,53 +302,6 @@ def machine() -> dict:
     }
 
 
-def save_figure(folder, measurements: Sequence[Measurement]) -> list:
-    """Fig. 7: median decision-cycle time against N (log time axis; bars: 10th–90th percentile)."""
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    styles = {
-        "overall": ("tab:blue", "o"),
-        "member": ("tab:green", "s"),
-        "mpc-central": ("tab:red", "^"),
-        "mpc-distributed": ("tab:orange", "v"),
-    }
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
-    for ax, small in zip(axes, (True, False), strict=True):
-        for c in dict.fromkeys(m.controller for m in measurements):
-            ms = sorted((m for m in measurements if m.controller == c), key=lambda m: m.n)
-            if small:
-                ms = [m for m in ms if m.n <= 20]
-            if not ms:
-                continue
-            n = np.array([m.n for m in ms])
-            t = np.array([np.percentile(m.cycle_times * 1e3, [10, 50, 90]) for m in ms])
-            colour, marker = styles.get(c, ("k", "x"))
-            ax.errorbar(
-                n, t[:, 1], yerr=[t[:, 1] - t[:, 0], t[:, 2] - t[:, 1]], color=colour,
-                marker=marker, capsize=3, label=c,
-            )  # fmt: skip
-        ax.set_yscale("log")
-        ax.set_xlabel("number of UAVs N")
-        ax.set_ylabel("decision cycle [ms] (median, 10-90 %)")
-        ax.grid(True, which="both", alpha=0.3)
-        if not small:
-            ax.set_xscale("log")
-        ax.set_title("N = 2 ... 20" if small else "all N (log-log)")
-        ax.axhline(25.0, color="grey", ls=":", lw=1)
-        ax.legend(fontsize=8)
-    fig.suptitle("Simulation 3 (seed Fig. 7): run time of one decision cycle for the whole swarm")
-    fig.tight_layout()
-    path = Path(folder) / "fig7_runtime.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return [path]
-
-
 def results(measurements: Sequence[Measurement], options: dict) -> tuple[list[dict], dict]:
     """The table rows and the JSON extras (exponents, speed ratios, machine, options)."""
     rows = [m.row() for m in measurements]
@@ -365,3 +318,13 @@ def results(measurements: Sequence[Measurement], options: dict) -> tuple[list[di
         },
     }
     return rows, extra
+
+
+def __getattr__(name: str):
+    # ``save_figure`` (Fig. 7) is :func:`swarmguard.plots.runtime.save_runtime_figure`, imported
+    # when asked for, so the measurements never need matplotlib
+    if name == "save_figure":
+        from ..plots.runtime import save_runtime_figure
+
+        return save_runtime_figure
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
