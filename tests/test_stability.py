@@ -14,6 +14,8 @@ from scipy.optimize import linear_sum_assignment
 from swarmguard import stability as st
 from swarmguard.cli import main
 from swarmguard.scenario import load_scenario
+from swarmguard.stability.dynamics import _size
+from swarmguard.stability.numeric import _steps
 
 
 def _match(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -58,7 +60,7 @@ def test_pair_closed_form_agrees_with_simulator_jacobian(planar):
         rel = err / np.abs(pa.eigenvalues)
         worst = max(worst, float(rel.max()))
         # the equilibrium the solver found is the closed-form ring
-        assert st._size(c, res.equilibrium.x) == pytest.approx(r / 2, rel=1e-6)
+        assert _size(c, res.equilibrium.x) == pytest.approx(r / 2, rel=1e-6)
         assert res.equilibrium.omega == pytest.approx(pa.omega, rel=1e-6)
     assert worst < 1e-4
 
@@ -97,12 +99,12 @@ def test_ring_reduction_agrees_with_full_jacobian(n):
     c = st.case(n, speed=v, k_psi=k, weights={"cohesion": 1.0})
     x0, om0 = st.guess(c)
     rng = np.random.default_rng(n)
-    x0 = x0 + 1e-3 * rng.standard_normal(x0.size) * st._steps(c, x0, 1.0)  # solver starts off it
+    x0 = x0 + 1e-3 * rng.standard_normal(x0.size) * _steps(c, x0, 1.0)  # solver starts off it
     eq = st.find_equilibrium(c, x0, 1.02 * om0)
     assert eq.converged
     res = st.analyse(c, eq)
     ring = st.ring_analysis(n, v, k)
-    assert st._size(c, eq.x) == pytest.approx(ring.radius, rel=1e-8)
+    assert _size(c, eq.x) == pytest.approx(ring.radius, rel=1e-8)
     # the whole spectrum, symmetry modes set apart, is the closed form of docs/stability.md §3
     err, _ = _match(ring.exact, res.eigenvalues)
     assert np.all(err <= 1e-4 * np.maximum(np.abs(ring.exact), 1e-2))
