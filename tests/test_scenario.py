@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 
 import numpy as np
@@ -202,3 +203,68 @@ def test_initial_state_respects_collision_radius_and_seed():
     assert not np.array_equal(state.pos, state2.pos)
     state3, _ = build(load_scenario("single-swarm"))
     assert np.array_equal(state.pos, state3.pos)
+
+
+# --- loading: text that is not a scenario, overrides that cannot be applied (issue 10) ---
+
+
+@pytest.mark.parametrize(
+    "data, expected",
+    [
+        (b'name = "\xff"\n', "UTF-8 text (byte 0xff"),
+        (b"\x00\x01\x02binary", "binary data"),
+        (b"a = " + b"[" * 100_000 + b"]" * 100_000 + b"\n", "nested less deeply"),
+    ],
+)
+def test_files_that_are_not_utf8_toml_text_raise_scenario_error(tmp_path, data, expected):
+    f = tmp_path / "bad.toml"
+    f.write_bytes(data)
+    with pytest.raises(ScenarioError, match=re.escape(expected)):
+        load_scenario(f)
+
+
+def test_a_utf8_bom_is_accepted(tmp_path):
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b'\xef\xbb\xbfname = "bom"\n[[swarms]]\ncount = 3\n')
+    assert load_scenario(f).name == "bom"
+
+
+def test_numpy_scalars_are_accepted_as_values():
+    sc = load_scenario(
+        "single-swarm", {"simulation.seed": np.int64(7), "simulation.dt": np.float32(0.1)}
+    )
+    assert sc.simulation.seed == 7 and isinstance(sc.simulation.seed, int)
+    assert (
+        parse_scenario(
+            {"simulation": {"seed": np.uint8(3)}, "swarms": [{"count": 2}]}
+        ).simulation.seed
+        == 3
+    )
+
+
+def test_indexed_overrides_reach_arrays_of_tables():
+    sc = load_scenario("crossing", {"swarms[*].mechanism": "overall", "swarms[1].count": 5})
+    assert [s.mechanism for s in sc.swarms] == ["overall", "overall"]
+    assert [s.count for s in sc.swarms] == [8, 5]
+
+
+@pytest.mark.parametrize(
+    "key, expected",
+    [
+        ("swarms[5].mechanism", "an index below 2"),
+        ("simulation.seed.x", "simulation.seed to be a table"),
+        ("swarms.count", "swarms to be a table"),
+        ("name[0]", "name to be an array of tables"),
+        ("", "a dotted key"),
+        ("a..b", "a dotted key"),
+    ],
+)
+def test_overrides_that_cannot_be_applied_raise_scenario_error(key, expected):
+    with pytest.raises(ScenarioError, match=re.escape(expected)):
+        load_scenario("crossing", {key: 1})
+
+
+def test_a_local_folder_named_like_a_builtin_does_not_hide_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "crossing").mkdir()  # e.g. a results folder
+    assert load_scenario("crossing").name == "crossing"

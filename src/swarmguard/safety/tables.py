@@ -76,6 +76,14 @@ def _cell(grid: Grid) -> float:
     return float(np.hypot(*grid.spacing[:2]))
 
 
+def _above(base: float, gap: float) -> float:
+    """The smallest float r with ``r - base >= gap`` as computed in floating point."""
+    r = base + gap
+    while r - base < gap:
+        r = math.nextafter(r, math.inf)
+    return r
+
+
 def table_radius(spec: TableSpec) -> float:
     """The tables' collision radius r [m]: ``R + max(margin, cell)``, with ``cell`` the diagonal
     of one cell in the plane of the grid that r itself sizes. A filter on a grid is accurate only
@@ -85,12 +93,13 @@ def table_radius(spec: TableSpec) -> float:
     ``r = R + max(margin, cell(r))``, reached from below; the map contracts (its slope is about
     2√2/(n − 1)), so a few iterations suffice.
     """
-    r = spec.radius + spec.margin
+    want = spec.margin
     for _ in range(200):
+        r = _above(spec.radius, want)
         cell = _cell(table_grid(spec, r))
         if r - spec.radius >= cell:
             return r
-        r = spec.radius + cell * (1.0 + 1e-9)
+        want = max(spec.margin, cell * (1.0 + 1e-9))
     raise RuntimeError(f"table radius did not settle for {spec}")  # unreachable for n >= 11
 
 

@@ -11,16 +11,25 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
 
 from .schema import _SUBTABLES, Scenario, ScenarioError
 
-__all__ = ["builtin_scenarios", "lattice_side", "load_scenario", "parse_scenario"]
+__all__ = [
+    "MAX_FILE_BYTES",
+    "apply_override",
+    "builtin_scenarios",
+    "lattice_side",
+    "load_scenario",
+    "parse_scenario",
+]
 
 
 def lattice_side(count: int, dim: int) -> int:
@@ -83,8 +92,15 @@ def _merge_defaults(raw: dict[str, Any], source: str) -> dict[str, Any]:
 
 
 def parse_scenario(raw: dict[str, Any], source: str = "") -> Scenario:
-    """Validate a scenario given as a dict (as parsed from TOML)."""
-    merged = _merge_defaults(raw, source)
+    """Validate a scenario given as a dict (as parsed from TOML; NumPy scalars are accepted)."""
+    if not isinstance(raw, dict):
+        raise ScenarioError(
+            "scenario", type(raw).__name__, "a table (dict) of scenario keys", source
+        )
+    try:
+        merged = _merge_defaults(_plain(raw), source)
+    except RecursionError:
+        raise ScenarioError("scenario", source, "tables nested less deeply") from None
     try:
         sc = Scenario.model_validate(merged)
     except ValidationError as exc:
@@ -173,33 +189,145 @@ def builtin_scenarios() -> dict[str, str]:
     return out
 
 
+#: a scenario file larger than this is not a scenario (and would take long to parse) [bytes]
+MAX_FILE_BYTES = 16 * 2**20
+_INDEX = re.compile(r"^(?P<key>[^\[\]]+)\[(?P<index>\*|\d+)\]$")
+
+
+def _decode(data: bytes, source: str) -> str:
+    """The text of a scenario file, or a ScenarioError saying why it is not UTF-8 TOML text."""
+    if b"\x00" in data:
+        raise ScenarioError("scenario", source, "a TOML text file (found binary data: a NUL byte)")
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark: harmless, drop it
+        data = data[3:]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            "scenario", source,
+            f"UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start} is not UTF-8)",
+        ) from None  # fmt: skip
+
+
+def _read(path: Path, source: str) -> str:
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(
+                "scenario", source, f"a file of at most {MAX_FILE_BYTES} bytes, found {size}"
+            )
+        return _decode(path.read_bytes(), source)
+    except OSError as exc:
+        raise ScenarioError(
+            "scenario", source, f"a readable file ({exc.strerror or exc})"
+        ) from None
+
+
+def _plain(value: Any) -> Any:
+    """Override values as TOML would give them: NumPy scalars become Python ones (a seed given as
+    ``np.int64(3)`` is a valid int), tuples become lists."""
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _brief(value: Any) -> Any:
+    return f"an array of {len(value)}" if isinstance(value, list) else value
+
+
+def apply_override(raw: dict[str, Any], key: str, value: Any) -> None:
+    """Set one dotted override in a parsed scenario, in place.
+
+    ``key`` is a dotted path of tables, e.g. ``simulation.seed``; a part may index an array of
+    tables, ``swarms[1].mechanism``, or all of them, ``swarms[*].mechanism``. Missing tables are
+    created; an index past the array's end, a part that is not a table, or an empty part raises
+    :class:`ScenarioError` naming the override.
+    """
+    if not isinstance(key, str) or not key or any(not p for p in key.split(".")):
+        raise ScenarioError("override", key, "a dotted key such as 'simulation.seed'")
+    parts = key.split(".")
+    nodes: list[dict] = [raw]
+    where = ""
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        m = _INDEX.match(part)
+        name = m["key"] if m else part
+        where = f"{where}.{name}" if where else name
+        nxt: list[dict] = []
+        for node in nodes:
+            if m is None:
+                if last:
+                    node[name] = value
+                    continue
+                child = node.setdefault(name, {})
+                if not isinstance(child, dict):
+                    raise ScenarioError(
+                        f"override {key}",
+                        _brief(child),
+                        f"{where} to be a table, to set a key in it",
+                    )
+                nxt.append(child)
+                continue
+            seq = node.get(name)
+            if not isinstance(seq, list):
+                raise ScenarioError(f"override {key}", seq, f"{where} to be an array of tables")
+            picks = range(len(seq)) if m["index"] == "*" else [int(m["index"])]
+            for k in picks:
+                if k >= len(seq):
+                    raise ScenarioError(
+                        f"override {key}", k, f"an index below {len(seq)} ({where} has {len(seq)})"
+                    )
+                if last:
+                    seq[k] = value
+                elif not isinstance(seq[k], dict):
+                    raise ScenarioError(f"override {key}", seq[k], f"{where}[{k}] to be a table")
+                else:
+                    nxt.append(seq[k])
+        nodes = nxt
+
+
 def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
     """Load a built-in scenario by name, or a TOML file by path, and validate it.
 
     Args:
-        overrides: dotted keys to set before validation, e.g. ``{"simulation.seed": 3}``.
+        overrides: dotted keys to set before validation, e.g. ``{"simulation.seed": 3}`` or
+            ``{"swarms[*].mechanism": "member"}`` (see :func:`apply_override`).
+
+    Raises:
+        ScenarioError: the file is missing, unreadable, not UTF-8 text, not TOML, nested too
+            deeply, or a value is wrong; the message names the key, the value and what was expected.
     """
     path = Path(name_or_path)
     name = str(name_or_path)
     builtins = resources.files("swarmguard.scenarios")
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise ScenarioError("scenario", name, "an existing TOML file or a built-in name")
-        text, source = path.read_text(), str(path)
-    elif builtins.joinpath(f"{name}.toml").is_file():
-        text, source = builtins.joinpath(f"{name}.toml").read_text(), name
+    known = builtin_scenarios()
+    if path.is_file():
+        source = str(path)
+        text = _read(path, source)
+    elif name in known:
+        text, source = _decode(builtins.joinpath(f"{name}.toml").read_bytes(), name), name
+    elif path.suffix == ".toml" or path.exists():
+        raise ScenarioError("scenario", name, "an existing TOML file or a built-in name")
     else:
-        raise ScenarioError(
-            "scenario", name, f"a TOML file or one of: {', '.join(builtin_scenarios())}"
-        )
+        raise ScenarioError("scenario", name, f"a TOML file or one of: {', '.join(known)}")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("toml", source, f"valid TOML ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(
+            "toml", source, "TOML nested less deeply (the parser overflowed)"
+        ) from None
     for key, value in (overrides or {}).items():
-        node = raw
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = value
+        apply_override(raw, key, _plain(value))
     return parse_scenario(raw, source)
