@@ -25,6 +25,8 @@ as the nearest conflicting threat closes to the collision radius R_c:
 
     gain = (D_e - d) / (d - R_c)   for R_c < d < D_e,   GAIN_MAX for d <= R_c
 
+When no candidate heading is conflict-free, the gain is floored at 1: the conflict cannot be
+resolved by a turn within reach, so it is evaded at full weight however far the threat still is.
 The scenario's evasion weight multiplies this gain.
 
 **Common picture** (overall mechanism, §3.1). For the UAVs flagged ``Sense.common``, the largest
