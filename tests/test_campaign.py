@@ -30,11 +30,23 @@ def test_filtered_uavs_starting_in_their_victory_domain_are_never_caught(pursuer
     assert on.class_counts[1:].sum() > 0 and off.class_counts.sum() == 0
 
 
-def test_three_dimensional_campaign_uses_the_vertical_clearance():
-    r = simulator_campaign(100, "victory", "filter", seed=2, duration=8.0, altitude_gap=40.0)
-    assert np.abs(r.dz).max() > 20.0 and not r.collided.any()
-    # the closest approach is 3-D: pairs far apart in altitude stay at least that far apart
-    assert (r.closest >= np.abs(r.dz) - 1e-9).all()
+def test_three_dimensional_campaign_measures_the_3d_approach_and_stays_safe():
+    kw = {"seed": 2, "duration": 8.0}
+    on = simulator_campaign(100, "victory", "filter", altitude_gap=40.0, **kw)
+    off = simulator_campaign(100, "victory", "off", altitude_gap=40.0, **kw)
+    flat = simulator_campaign(100, "victory", "off", **kw)  # the same encounters, in the plane
+    np.testing.assert_array_equal(off.start, flat.start)
+    np.testing.assert_array_equal(on.dz, off.dz)
+    assert np.abs(off.dz).max() > 20.0 and (flat.dz == 0).all()
+    # without the filter every pair flies level and the pursuer steers on the horizontal state, so
+    # the 3-D tracks are the planar ones lifted by each pair's dz: the closest 3-D approach is the
+    # planar one combined with dz (fails if closest were horizontal, or the altitudes drifted)
+    np.testing.assert_allclose(off.closest, np.hypot(flat.closest, off.dz), rtol=0, atol=1e-6)
+    # the altitude gap saves most of the pairs the pursuer catches in the plane, not all of them...
+    assert 0 < off.collided.sum() < flat.collided.sum()
+    # ...and the filter saves the rest
+    assert not on.collided.any(), on.closest.min()
+    assert on.closest.min() > on.collision_radius
 
 
 def test_bad_arguments_are_rejected():

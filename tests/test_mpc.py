@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from swarmguard import build, simulate
+from swarmguard import build, simulate, step
 from swarmguard.controllers import (
     CentralMPC,
     DistributedMPC,
@@ -18,7 +18,7 @@ from swarmguard.controllers import (
 )
 from swarmguard.controllers.mpc import build_nlp
 from swarmguard.experiments import runtime as rt
-from swarmguard.kinematics import advance
+from swarmguard.kinematics import advance, wrap_angle
 from swarmguard.scenario import ScenarioError, load_scenario, parse_scenario, schedule
 
 
@@ -68,10 +68,33 @@ def test_mpc_flies_the_encounter_safely_within_the_limits(controller):
     assert rules.summary()["min_separation_across_m"] < 10.0
 
 
-def test_the_plan_is_held_between_replans_and_the_rules_run_is_unchanged():
-    _, _, _, mpc = fly(small("mpc-central", duration=2.0))
-    rate = np.diff(mpc.frames_psi, axis=0)  # frames every 0.5 s = one MPC step
-    assert rate.shape[0] == 4
+@pytest.mark.parametrize("controller", ["mpc-central", "mpc-distributed"])
+def test_the_plan_is_held_between_replans(controller):
+    sc = parse_scenario(small(controller, duration=4.0))
+    state, params = build(sc)
+    ctrl = from_scenario(sc, state, params)
+    members = ~params.scripted
+    m, windows = ctrl.m, 8
+    assert m == 10  # mpc.step 0.5 s / dt 0.05 s
+    commanded, flown = [], []
+    for _ in range(windows * m):
+        new = step(state, params, controller=ctrl)
+        commanded.append(ctrl.current[members].copy())
+        flown.append(wrap_angle(new.psi - state.psi)[members] / params.dt)
+        state = new
+    assert len(ctrl.cycle_times) == windows  # one re-plan per MPC step, none in between
+    commanded = np.reshape(commanded, (windows, m, -1))
+    flown = np.reshape(flown, (windows, m, -1))
+    assert np.isfinite(commanded).all()  # every command came from a plan, none from the rules
+    # inside each window: the rate planned at its start, held bit for bit, and flown as commanded
+    np.testing.assert_array_equal(commanded, np.broadcast_to(commanded[:, :1], commanded.shape))
+    np.testing.assert_allclose(flown, commanded, rtol=0, atol=1e-9)
+    # the re-plans do change it (a plan re-solved every step would also change inside a window)
+    jumps = np.abs(np.diff(commanded[:, 0], axis=0))  # [windows - 1, members]
+    assert (jumps > 1e-4).any(axis=1).sum() >= windows // 2
+
+
+def test_the_rules_run_is_unchanged_without_a_controller():
     raw = small("rules")
     _, _, ctrl, a = fly(raw)
     assert ctrl is None

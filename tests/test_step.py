@@ -307,17 +307,22 @@ def test_two_uav_swarm(one_thread):
     state, params = tiny(2, spread=200.0)
     assert state.partner.tolist() == [1, 0]
     a = b = state
+    gap = [np.linalg.norm(state.pos[0] - state.pos[1])]
     for _ in range(100):
         a = step(a, params, backend="compiled")
         b = step(b, params, backend="reference")
         assert_states_close(a, b)
         assert a.partner.tolist() == [1, 0]
         assert np.all(np.isfinite(a.pos))
-        assert np.linalg.norm(a.pos[0] - a.pos[1]) > params.collision_radius[0]
-    # cohesion / following / alliance pull the pair together from their start
-    d_start = np.linalg.norm(state.pos[0] - state.pos[1])
-    d_end = np.linalg.norm(a.pos[0] - a.pos[1])
-    assert d_end != d_start
+        gap.append(np.linalg.norm(a.pos[0] - a.pos[1]))
+    gap = np.array(gap)
+    # cohesion / following / alliance pull the pair together from their start (well outside the
+    # 60 m minimum interval, so dispersion does not push back): the gap shrinks at every step...
+    assert gap[0] > 2 * params.min_interval[0]
+    assert (np.diff(gap) < 0).all()
+    # ...and by a fifth of what the two flew in 5 s at 20 m/s (2 x 100 m) at least
+    assert gap[-1] < gap[0] - 0.2 * 2 * state.speed[0] * 100 * params.dt
+    assert gap.min() > params.collision_radius[0]
 
 
 def test_two_uavs_too_close_disperse():

@@ -5,8 +5,8 @@ Two controllers fly the same planar UAVs as the rules (``kinematics.py``): const
 MPC steps of length ``step`` seconds and fly the first one (held for ``step / dt`` simulator steps,
 exactly the zero-order hold the plan assumes), then re-plan.
 
-- :class:`CentralMPC` solves one NLP per swarm: every member's controls, separation constraints
-  between every pair of members and between every member and its nearest threats.
+- :class:`CentralMPC` solves one NLP per swarm: every member's controls, soft separation
+  constraints between every pair of members and between every member and its nearest threats.
 - :class:`DistributedMPC` solves one NLP per UAV against its nearest mates' predicted paths (their
   previous plans, shifted one step) and its threats' predicted paths (Jacobi iteration: all UAVs
   plan at the same time from the same information).
@@ -26,8 +26,15 @@ Cost per UAV and predicted step k = 1..H (all terms dimensionless, L = V T H the
 
 with target the homing target of the route (``waypoints.route``; the term is off when the route is
 done), c_k the centroid of the swarm (central) or of the UAV and its sensed mates (distributed), and
-d_jk the distance to mate j. Hard constraints: |r_k| ≤ r_max and, for k = 1..H, every member pair and
-every (member, threat) pair at least ``separation`` apart.
+d_jk the distance to mate j. Constraints: |r_k| ≤ r_max is hard (bounds on the decision variables).
+The separation constraints are soft: for k = 1..H, every member pair and every (member, threat)
+pair within reach should be at least ``separation`` apart, d²/separation² − 1 + s ≥ 0, with one
+slack s ≥ 0 per member (the sum of both members' slacks for a member pair) priced in the cost by
+the exact penalty w_slack (s + s²). With w_slack large enough, the slack is 0 and the separation
+holds whenever some plan meets it; when none does (a threat already too close, or one that turns
+against its straight-line prediction) the constraints give way instead of making the NLP
+infeasible, so a plan may come closer than ``separation`` (``MPCController.softened`` and
+``slack_max`` count how often and how far).
 
 Each NLP is built once (CasADi ``nlpsol`` with parameters) when the controller is made and re-solved
 with new parameters, warm-started from the previous plan shifted by one step. A solve that IPOPT
@@ -76,7 +83,8 @@ class MPCSettings:
         horizon: H, predicted MPC steps.
         step: T, length of one MPC step [s]; a multiple of the simulator's dt. The controller
             re-plans every T seconds.
-        separation: hard minimum distance to mates and threats over the horizon [m].
+        separation: minimum distance to mates and threats over the horizon [m]; a soft
+            constraint (slack priced by ``w_slack``), not a guarantee.
         max_neighbors: mates each UAV's distributed NLP plans against (nearest first).
         max_threats: threats (other swarms' UAVs, intruders) each UAV's constraints cover.
         w_homing, w_cohesion, w_dispersion, w_effort: cost weights (see the module docstring).
