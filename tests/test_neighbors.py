@@ -37,6 +37,20 @@ def brute_oracle(pos, group, radius, k, mode):
     return idx, dist
 
 
+def truncation_oracle(pos, group, radius, k, mode):
+    """``[N]`` bool: more than k candidates within the radius (independent O(N^2) count)."""
+    pos = np.asarray(pos, dtype=float)
+    n = pos.shape[0]
+    group = np.broadcast_to(group, (n,))
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (n,))
+    diff = pos[None, :, :] - pos[:, None, :]
+    d2 = (diff * diff).sum(-1)
+    ok = (d2 <= (radius * radius)[:, None]) & ~np.eye(n, dtype=bool)
+    same = group[:, None] == group[None, :]
+    ok &= same if mode == SAME else ~same if mode == OTHER else True
+    return ok.sum(axis=1) > k
+
+
 def clustered_positions(rng, n, planar, scale=1000.0):
     """A mix of dense blobs and uniform scatter (exercises sparse and crowded grid cells)."""
     centers = rng.uniform(-scale, scale, (max(1, n // 40), 3))
@@ -81,6 +95,7 @@ def check_invariants(nb, pos, group, radius, k, mode):
 
 def assert_same_neighbors(a, b):
     np.testing.assert_array_equal(a.idx, b.idx)
+    np.testing.assert_array_equal(a.truncated, b.truncated)
     np.testing.assert_array_equal(a.count, b.count)
     np.testing.assert_array_equal(np.isinf(a.dist), np.isinf(b.dist))
     fin = np.isfinite(a.dist)
@@ -110,6 +125,8 @@ def test_knn_matches_reference(n, mode, planar):
             idx, dist = brute_oracle(pos, group, radius, k, mode)
             np.testing.assert_array_equal(got.idx, idx)
             np.testing.assert_allclose(got.dist, dist, rtol=1e-12)
+            want_over = truncation_oracle(pos, group, radius, k, mode)
+            np.testing.assert_array_equal(got.truncated, want_over)
         if n >= 50:
             assert got.count.sum() > 0  # the case is not trivially empty
 
@@ -137,6 +154,7 @@ def test_knn_matches_oracles_random(seed, n, k, n_groups, mode, planar, scale, s
     check_invariants(got, pos, group, radius, k, mode)
     idx, _ = brute_oracle(pos, group, radius, k, mode)
     np.testing.assert_array_equal(got.idx, idx)
+    np.testing.assert_array_equal(got.truncated, truncation_oracle(pos, group, radius, k, mode))
 
 
 @pytest.mark.parametrize("fn", [knn, knn_reference])
@@ -315,4 +333,47 @@ def test_mates_and_threats_is_both_pictures_in_one_call(n):
         np.testing.assert_array_equal(g.dist, w.dist)
         np.testing.assert_array_equal(g.count, w.count)
         np.testing.assert_array_equal(g.count, o.count)
+        np.testing.assert_array_equal(g.truncated, w.truncated)
+        np.testing.assert_array_equal(g.truncated, o.truncated)
         np.testing.assert_allclose(g.dist, o.dist, rtol=1e-12)
+
+
+@pytest.mark.parametrize("fn", [knn, knn_reference])
+@pytest.mark.parametrize("n", [14, _BRUTE_FORCE_MAX_N + 4, 500])
+def test_truncation_at_k_is_reported(fn, n):
+    # a tight cluster of n inside the radius: every UAV has n - 1 > k candidates and keeps k
+    rng = np.random.default_rng(n)
+    pos = rng.uniform(0.0, 50.0, (n, 3))
+    nb = fn(pos, 0, 500.0, 12, SAME)
+    assert nb.truncated.dtype == np.bool_ and nb.truncated.shape == (n,)
+    assert nb.truncated.all() and (nb.count == 12).all()
+    # exactly k within the radius is not truncated; k - 1 neither
+    nb = fn(pos[:13], 0, 500.0, 12, SAME)
+    assert not nb.truncated.any() and (nb.count == 12).all()
+    # one far UAV, one lone UAV of another group: neither is truncated
+    far = np.vstack([pos, [[1e5, 0.0, 0.0]]])
+    group = np.r_[np.zeros(n, np.int64), 1]
+    nb = fn(far, group, 500.0, 12, SAME)
+    assert nb.truncated[:n].all() and not nb.truncated[n]
+    threats = fn(far, group, 500.0, 12, OTHER)
+    assert not threats.truncated.any()
+
+
+@pytest.mark.parametrize("n", [300, 3000])
+def test_grid_truncation_matches_the_reference_at_the_k_boundary(n):
+    # a lattice with spacing 10 and radii where many UAVs have exactly k, k + 1 or k - 1
+    # candidates: the grid search must not stop before it has told "exactly k" from "more"
+    side = round(n**0.5)
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side), indexing="ij"), -1).reshape(-1, 2)
+    pos = np.c_[10.0 * g, np.zeros(len(g))]
+    # interior UAVs have 4, 8, 12 and 20 candidates at these radii: k one below (truncated
+    # inside, not at the edges) and exactly at the count (never truncated)
+    for m, r in [(4, 10.0), (8, 14.2), (12, 20.0), (20, 22.4)]:
+        for k in (m - 1, m):
+            got, want = knn(pos, 0, r, k, SAME), knn_reference(pos, 0, r, k, SAME)
+            np.testing.assert_array_equal(got.truncated, want.truncated)
+            np.testing.assert_array_equal(got.truncated, truncation_oracle(pos, 0, r, k, SAME))
+            if k < m:
+                assert got.truncated.any() and not got.truncated.all()
+            else:
+                assert not got.truncated.any() and (got.count == k).any()

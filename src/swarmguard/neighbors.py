@@ -45,11 +45,16 @@ class Neighbors:
         idx: ``[N, k]`` int64 neighbour indices, nearest first (ties by index), -1 padding.
         dist: ``[N, k]`` distances [m], ``inf`` padding.
         count: ``[N]`` number of valid entries per row.
+        truncated: ``[N]`` bool, more than ``k`` candidates lay within the radius: the row holds the
+            k nearest and the others were dropped (the capacity bound of docs/model.md §3). Like
+            jax-md's ``did_buffer_overflow``, the search reports it instead of hiding it. None
+            where a caller built the record by hand.
     """
 
     idx: np.ndarray
     dist: np.ndarray
     count: np.ndarray
+    truncated: np.ndarray | None = None
 
 
 @jit(inline="always")
@@ -70,9 +75,10 @@ def _insert(idx, d2out, i, k, j, d2):
 
 
 @jit
-def _scan(pos, group, radius, mode, split, idx_a, d2_a, idx_b, d2_b):
+def _scan(pos, group, radius, mode, split, idx_a, d2_a, seen_a, idx_b, d2_b, seen_b):
     """Direct O(N^2) scan for small N. ``split`` False: the neighbours ``mode`` admits go to
-    ``a``; True: same-group neighbours go to ``a`` and the others to ``b``."""
+    ``a``; True: same-group neighbours go to ``a`` and the others to ``b``. ``seen_*[i]`` counts
+    every candidate within the radius (kept or dropped)."""
     n, k = pos.shape[0], idx_a.shape[1]
     for i in range(n):
         r2 = radius[i] * radius[i]
@@ -88,8 +94,10 @@ def _scan(pos, group, radius, mode, split, idx_a, d2_a, idx_b, d2_b):
             d2 = dx * dx + dy * dy + dz * dz
             if d2 <= r2:
                 if split and not same:
+                    seen_b[i] += 1
                     _insert(idx_b, d2_b, i, k, j, d2)
                 else:
+                    seen_a[i] += 1
                     _insert(idx_a, d2_a, i, k, j, d2)
 
 
@@ -100,9 +108,10 @@ def _brute(pos, group, radius, mode, k):
     idx = np.full((n, k), -1, dtype=np.int64)
     d2out = np.full((n, k), np.inf)
     count = np.zeros(n, dtype=np.int64)
-    _scan(pos, group, radius, mode, False, idx, d2out, idx[:0], d2out[:0])
+    seen = np.zeros(n, dtype=np.int64)
+    _scan(pos, group, radius, mode, False, idx, d2out, seen, idx[:0], d2out[:0], seen[:0])
     _finish(d2out, idx, count)
-    return idx, d2out, count
+    return idx, d2out, count, seen > k
 
 
 @jit
@@ -112,18 +121,21 @@ def _brute_both(pos, group, radius, k):
     idx_s, idx_o = np.full((n, k), -1, dtype=np.int64), np.full((n, k), -1, dtype=np.int64)
     d2_s, d2_o = np.full((n, k), np.inf), np.full((n, k), np.inf)
     count_s, count_o = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-    _scan(pos, group, radius, 0, True, idx_s, d2_s, idx_o, d2_o)
+    seen_s, seen_o = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    _scan(pos, group, radius, 0, True, idx_s, d2_s, seen_s, idx_o, d2_o, seen_o)
     _finish(d2_s, idx_s, count_s)
     _finish(d2_o, idx_o, count_o)
-    return idx_s, d2_s, count_s, idx_o, d2_o, count_o
+    return idx_s, d2_s, count_s, seen_s > k, idx_o, d2_o, count_o, seen_o > k
 
 
 @kernel
 def _grid_kernel(
-    spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out
+    spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out, over
 ):
     # UAVs are visited, and candidates read, in cell order (``spos``, ``sgroup`` are sorted by cell):
     # the candidates of neighbouring UAVs then share cache lines, which is most of the speed.
+    # ``over[i]``: more than k candidates within the radius. Until one beyond the k kept is seen,
+    # the search goes on over every cell within the radius (to tell "exactly k" from "more").
     n = spos.shape[0]
     k = idx.shape[1]
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
@@ -133,6 +145,7 @@ def _grid_kernel(
         cx, cy, cz = cell[qi, 0], cell[qi, 1], cell[qi, 2]
         px, py, pz = spos[qi, 0], spos[qi, 1], spos[qi, 2]
         rmax = math.ceil(radius[qi] / h) + 1
+        seen = 0
         r = 0
         while True:
             x0, x1 = max(cx - r, 0), min(cx + r, nx - 1)
@@ -150,7 +163,7 @@ def _grid_kernel(
                         gy = max(loy + b * h - py, py - (loy + (b + 1) * h), 0.0)
                         gz = max(loz + c * h - pz, pz - (loz + (c + 1) * h), 0.0)
                         gap2 = gx * gx + gy * gy + gz * gz
-                        if gap2 > r2[qi] or (idx[i, k - 1] >= 0 and gap2 > d2out[i, k - 1]):
+                        if gap2 > r2[qi] or (seen > k and gap2 > d2out[i, k - 1]):
                             continue
                         key = (a * ny + b) * nz + c
                         p = np.searchsorted(ids, key)
@@ -169,16 +182,18 @@ def _grid_kernel(
                             dz = spos[q, 2] - spos[qi, 2]
                             d2 = dx * dx + dy * dy + dz * dz
                             if d2 <= r2[qi]:
+                                seen += 1
                                 _insert(idx, d2out, i, k, j, d2)
             # anything in shell r+1 or beyond is at least r*h away
             reach = r * h
-            if idx[i, k - 1] >= 0 and d2out[i, k - 1] <= reach * reach:
+            if seen > k and d2out[i, k - 1] <= reach * reach:
                 break
             if reach > radius[qi] or r >= rmax:
                 break
             if x0 == 0 and y0 == 0 and z0 == 0 and x1 == nx - 1 and y1 == ny - 1 and z1 == nz - 1:
                 break  # the shell already covers the whole grid
             r += 1
+        over[i] = seen > k
 
 
 @jit
@@ -233,11 +248,12 @@ def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
     pos, group, radius = _validate(pos, group, radius, k)
     n = pos.shape[0]
     if n <= _BRUTE_FORCE_MAX_N:
-        idx, d, count = _brute(pos, group, radius, mode, k)
-        return Neighbors(idx=idx, dist=d, count=count)
+        idx, d, count, over = _brute(pos, group, radius, mode, k)
+        return Neighbors(idx=idx, dist=d, count=count, truncated=over)
     idx = np.full((n, k), -1, dtype=np.int64)
     d2 = np.full((n, k), np.inf)
     count = np.zeros(n, dtype=np.int64)
+    over = np.zeros(n, dtype=np.bool_)
     r2 = radius * radius
     lo, hi = pos.min(axis=0), pos.max(axis=0)
     h = _cell_size(n, hi - lo, float(radius.max()), k)
@@ -252,10 +268,10 @@ def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
     first = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
     _grid_kernel(
         pos[order], group[order], r2[order], radius[order], mode, float(h), lo,
-        cell[order], skey[first], np.append(first, n), order, span_cells, idx, d2,
+        cell[order], skey[first], np.append(first, n), order, span_cells, idx, d2, over,
     )  # fmt: skip
     _finish(d2, idx, count)
-    return Neighbors(idx=idx, dist=d2, count=count)
+    return Neighbors(idx=idx, dist=d2, count=count, truncated=over)
 
 
 def mates_and_threats(pos, group, radius, k: int) -> tuple[Neighbors, Neighbors]:
@@ -263,8 +279,8 @@ def mates_and_threats(pos, group, radius, k: int) -> tuple[Neighbors, Neighbors]
     simulator needs both pictures every step when there is more than one group."""
     pos, group, radius = _validate(pos, group, radius, k)
     if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
-        i_s, d_s, c_s, i_o, d_o, c_o = _brute_both(pos, group, radius, k)
-        return Neighbors(idx=i_s, dist=d_s, count=c_s), Neighbors(idx=i_o, dist=d_o, count=c_o)
+        i_s, d_s, c_s, t_s, i_o, d_o, c_o, t_o = _brute_both(pos, group, radius, k)
+        return Neighbors(i_s, d_s, c_s, t_s), Neighbors(i_o, d_o, c_o, t_o)
     return knn(pos, group, radius, k, SAME), knn(pos, group, radius, k, OTHER)
 
 
@@ -279,6 +295,7 @@ def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
     n = pos.shape[0]
     idx = np.full((n, k), -1, dtype=np.int64)
     dist = np.full((n, k), np.inf)
+    over = np.zeros(n, dtype=bool)
     groups = [None] if mode == ANY else np.unique(group)
     for g in groups:
         if g is None:
@@ -313,8 +330,10 @@ def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
         jj = np.where(ok, jj, np.iinfo(np.int64).max)
         order = np.lexsort((jj, d), axis=1)
         d, jj, ok = (np.take_along_axis(a, order, axis=1) for a in (d, jj, ok))
+        # the k + 2 nearest hold oneself, k kept and at least one more if there are more than k
+        over[members] = ok.sum(axis=1) > k
         rank = np.cumsum(ok, axis=1) - 1
         rows, cols = np.nonzero(ok & (rank < k))
         idx[members[rows], rank[rows, cols]] = jj[rows, cols]
         dist[members[rows], rank[rows, cols]] = d[rows, cols]
-    return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1))
+    return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1), truncated=over)
