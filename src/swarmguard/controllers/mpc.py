@@ -56,6 +56,7 @@ import numpy as np
 
 from ..neighbors import Neighbors
 from ..params import FlightParams
+from ..scenario.schema import MPCConfig
 from ..state import SwarmState
 
 __all__ = [
@@ -75,36 +76,13 @@ CONTROLLERS = ("rules", "mpc-central", "mpc-distributed")
 _FAR = 1.0e7  # position of an empty slot [m]
 
 
-@dataclass(frozen=True)
-class MPCSettings:
-    """MPC options (SI units), from a scenario's ``[mpc]`` table.
-
-    Attributes:
-        horizon: H, predicted MPC steps.
-        step: T, length of one MPC step [s]; a multiple of the simulator's dt. The controller
-            re-plans every T seconds.
-        separation: minimum distance to mates and threats over the horizon [m]; a soft
-            constraint (slack priced by ``w_slack``), not a guarantee.
-        max_neighbors: mates each UAV's distributed NLP plans against (nearest first).
-        max_threats: threats (other swarms' UAVs, intruders) each UAV's constraints cover.
-        w_homing, w_cohesion, w_dispersion, w_effort: cost weights (see the module docstring).
-        w_slack: exact-penalty weight of the separation constraints' slack.
-        max_iter: IPOPT iteration limit (0 forces a failure: for tests).
-        tol: IPOPT tolerance.
-    """
-
-    horizon: int = 12
-    step: float = 0.5
-    separation: float = 20.0
-    max_neighbors: int = 6
-    max_threats: int = 4
-    w_homing: float = 1.0
-    w_cohesion: float = 0.5
-    w_dispersion: float = 10.0
-    w_effort: float = 0.1
-    w_slack: float = 1000.0
-    max_iter: int = 100
-    tol: float = 1e-4
+#: the MPC options: the scenario's ``[mpc]`` table itself (one record, validated once; SI units).
+#: horizon H (MPC steps), step T [s] (a multiple of the simulator's dt; the controller re-plans
+#: every T s), separation [m] (the soft minimum distance to mates and threats over the horizon),
+#: max_neighbors / max_threats (how many each NLP plans against), the cost weights w_homing,
+#: w_cohesion, w_dispersion, w_effort and the slack's exact-penalty weight w_slack, and IPOPT's
+#: max_iter (0 forces a failure: for tests) and tol. See ``scenario.schema.MPCConfig``.
+MPCSettings = MPCConfig
 
 
 def _ipopt_options(s: MPCSettings) -> dict:
@@ -531,4 +509,4 @@ def make_controller(
 
 def from_scenario(sc, state: SwarmState, params: FlightParams) -> MPCController | None:
     """The controller a validated ``scenario.Scenario`` asks for (None: the rules fly)."""
-    return make_controller(sc.controller, MPCSettings(**sc.mpc.model_dump()), params, state)
+    return make_controller(sc.controller, sc.mpc, params, state)

@@ -156,7 +156,22 @@ class SimulationConfig(_Model):
 
 
 class MPCConfig(_Model):
-    """Options of the model-predictive controllers (``controllers/mpc.py``, docs/model.md)."""
+    """Options of the model-predictive controllers (``controllers/mpc.py``, docs/model.md); the
+    controllers take this record as it is (``controllers.MPCSettings`` is this class).
+
+    Attributes:
+        horizon: H, predicted MPC steps.
+        step: T, length of one MPC step [s]; a whole multiple of the simulator's dt. The controller
+            re-plans every T seconds.
+        separation: minimum distance to mates and threats over the horizon [m], a soft constraint
+            (its slack is penalised by ``w_slack``).
+        max_neighbors: mates each UAV's distributed NLP plans against (nearest first).
+        max_threats: threats (other swarms' UAVs, intruders) each UAV's constraints cover.
+        w_homing, w_cohesion, w_dispersion, w_effort: cost weights (see ``controllers/mpc.py``).
+        w_slack: exact-penalty weight of the separation constraints' slack.
+        max_iter: IPOPT iteration limit (0 forces a failure: for tests).
+        tol: IPOPT tolerance.
+    """
 
     horizon: int = Field(12, ge=1, le=100)
     step: float = Field(0.5, gt=0)
