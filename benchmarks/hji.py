@@ -8,6 +8,11 @@ the no-manoeuvre tube's error against its closed form near the zero level set.
     .venv/bin/python benchmarks/hji.py --sizes 51,101 --presets high --unfused --memory
 
 Max RSS is the process's high-water mark so far (it includes the earlier rows).
+
+Targets (issue 4), checked for the rows measured (fused path, preset "high"): 51³ under 5 s and
+101³ under 90 s (median wall time), and 101³ under 2 GB of memory (the process max RSS and, with
+``--memory``, the tracemalloc peak). Exit status: 0 when no target fails (a target whose row was
+not measured is skipped), 1 when one fails (one ``TARGET FAILED: ...`` line each on stderr).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import os
 import platform
 import resource
 import statistics
+import sys
 import time
 import tracemalloc
 
@@ -24,6 +30,10 @@ import numba
 import numpy as np
 
 from swarmguard.reach import Air3D, Grid, backward_reachable_tube, straight_line_conflict
+
+#: targets: (grid size, preset) -> median wall time limit [s]; memory limit at 101³ [MB]
+T_WALL_S = {(51, "high"): 5.0, (101, "high"): 90.0}
+T_MEMORY_N, T_MEMORY_PRESET, T_MEMORY_MB = 101, "high", 2048.0
 
 
 def grid(n: int) -> Grid:
@@ -34,7 +44,27 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def main() -> None:
+def checks(rows: list[dict]) -> list[tuple[str, bool]]:
+    """``(line, ok)`` per target whose row was measured (fused path)."""
+    out = []
+    for r in rows:
+        if not r["fused"]:
+            continue
+        limit = T_WALL_S.get((r["n"], r["preset"]))
+        if limit is not None:
+            ok = r["wall_s"] < limit
+            out.append((f"{r['n']}^3 {r['preset']} fused under {limit:g} s: median "
+                        f"{r['wall_s']:.2f} s", ok))  # fmt: skip
+        if (r["n"], r["preset"]) == (T_MEMORY_N, T_MEMORY_PRESET):
+            used = [r["max_rss_mb"]] + ([r["peak_mb"]] if r["peak_mb"] is not None else [])
+            ok = max(used) < T_MEMORY_MB
+            peak = "not traced" if r["peak_mb"] is None else f"{r['peak_mb']:.0f} MB"
+            out.append((f"{r['n']}^3 {r['preset']} fused under {T_MEMORY_MB:.0f} MB: max RSS "
+                        f"{r['max_rss_mb']:.0f} MB, tracemalloc peak {peak}", ok))  # fmt: skip
+    return out
+
+
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="51")
     ap.add_argument("--presets", default="low,medium,high")
@@ -52,6 +82,7 @@ def main() -> None:
     print("| grid | preset | path | wall s (median) | peak MB (tracemalloc) | max RSS MB "
           "| tube volume | no-manoeuvre error near 0 |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")
+    rows = []
     for n in (int(s) for s in args.sizes.split(",")):
         g = grid(n)
         target = np.hypot(g.states[..., 0], g.states[..., 1]) - 5.0
@@ -63,12 +94,13 @@ def main() -> None:
                     t0 = time.perf_counter()
                     _, v = backward_reachable_tube(g, Air3D(), target, 2.8, preset, fuse=fuse)
                     times.append(time.perf_counter() - t0)
-                peak = "-"
+                peak_mb = None
                 if args.memory:
                     tracemalloc.start()
                     backward_reachable_tube(g, Air3D(), target, 2.8, preset, fuse=fuse)
-                    peak = f"{tracemalloc.get_traced_memory()[1] / 2**20:.0f}"
+                    peak_mb = tracemalloc.get_traced_memory()[1] / 2**20
                     tracemalloc.stop()
+                peak = "-" if peak_mb is None else f"{peak_mb:.0f}"
                 still = Air3D(u_bound=0.0, d_bound=0.0)
                 _, s = backward_reachable_tube(g, still, target, 2.8, preset, fuse=fuse)
                 err = np.abs(s[0] - exact)[np.abs(exact) < 1.0].max()
@@ -78,7 +110,26 @@ def main() -> None:
                     f"| {(v[0] < 0).mean():.4f} | {err:.3f} |",
                     flush=True,
                 )
+                rows.append(
+                    {
+                        "n": n,
+                        "preset": preset,
+                        "fused": fuse,
+                        "wall_s": statistics.median(times),
+                        "peak_mb": peak_mb,
+                        "max_rss_mb": _peak_rss_mb(),
+                    }
+                )
+    results = checks(rows)
+    if results:
+        print("\n## Checks\n")
+    for line, ok in results:
+        print(f"- {'PASS' if ok else 'FAIL'}: {line}")
+    failed = [line for line, ok in results if not ok]
+    for line in failed:
+        print(f"TARGET FAILED: {line}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

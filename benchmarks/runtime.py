@@ -10,7 +10,9 @@ swarm of N UAVs crossed at 90° by a non-cooperative intruder, flown under the o
 mechanisms (one decision cycle = one simulator step) and under the central and distributed MPC
 (one decision cycle = one re-plan of the whole swarm, every 0.5 s), all in this one process. Every
 cycle of each flight is timed. The script prints a Markdown report (machine, table, fitted growth
-exponents, the speed ratio at N = 10) and PASS/FAIL checks; it always exits 0.
+exponents, the speed ratio at N = 10) and PASS/FAIL/SKIP checks. Exit status: 0 when no check
+fails (a check whose N was not measured is skipped), 1 when a target fails (one ``TARGET FAILED:
+...`` line per failed check on stderr), 2 on bad options.
 """
 
 from __future__ import annotations
@@ -101,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         args.duration, 0, args.repeats, progress=progress,
     )  # fmt: skip
     rows, extra = rt.results(ms, vars(args))
+    check_lines = checks(rows)
     mach = extra["machine"]
     load1 = list(os.getloadavg())
     lines = [
@@ -114,15 +117,23 @@ def main(argv: list[str] | None = None) -> int:
         "",
         markdown_table(rows, digits=3),
         markdown_table(extra["exponents"], digits=2),
-        *checks(rows),
+        *check_lines,
     ]
     print("\n".join(lines))
     if args.json:
-        payload = {"rows": rows, **extra, "checks": checks(rows), "load": [load0, load1]}
+        payload = {"rows": rows, **extra, "checks": check_lines, "load": [load0, load1]}
         text = json.dumps(payload, indent=2, default=float).replace("NaN", "null")
         with open(args.json, "w") as f:
             f.write(text + "\n")
-    return 0
+    return exit_status(check_lines)
+
+
+def exit_status(check_lines: list[str]) -> int:
+    """1 if a check failed (each reported on stderr as ``TARGET FAILED: ...``), else 0."""
+    failed = [line.removeprefix("- FAIL: ") for line in check_lines if line.startswith("- FAIL")]
+    for line in failed:
+        print(f"TARGET FAILED: {line}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

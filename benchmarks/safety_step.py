@@ -3,6 +3,9 @@ step with `safety = "off"`, for one swarm of N at constant density (issue 4's de
 at most +50 %).
 
     .venv/bin/python benchmarks/safety_step.py --sizes 10,100,1000,10000
+
+The target is checked at every N measured. Exit status: 0 when it holds at every N, 1 when it fails
+at some N (one ``TARGET FAILED: ...`` line each on stderr).
 """
 
 from __future__ import annotations
@@ -10,10 +13,14 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import sys
 import time
 
 from swarmguard import build, load_scenario, step
 from swarmguard.scenario import parse_scenario
+
+#: the target: the filter adds at most this fraction to the step's median time
+T_ADDED = 0.5
 
 
 def params_for(n: int, safety: str):
@@ -35,22 +42,30 @@ def median_step(state, params, repeats: int) -> float:
     return statistics.median(times)
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="10,100,1000,10000")
     ap.add_argument("--repeats", type=int, default=200)
     args = ap.parse_args()
     print("| N | step, safety off [ms] | step, safety filter [ms] | added |")
     print("|---:|---:|---:|---:|")
+    results = []
     for n in (int(v) for v in args.sizes.split(",")):
         reps = max(5, min(args.repeats, args.repeats * 1000 // n))
         off = median_step(*params_for(n, "off"), reps)
         on = median_step(*params_for(n, "filter"), reps)
-        print(
-            f"| {n:,} | {1e3 * off:.3f} | {1e3 * on:.3f} | {100 * (on / off - 1):+.0f} % |",
-            flush=True,
-        )
+        added = on / off - 1
+        results.append((f"N={n:,}: the filter adds {100 * added:+.0f} % (at most "
+                         f"{100 * T_ADDED:+.0f} %)", added <= T_ADDED))  # fmt: skip
+        print(f"| {n:,} | {1e3 * off:.3f} | {1e3 * on:.3f} | {100 * added:+.0f} % |", flush=True)
+    print("\n## Checks\n")
+    for line, ok in results:
+        print(f"- {'PASS' if ok else 'FAIL'}: {line}")
+    failed = [line for line, ok in results if not ok]
+    for line in failed:
+        print(f"TARGET FAILED: {line}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -12,7 +12,9 @@ active. Each N runs in a fresh subprocess (see benchmarks/README.md for why): wa
 first one loads or compiles the Numba kernels), then timed steps ``state = step(state, params)``
 for the compiled backend, a short tracemalloc pass for its peak allocations, the process max RSS,
 and then the same timed loop for the reference backend. The script prints a Markdown table and
-PASS/FAIL checks against the performance targets; it always exits 0 unless a worker crashes.
+PASS/FAIL/SKIP checks against the performance targets. Exit status: 0 when no check fails (a check
+whose N was not measured is skipped), 1 when a target fails (one ``TARGET FAILED: ...`` line per
+failed check on stderr) or a worker crashes, 2 on bad options.
 """
 
 from __future__ import annotations
@@ -437,7 +439,15 @@ def main(argv: list[str] | None = None) -> int:
                 indent=2,
             )
             f.write("\n")
-    return 0
+    return exit_status(check_rows)
+
+
+def exit_status(check_rows: list[dict]) -> int:
+    """1 if a check failed (each reported on stderr as ``TARGET FAILED: ...``), else 0."""
+    failed = [row for row in check_rows if row["result"] == "FAIL"]
+    for row in failed:
+        print(f"TARGET FAILED: {row['check']}: {row['detail']}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
