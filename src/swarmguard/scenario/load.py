@@ -178,6 +178,9 @@ def _check_relations(sc: Scenario, source: str) -> None:
                         f"altitude z = {s.center[2]} (the swarm's, since simulation.planar = true)",
                         source,
                     )
+    from ..budget import check_scenario  # here: budget imports this package
+
+    check_scenario(sc, source)  # derived sizes finite, state and tables within memory
 
 
 def builtin_scenarios() -> dict[str, str]:
