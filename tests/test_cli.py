@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from swarmguard.cli import main
-from swarmguard.io import write_run
+from swarmguard.io import MARKER, write_run
 from swarmguard.scenario import build, load_scenario
 from swarmguard.simulate import simulate
 
@@ -21,8 +21,10 @@ def test_run_writes_a_complete_folder(tmp_path, capsys):
     names = {p.name for p in out.iterdir()}
     assert names == {
         "trajectories.parquet", "trajectories.csv", "metrics.parquet", "metrics.json",
-        "scenario.toml", "trajectories.png", "min_distance.png", "swarm_scale.png",
+        "scenario.toml", "trajectories.png", "min_distance.png", "swarm_scale.png", MARKER,
     }  # fmt: skip
+    marker = json.loads((out / MARKER).read_text())
+    assert marker["kind"] == "run" and marker["version"]
     traj = pq.read_table(out / "trajectories.parquet")
     # 5 s at 0.5 s per frame: 11 frames x 12 UAVs
     assert traj.num_rows == 11 * 12
@@ -49,15 +51,24 @@ def test_bad_scenario_exits_2_and_writes_nothing(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == [bad]
 
 
-def test_existing_folder_needs_overwrite(tmp_path, capsys):
+def test_existing_folder_needs_overwrite_and_a_marker(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
     assert main(["run", "--out", str(out), "--duration", "1", "--quiet"]) == 2
     assert (out / "keep.txt").read_text() == "mine"
     assert "--overwrite" in capsys.readouterr().err
-    assert main(["run", "--out", str(out), "--duration", "1", "--quiet", "--overwrite"]) == 0
-    assert not (out / "keep.txt").exists()
+    # not a swarmguard run folder: --overwrite is refused too, and nothing is deleted
+    assert main(["run", "--out", str(out), "--duration", "1", "--quiet", "--overwrite"]) == 2
+    assert "not a swarmguard run folder" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "mine"
+    # a run folder is replaced whole
+    run = tmp_path / "real"
+    assert main(["run", "--out", str(run), "--duration", "1", "--quiet"]) == 0
+    (run / "stale.txt").write_text("old run's")
+    assert main(["run", "--out", str(run), "--duration", "1", "--quiet", "--overwrite"]) == 0
+    assert not (run / "stale.txt").exists() and (run / MARKER).is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["real", "run"]
 
 
 def test_failure_while_writing_leaves_nothing(tmp_path):

@@ -1,7 +1,12 @@
 """The ``swarmguard`` command: parse -> load scenario -> simulate -> write results.
 
-User mistakes (bad scenario, bad option, unwritable output) print one line naming what was wrong and
-exit with status 2; nothing is written in that case.
+User mistakes (bad scenario, bad option, an output folder that must not or cannot be written, a job
+too large for the memory) print one line naming what was wrong and exit with status 2; nothing is
+written in that case. Internal bugs still end in a traceback.
+
+Each command is thin: parse -> load -> check the budget and claim the output folder -> compute ->
+write. The output folder is claimed (checked and locked, see :mod:`swarmguard.io`) before anything
+is computed and held until it is written.
 """
 
 from __future__ import annotations
@@ -44,12 +49,29 @@ def _nonneg_int(text: str) -> int:
     return v
 
 
+_OVERWRITE = "replace an existing swarmguard results folder (never any other folder)"
+
+_EPILOG = """\
+Output folders: every folder swarmguard writes holds a marker file .swarmguard-run.json; --overwrite
+replaces only such a folder. --out may not be the current folder or a parent of it, the home folder,
+a filesystem root, a symlink, or under /proc, /sys or /dev. A folder is written to a hidden sibling
+and renamed into place, so it is written whole or not at all; .NAME.lock beside it keeps a second
+swarmguard off it. Jobs too large for the memory are refused before they start (limit: 80 % of the
+available memory, or SWARMGUARD_MAX_MEMORY, e.g. 8G). User mistakes exit with status 2."""
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="swarmguard", description="UAV-swarm flight and anticollision simulator.")
+    p = _Parser(
+        prog="swarmguard", description="UAV-swarm flight and anticollision simulator.",
+        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
     p.add_argument("--version", action="version", version=f"swarmguard {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    r = sub.add_parser("run", help="simulate a scenario and write a run folder")
+    r = sub.add_parser(
+        "run", help="simulate a scenario and write a run folder", epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
     r.add_argument(
         "scenario", nargs="?", default="crossing",
         help="built-in scenario name or TOML file (default: crossing)",
@@ -58,7 +80,11 @@ def _parser() -> argparse.ArgumentParser:
         "--mechanism", choices=["none", "overall", "member"],
         help="set every swarm's evasion mechanism",
     )  # fmt: skip
-    r.add_argument("--out", type=Path, help="run folder to write (default: results/<scenario>)")
+    r.add_argument(
+        "--out", type=Path,
+        help="run folder to write (default: results/<scenario name>; the name must be a plain "
+        "folder name)",
+    )  # fmt: skip
     r.add_argument(
         "--controller", choices=["rules", "mpc-central", "mpc-distributed"],
         help="who flies the swarms: the rules or a model-predictive baseline (CasADi/IPOPT)",
@@ -67,7 +93,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=_positive(float), help="override simulation.duration [s]")
     r.add_argument("--csv", action="store_true", help="also write trajectories.csv")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    r.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    r.add_argument(
+        "--overwrite", action="store_true",
+        help="replace an existing swarmguard run folder (one holding .swarmguard-run.json); "
+        "other folders are never replaced",
+    )  # fmt: skip
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
@@ -94,7 +124,7 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     dm.add_argument("--plot", action="store_true", help="write the PNG figures")
     dm.add_argument("--out", type=Path, default=Path("results/domain"), help="results folder")
-    dm.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    dm.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     dm.add_argument("--quiet", action="store_true", help="no progress and no summary")
 
     sb = sub.add_parser(
@@ -112,7 +142,7 @@ def _parser() -> argparse.ArgumentParser:
         help="draw the largest real part against a weight (or k_psi, k_gamma, speed, min_interval)",
     )  # fmt: skip
     sb.add_argument("--out", type=Path, default=Path("results/stability"), help="results folder")
-    sb.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    sb.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     sb.add_argument("--quiet", action="store_true", help="no table and no progress")
 
     x = sub.add_parser("experiment", help="run one of the seed's simulations")
@@ -127,7 +157,7 @@ def _parser() -> argparse.ArgumentParser:
         "--encounters", default="head-on,crossing,crossing-135,intruder",
         help="comma-separated built-in encounters (default: all four)",
     )  # fmt: skip
-    e.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    e.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     e.add_argument("--quiet", action="store_true", help="no progress and no table")
     c = xs.add_parser(
         "campaign",
@@ -146,7 +176,7 @@ def _parser() -> argparse.ArgumentParser:
         "--altitude-gap", type=float, default=0.0,
         help="fly in 3-D with altitude offsets uniform in +-this [m] (default 0: planar)",
     )  # fmt: skip
-    c.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    c.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     c.add_argument("--quiet", action="store_true", help="no progress and no table")
     rt = xs.add_parser(
         "runtime",
@@ -174,7 +204,7 @@ def _parser() -> argparse.ArgumentParser:
         help="flights (seeds) per controller and size; every decision cycle of each is timed",
     )  # fmt: skip
     rt.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the first flight")
-    rt.add_argument("--overwrite", action="store_true", help="replace an existing results folder")
+    rt.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     rt.add_argument("--quiet", action="store_true", help="no progress and no table")
     return p
 
@@ -194,14 +224,51 @@ def _summary_table(summary: dict, names: list[str]) -> str:
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
 
 
-def _cmd_run(args) -> int:
+def _hji_progress(quiet: bool, horizon: float, desc: str):
+    """A time-based progress bar (with an estimate) for HJI solves that report
+    ``progress(tau, horizon)``; a new solve starts when tau falls back. None when ``quiet``."""
+    if quiet:
+        return contextlib.nullcontext(None)
+    from tqdm import tqdm
+
+    @contextlib.contextmanager
+    def bar_context():
+        bar = tqdm(
+            total=2 * horizon, unit="s", delay=1.0, file=sys.stderr, leave=False, desc=desc,
+            bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s of horizon [{elapsed}<{remaining}]",
+        )  # fmt: skip
+        seen = {"offset": 0.0, "last": 0.0}
+
+        def progress(tau: float, total: float) -> None:
+            if tau < seen["last"]:
+                seen["offset"] += seen["last"]
+            seen["last"] = tau
+            done = seen["offset"] + tau
+            bar.total = max(bar.total, done, seen["offset"] + total)
+            bar.n = done
+            bar.refresh()
+
+        try:
+            yield progress
+        finally:
+            bar.close()
+
+    return bar_context()
+
+
+def _note_time(cost, quiet: bool) -> None:
+    if not quiet and cost.seconds > 60:
+        print(f"swarmguard: note: this takes roughly {cost.seconds / 60:.0f} min", file=sys.stderr)
+
+
+def _cmd_run(args, claim) -> int:
     import time
 
     from tqdm import tqdm
 
-    from .io import check_out_dir, write_run
-    from .plots import save_run_figures
-    from .scenario import build, load_scenario, schedule
+    from .budget import check_run
+    from .io import default_out, write_run
+    from .scenario import build, load_scenario, schedule, table_spec
     from .simulate import simulate
 
     overrides = {}
@@ -216,8 +283,18 @@ def _cmd_run(args) -> int:
         from .experiments.encounter import with_mechanism
 
         sc = with_mechanism(sc, args.mechanism)
-    out = args.out or Path("results") / sc.name
-    check_out_dir(out, args.overwrite)
+    out = args.out if args.out is not None else default_out(sc.name)
+    cost = check_run(sc)
+    claim(out)
+    _note_time(cost, args.quiet)
+    spec = table_spec(sc)
+    if spec is not None:  # solve (or load) the pair tables here, with progress; build() loads them
+        from .safety.tables import pair_tables
+
+        with _hji_progress(args.quiet, spec.horizon, "safety tables") as progress:
+            pair_tables(spec, progress=progress)
+    from .plots import save_run_figures
+
     state, params = build(sc)
     n_steps, record_every, metrics_every = schedule(sc)
     bar = (
@@ -295,14 +372,15 @@ def _write_experiment(args, stem, rows, figures, extra=None, digits=2, tables=()
     return 0
 
 
-def _cmd_experiment(args) -> int:
+def _cmd_experiment(args, claim) -> int:
     if args.experiment == "campaign":
-        return _cmd_campaign(args)
+        return _cmd_campaign(args, claim)
     if args.experiment == "runtime":
-        return _cmd_runtime(args)
+        return _cmd_runtime(args, claim)
+    from .budget import check_run
     from .experiments import encounter as enc
-    from .io import check_out_dir
     from .plots import save_encounter_figures
+    from .scenario import load_scenario
 
     names = tuple(n.strip() for n in args.encounters.split(",") if n.strip())
     unknown = [n for n in names if n not in enc.ENCOUNTERS]
@@ -314,7 +392,10 @@ def _cmd_experiment(args) -> int:
             args.encounters,
             f"a comma-separated subset of {', '.join(enc.ENCOUNTERS)}",
         )
-    check_out_dir(args.out, args.overwrite)
+    seed = {} if args.seed is None else {"simulation.seed": args.seed}
+    for name in names:
+        check_run(load_scenario(name, seed))
+    claim(args.out)
     with _experiment_progress(args.quiet, "run") as progress:
         results = enc.run_all(names, seed=args.seed, progress=progress)
     rows = [enc.row(e) for e in results]
@@ -323,9 +404,10 @@ def _cmd_experiment(args) -> int:
     )
 
 
-def _cmd_runtime(args) -> int:
+def _cmd_runtime(args, claim) -> int:
+    from . import budget
     from .experiments import runtime as rt
-    from .io import check_out_dir, markdown_table
+    from .io import markdown_table
     from .scenario import ScenarioError
 
     def sizes(key, text):
@@ -341,7 +423,11 @@ def _cmd_runtime(args) -> int:
     if not ctrls or any(c not in rt.CONTROLLERS for c in ctrls):
         raise ScenarioError("--controllers", args.controllers, f"a subset of {rt.CONTROLLERS}")
     ns, big = sizes("--sizes", args.sizes), sizes("--rule-sizes", args.rule_sizes)
-    check_out_dir(args.out, args.overwrite)
+    key, largest = (
+        ("--rule-sizes", max(big)) if big and max(big) > max(ns) else ("--sizes", max(ns))
+    )
+    budget.check(budget.flights_cost(largest, args.duration, len(ns) + len(big), args.repeats, key))
+    claim(args.out)
     with _experiment_progress(args.quiet, "flight") as progress:
         ms = rt.run_all(
             ns, big, ctrls, args.max_n_mpc, args.duration, args.seed, args.repeats,
@@ -356,9 +442,9 @@ def _cmd_runtime(args) -> int:
     )
 
 
-def _cmd_campaign(args) -> int:
+def _cmd_campaign(args, claim) -> int:
+    from . import budget
     from .experiments import campaign as cp
-    from .io import check_out_dir
     from .plots import save_campaign_figures
     from .scenario import ScenarioError
 
@@ -369,7 +455,9 @@ def _cmd_campaign(args) -> int:
         )
     if not args.altitude_gap >= 0:
         raise ScenarioError("--altitude-gap", args.altitude_gap, "a value >= 0 [m]")
-    check_out_dir(args.out, args.overwrite)
+    runs = 2 * len(pursuers) * args.n
+    budget.check(budget.flights_cost(2, args.duration, runs, 1, "--n", args.n))
+    claim(args.out)
     with _experiment_progress(args.quiet, "campaign") as progress:
         results = cp.run_campaigns(
             args.n, pursuers, args.seed, args.duration, args.altitude_gap, progress=progress
@@ -381,94 +469,73 @@ def _cmd_campaign(args) -> int:
     )
 
 
-def _cmd_domain(args) -> int:
-    import time
-
-    import numpy as np
-
-    from .io import check_out_dir, write_rows
+def _cmd_domain(args, claim) -> int:
+    from . import budget
+    from .experiments import domain as dm
+    from .io import write_rows
     from .plots import save_domain_figures
-    from .reach import Air3D, Grid, conflict, safe_interval, straight_line_conflict
-    from .reach.cache import cached_domain
     from .scenario import ScenarioError
 
     try:
         headings = [float(h) for h in args.headings.split(",") if h.strip()]
     except ValueError:
         raise ScenarioError("--headings", args.headings, "comma-separated degrees") from None
-    if args.grid < 11:
-        raise ScenarioError("--grid", args.grid, "at least 11 points per axis")
-    check_out_dir(args.out, args.overwrite)
-    r = args.radius
-    grid = Grid.from_bounds(
-        [-1.2 * r, -2.0 * r, 0.0], [4.0 * r, 2.0 * r, 2 * np.pi], (args.grid,) * 3,
-        (False, False, True),
-    )  # fmt: skip
-    dyn = Air3D(va=args.speed_a, vb=args.speed_b, u_bound=args.turn_a, d_bound=args.turn_b)
-    from tqdm import tqdm
-
-    bar = None if args.quiet else tqdm(
-        total=2 * args.horizon, unit="s", delay=1.0, file=sys.stderr, leave=False,
-        desc="HJI solve", bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s of horizon",
-    )  # fmt: skip
-
-    def stage(offset):
-        def progress(tau, total):
-            bar.n = offset + tau
-            bar.refresh()
-
-        return None if bar is None else progress
-
-    t0 = time.perf_counter()
-    try:
-        dom, hit = cached_domain(grid, dyn, r, args.horizon, args.preset, progress=stage(0.0))
-        conf = conflict(grid, dyn, r, args.horizon, args.preset, progress=stage(args.horizon))
-    finally:
-        if bar is not None:
-            bar.close()
-    nominal = straight_line_conflict(grid, dyn, r, args.horizon)
-    wall = time.perf_counter() - t0
-    # the safe interval across the UAV's track, 2.4 R ahead, the other flying head-on
-    xs = np.linspace(grid.lo[1], grid.hi[1], 200)
-    line = np.c_[np.full_like(xs, 2.4 * r), xs, np.full_like(xs, np.pi)]
+    if args.grid < dm.MIN_GRID:
+        raise ScenarioError("--grid", args.grid, f"at least {dm.MIN_GRID} points per axis")
     if not args.dt >= 0:
         raise ScenarioError("--dt", args.dt, "a control period >= 0 s")
-    lo, hi, empty, _, _ = safe_interval(dom, dyn, line, args.dt)
-    rows = [
-        {"set": "unavoidable", "volume_fraction": float((dom.values < 0).mean())},
-        {"set": "conflict (UAV straight)", "volume_fraction": float((conf < 0).mean())},
-        {"set": "conflict (both straight)", "volume_fraction": float((nominal < 0).mean())},
-    ]
+    cost = budget.check(budget.domain_cost(args.grid))
+    claim(args.out)
+    _note_time(cost, args.quiet)
+    with _hji_progress(args.quiet, args.horizon, "HJI solve") as progress:
+        d = dm.compute(
+            args.speed_a, args.speed_b, args.turn_a, args.turn_b, args.radius, args.horizon,
+            args.grid, args.preset, args.dt, progress=progress,
+        )  # fmt: skip
     options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
-    extra = {"options": options, "cache_hit": hit, "wall_time_s": wall}
-    values = {"unavoidable": dom.values, "conflict (UAV straight)": conf,
-              "conflict (both straight)": nominal}  # fmt: skip
+    extra = {"options": options, "cache_hit": d.cache_hit, "wall_time_s": d.wall_time_s}
     figures = None
     if args.plot:
-        label = f"y_r of a head-on other UAV {2.4 * r:g} m ahead (relative heading 180°) [m]"
 
         def figures(folder):
             save_domain_figures(
-                folder, grid, values, headings, r, (xs, lo, hi, empty, args.turn_a, label)
+                folder, d.grid, d.values, headings, d.radius, (*d.line, args.turn_a, d.label)
             )
 
-    write_rows(args.out, "domain", rows, extra=extra, overwrite=args.overwrite, figures=figures)
+    write_rows(args.out, "domain", d.rows, extra=extra, overwrite=args.overwrite, figures=figures)
     if not args.quiet:
-        for row in rows:
+        for row in d.rows:
             print(f"  {row['set']:<26} {100 * row['volume_fraction']:6.2f} % of the box")
-        print(f"  computed in {wall:.1f} s{' (victory domain from the cache)' if hit else ''}")
+        hit = " (victory domain from the cache)" if d.cache_hit else ""
+        print(f"  computed in {d.wall_time_s:.1f} s{hit}")
         print(f"results: {args.out}/")
     return 0
 
 
-def _cmd_stability(args) -> int:
+def _sweep_points(text: str) -> int:
+    """COUNT of ``KEY=START:STOP:COUNT`` (1 when it does not parse: parse_sweep says why)."""
+    try:
+        return max(1, int(text.rsplit(":", 1)[1]))
+    except (IndexError, ValueError):
+        return 1
+
+
+def _cmd_stability(args, claim) -> int:
+    from . import budget
     from . import stability as st
-    from .io import check_out_dir, write_rows
+    from .io import write_rows
     from .scenario import load_scenario
 
-    sweep = st.parse_sweep(args.sweep) if args.sweep is not None else None
     sc = load_scenario(args.scenario)
-    check_out_dir(args.out, args.overwrite)
+    points = 1 if args.sweep is None else _sweep_points(args.sweep)
+    count = args.count
+    if count is None and 0 <= args.swarm < len(sc.swarms):
+        count = sc.swarms[args.swarm].count
+    key = "--count" if args.count is not None else f"swarms[{args.swarm}].count"
+    cost = budget.check(budget.stability_cost(count or 1, sc.simulation.planar, points, key))
+    sweep = st.parse_sweep(args.sweep) if args.sweep is not None else None
+    claim(args.out)
+    _note_time(cost, args.quiet)
     case = st.case_from_scenario(sc, args.swarm, args.count)
     if sweep is not None:
         key, values = sweep
@@ -493,7 +560,7 @@ def _cmd_stability(args) -> int:
     return 0
 
 
-def _cmd_scenarios(args) -> int:
+def _cmd_scenarios(args, claim) -> int:
     from .scenario import builtin_scenarios
 
     items = builtin_scenarios()
@@ -506,19 +573,33 @@ def _cmd_scenarios(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmguard`` command; returns the exit status."""
     args = _parser().parse_args(argv)
+    from .io import OutputError, reserve
     from .scenario import ScenarioError
 
+    commands = {
+        "run": _cmd_run,
+        "scenarios": _cmd_scenarios,
+        "experiment": _cmd_experiment,
+        "domain": _cmd_domain,
+        "stability": _cmd_stability,
+    }
     try:
-        commands = {
-            "run": _cmd_run,
-            "scenarios": _cmd_scenarios,
-            "experiment": _cmd_experiment,
-            "domain": _cmd_domain,
-            "stability": _cmd_stability,
-        }
-        return commands[args.command](args)
-    except (ScenarioError, FileExistsError) as exc:
+        with contextlib.ExitStack() as stack:
+
+            def claim(out: Path) -> Path:
+                """Check ``out`` and hold its lock until the command ends."""
+                return stack.enter_context(reserve(out, args.overwrite))
+
+            return commands[args.command](args, claim)
+    except (ScenarioError, OutputError, FileExistsError) as exc:
         print(f"swarmguard: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:  # numpy's ArrayMemoryError too: a size the budget did not foresee
+        what = str(exc).splitlines()[0] if str(exc) else "an allocation failed"
+        print(
+            f"swarmguard: error: out of memory ({what}); use smaller sizes (nothing was written)",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("swarmguard: interrupted; nothing was written", file=sys.stderr)

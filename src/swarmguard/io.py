@@ -1,17 +1,36 @@
 """Run folders: trajectories (Parquet, optional CSV), metrics, the resolved scenario, figures.
 
-A run folder is written whole or not at all: everything goes to a hidden sibling folder first, which is
-renamed into place at the end, so an interrupted or failed run never leaves a half-written output.
+Nothing a user made is ever deleted, and a run folder is written whole or not at all:
+
+- ``--out`` is refused when it is the current folder or one of its parents, the home folder or one
+  of its parents, a filesystem root or mount point, a symlink, under ``/proc``, ``/sys`` or
+  ``/dev``, a file, or not writable (:func:`check_out_dir`).
+- Every folder swarmguard writes holds a marker file, :data:`MARKER` (``.swarmguard-run.json``:
+  kind, version, time). ``overwrite`` replaces only a folder that holds the marker (or is empty).
+- A folder ``NAME`` is written into a hidden sibling ``.NAME.new-PID-XXXX``; the old ``NAME`` is
+  renamed aside to ``.NAME.old-PID-XXXX``, the new one renamed in, then the old one deleted. A crash
+  at any moment leaves the old run or the new one.
+- While a folder is written, ``.NAME.lock`` (created with ``O_CREAT | O_EXCL``, holding the pid)
+  stands beside it: a second swarmguard aiming at the same folder fails clearly. A lock whose pid
+  is dead is taken over.
+- Hidden folders left by a killed run are cleaned when their pid is dead (and a lone ``.old``, the
+  trace of a crash between the two renames, is restored to ``NAME``); others are reported.
+- JSON is written from clean values: NaN and ±inf become ``null``, NumPy values plain Python
+  (:func:`json_clean`, :func:`dumps_json`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
+import re
+import secrets
 import shutil
-import tempfile
+import sys
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -22,9 +41,15 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 __all__ = [
+    "MARKER",
+    "OutputError",
     "atomic_folder",
     "check_out_dir",
+    "default_out",
+    "dumps_json",
+    "json_clean",
     "markdown_table",
+    "reserve",
     "run_table",
     "series_table",
     "to_toml",
@@ -32,34 +57,296 @@ __all__ = [
     "write_run",
 ]
 
+#: the marker file in every folder swarmguard writes
+MARKER = ".swarmguard-run.json"
+
+_SYSTEM = ("/proc", "/sys", "/dev")
+#: errors of the file system that are the user's to fix (read-only, permissions, full, too long)
+_USER_ERRNOS = {
+    errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EDQUOT, errno.ENAMETOOLONG,
+    errno.ENOTDIR, errno.ELOOP,
+}  # fmt: skip
+#: locks this process holds: lock path -> nesting depth
+_HELD: dict[Path, int] = {}
+
+
+class OutputError(ValueError):
+    """An output folder cannot (or must not) be written; the message says which and why."""
+
+
+def _note(message: str) -> None:
+    print(f"swarmguard: note: {message}", file=sys.stderr)
+
+
+def default_out(name: str, root: Path = Path("results")) -> Path:
+    """``root/name``, the default folder of a run of scenario ``name``; ``name`` must be one safe
+    path component (not empty, ``.`` or ``..``, no ``/``, ``\\`` or NUL, not hidden)."""
+    if (
+        not name
+        or name.strip() in (".", "..")
+        or name != name.strip()
+        or name.startswith(".")
+        or any(c in name for c in "/\\\0")
+        or len(name.encode()) > 200
+    ):
+        raise OutputError(
+            f"scenario name {name!r} cannot name a folder (empty, '.', '..', hidden, or with / or "
+            "\\); give the scenario another name or pass --out"
+        )
+    return Path(root) / name
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _is_marked(folder: Path) -> bool:
+    return (folder / MARKER).is_file()
+
+
+def _unwritable(folder: Path) -> str | None:
+    """Why ``folder`` (the nearest existing ancestor of the target) cannot take new entries."""
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"{folder} is not a folder"
+    try:
+        if os.statvfs(folder).f_flag & os.ST_RDONLY:
+            return f"{folder} is on a read-only file system"
+    except OSError:
+        pass
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"{folder} is not writable"
+    return None
+
 
 def check_out_dir(out: Path, overwrite: bool) -> None:
-    """Fail early (before any simulation) if ``out`` cannot be written."""
+    """Refuse (:class:`OutputError`, before any simulation) an ``out`` that must not or cannot be
+    written; see the module's docstring for the rules."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {out}: expected a folder, found a file")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise FileExistsError(
-            f"--out {out}: expected a new or empty folder, found one with files (pass --overwrite)"
+    if str(out).strip() == "":
+        raise OutputError("--out: expected a folder, got an empty path")
+    if out.is_symlink():
+        raise OutputError(f"--out {out}: is a symlink; refusing to write through it")
+    absolute = Path(os.path.abspath(out))
+    real = out.resolve()
+    for system in _SYSTEM:
+        if any(p == Path(system) or Path(system) in p.parents for p in (absolute, real)):
+            raise OutputError(f"--out {out}: is under {system}; refusing to write there")
+    cwd = Path.cwd().resolve()
+    if real == cwd or real in cwd.parents:
+        raise OutputError(
+            f"--out {out}: is the current folder or one of its parents; refusing to write there"
         )
+    home = Path.home().resolve()
+    if real == home or real in home.parents:
+        raise OutputError(f"--out {out}: is the home folder or one of its parents; refusing")
+    if real.parent == real or (real.exists() and os.path.ismount(real)):
+        raise OutputError(f"--out {out}: is a filesystem root; refusing to write there")
+    if real.exists() and not real.is_dir():
+        raise OutputError(f"--out {out}: expected a folder, found a file")
+    why = _unwritable(real.parent)
+    if why is not None:
+        raise OutputError(f"--out {out}: cannot write: {why}")
+    if real.exists():
+        try:
+            entries = list(real.iterdir())
+        except OSError as exc:
+            raise OutputError(f"--out {out}: cannot read the folder ({exc.strerror})") from None
+        if entries and not overwrite:
+            raise OutputError(
+                f"--out {out}: expected a new or empty folder, found one with files "
+                "(pass --overwrite to replace a swarmguard run folder)"
+            )
+        if entries and not _is_marked(real):
+            raise OutputError(
+                f"--out {out}: not a swarmguard run folder (no {MARKER}); refusing to overwrite"
+            )
+        if not os.access(real, os.W_OK | os.X_OK):
+            raise OutputError(f"--out {out}: cannot write: {real} is not writable")
+
+
+def _lock_path(out: Path) -> Path:
+    return out.parent / f".{out.name}.lock"
+
+
+def _acquire(lock: Path, out: Path) -> None:
+    for _ in range(3):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                text = lock.read_text().strip()
+                age = time.time() - lock.stat().st_mtime
+            except FileNotFoundError:
+                continue  # released meanwhile: try again
+            pid = int(text) if text.isdigit() else 0
+            if (pid > 0 and _pid_alive(pid)) or (pid == 0 and age < 10.0):
+                who = f"pid {pid}" if pid else "a process that is starting"
+                raise OutputError(
+                    f"--out {out}: another swarmguard ({who}) is writing this folder; wait "
+                    f"for it to finish (or delete {lock} if it is not running)"
+                ) from None
+            _note(f"taking over the stale lock {lock} (pid {text or '?'} is not running)")
+            with contextlib.suppress(FileNotFoundError):
+                lock.unlink()
+            continue
+        except OSError as exc:
+            raise _user_error(exc, out) from None
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{os.getpid()}\n")
+        return
+    raise OutputError(f"--out {out}: could not take the lock {lock}; try again")
+
+
+def _user_error(exc: OSError, out: Path) -> OSError | OutputError:
+    if exc.errno in _USER_ERRNOS:
+        return OutputError(f"--out {out}: cannot write: {exc.strerror} ({exc.filename or out})")
+    return exc
+
+
+_LEFTOVER = re.compile(r"^\.(?P<name>.+)\.(?P<kind>new|old)-(?P<pid>\d+)-[0-9a-f]+$")
+
+
+def _leftovers(out: Path) -> None:
+    """Clean (or report) the hidden folders a killed run left beside ``out``; restore a lone
+    ``.old`` to ``out`` (the trace of a crash between the two renames). Call with the lock held."""
+    parent = out.parent
+    if not parent.is_dir():
+        return
+    found = []
+    for p in parent.iterdir():
+        m = _LEFTOVER.match(p.name)
+        if m and m["name"] == out.name and p.is_dir() and not p.is_symlink():
+            found.append((p, m["kind"], int(m["pid"])))
+    if not found:
+        return
+    dead = [(p, kind) for p, kind, pid in found if pid != os.getpid() and not _pid_alive(pid)]
+    for p, _kind, pid in found:
+        if pid != os.getpid() and _pid_alive(pid):
+            _note(f"{p} was left by pid {pid}, which is still running; left as it is")
+    olds = sorted((p for p, kind in dead if kind == "old"), key=lambda p: p.stat().st_mtime)
+    if not out.exists() and olds:
+        keep = olds.pop()
+        os.rename(keep, out)
+        _note(f"restored {out} from {keep.name}, left by an interrupted run")
+    for p, kind in dead:
+        if p.exists() and p != out:
+            what = "half-written" if kind == "new" else "replaced"
+            shutil.rmtree(p, ignore_errors=True)
+            _note(f"removed {p.name}, a {what} folder left by an interrupted run")
 
 
 @contextlib.contextmanager
-def atomic_folder(out: Path, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a hidden sibling folder to write into; on success it replaces ``out`` whole, on any
-    error it is removed and ``out`` is left as it was."""
-    out = Path(out)
-    check_out_dir(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+def reserve(out: Path, overwrite: bool = False) -> Iterator[Path]:
+    """Check ``out`` and hold its lock for the block (a whole command: a second swarmguard aiming
+    at the same folder fails at once instead of replacing this one's results)."""
+    shown, out = Path(out), Path(os.path.abspath(out))
+    check_out_dir(shown, overwrite)
+    lock = _lock_path(out)
+    if lock in _HELD:
+        _HELD[lock] += 1
+    else:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _user_error(exc, out) from None
+        _acquire(lock, out)
+        _HELD[lock] = 1
     try:
-        yield tmp
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        _leftovers(out)
+        check_out_dir(shown, overwrite)  # a restored folder is checked like any other
+        yield out
+    finally:
+        _HELD[lock] -= 1
+        if _HELD[lock] == 0:
+            del _HELD[lock]
+            with contextlib.suppress(FileNotFoundError):
+                lock.unlink()
+
+
+def _marker(kind: str) -> str:
+    from . import __version__
+
+    info = {
+        "kind": kind,
+        "version": __version__,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "pid": os.getpid(),
+    }
+    return dumps_json(info) + "\n"
+
+
+@contextlib.contextmanager
+def atomic_folder(out: Path, overwrite: bool = False, kind: str = "run") -> Iterator[Path]:
+    """Yield a hidden sibling folder to write into; on success it replaces ``out`` whole (rename
+    aside, rename in, delete the old), on any error it is removed and ``out`` is left as it was.
+    The folder gets the :data:`MARKER` file (``kind`` says what wrote it)."""
+    shown = Path(out)
+    with reserve(shown, overwrite) as out:
+        tag = f"{os.getpid()}-{secrets.token_hex(4)}"
+        tmp = out.parent / f".{out.name}.new-{tag}"
+        old = out.parent / f".{out.name}.old-{tag}"
+        try:
+            tmp.mkdir()
+            (tmp / MARKER).write_text(_marker(kind))
+        except OSError as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise _user_error(exc, shown) from None
+        moved = False
+        try:
+            try:
+                yield tmp
+            except OSError as exc:
+                raise _user_error(exc, shown) from None
+            check_out_dir(shown, overwrite)  # nothing of the user's crept in meanwhile
+            if out.exists():
+                os.rename(out, old)
+                moved = True
+            os.rename(tmp, out)
+            moved = False
+        except BaseException:
+            if moved and not out.exists():
+                os.rename(old, out)
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def json_clean(obj: Any) -> Any:
+    """``obj`` as plain JSON values: NaN and ±inf -> None, NumPy scalars and arrays -> Python,
+    tuples -> lists, paths -> strings. Anything else raises TypeError."""
+    if obj is None or isinstance(obj, bool | str):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.ndarray):
+        return json_clean(obj.tolist())
+    if isinstance(obj, dict):
+        return {str(k): json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_clean(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def dumps_json(obj: Any, indent: int | None = 2) -> str:
+    """Valid JSON text of ``obj`` (through :func:`json_clean`; never NaN or Infinity)."""
+    return json.dumps(json_clean(obj), indent=indent, allow_nan=False)
 
 
 def run_table(run, names: list[str]) -> pa.Table:
@@ -161,7 +448,7 @@ def write_run(
         if csv:
             pacsv.write_csv(traj.drop(["swarm_name"]), tmp / "trajectories.csv")
         pq.write_table(series_table(run), tmp / "metrics.parquet")
-        (tmp / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (tmp / "metrics.json").write_text(dumps_json(summary) + "\n")
         resolved = scenario.model_dump(exclude={"defaults"})
         (tmp / "scenario.toml").write_text(to_toml(resolved))
         if figures is not None:
@@ -193,12 +480,11 @@ def write_rows(
 ) -> Path:
     """Write a results folder atomically: ``<stem>.csv``, ``<stem>.md``, ``<stem>.json`` and the
     PNGs that ``figures(folder)`` writes."""
-    with atomic_folder(out, overwrite) as tmp:
+    with atomic_folder(out, overwrite, kind=stem) as tmp:
         pacsv.write_csv(pa.Table.from_pylist(rows), tmp / f"{stem}.csv")
         (tmp / f"{stem}.md").write_text(markdown_table(rows))
         payload = {"rows": rows, **(extra or {})}
-        text = json.dumps(payload, indent=2, default=float).replace("NaN", "null")
-        (tmp / f"{stem}.json").write_text(text + "\n")
+        (tmp / f"{stem}.json").write_text(dumps_json(payload) + "\n")
         if figures is not None:
             figures(tmp)
     return Path(out)
