@@ -168,7 +168,7 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
             )
         if entries and not _is_marked(real):
             raise OutputError(
-                f"--out {out}: not a swarmguard run folder (no {MARKER}); refusing to overwrite"
+                f"--out {out}: not a swarmguard run folder; refusing to overwrite (no {MARKER})"
             )
         if not os.access(real, os.W_OK | os.X_OK):
             raise OutputError(f"--out {out}: cannot write: {real} is not writable")
