@@ -158,3 +158,36 @@ def test_domain_command_writes_sets_and_figures(tmp_path, monkeypatch, capsys):
     assert main([*argv, "--overwrite"]) == 0
     assert json.loads((out / "domain.json").read_text())["cache_hit"] is True
     assert main(["domain", "--grid", "5", "--out", str(tmp_path / "bad")]) == 2
+
+
+def test_filter_run_builds_its_tables_with_progress_first(tmp_path, monkeypatch):
+    import swarmguard.safety.tables as tables
+
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path / "cache"))
+    calls = []
+    real = tables.pair_tables
+
+    def spy(spec, cache_dir=None, progress=None):
+        calls.append(progress)
+        return real(spec, cache_dir, progress)
+
+    monkeypatch.setattr(tables, "pair_tables", spy)
+    sc = tmp_path / "f.toml"
+    sc.write_text(
+        'name = "f"\n[simulation]\nsafety_grid = 11\nsafety_preset = "low"\n'
+        '[[swarms]]\ncount = 3\nsafety = "filter"\n'
+    )
+    out = tmp_path / "r"
+    assert main(["run", str(sc), "--out", str(out), "--duration", "1", "--no-figures"]) == 0
+    assert len(calls) == 1 and callable(calls[0])  # before build(), which found them cached
+    assert any((tmp_path / "cache").iterdir())
+
+
+def test_hji_progress_spans_successive_solves(capsys):
+    from swarmguard.cli import _hji_progress
+
+    with _hji_progress(False, 2.0, "test") as progress:
+        for tau in (0.5, 1.0, 2.0, 0.5, 2.0, 1.0):
+            progress(tau, 2.0)
+    with _hji_progress(True, 2.0, "test") as progress:
+        assert progress is None

@@ -278,11 +278,9 @@ def _cmd_run(args, claim) -> int:
         overrides["simulation.duration"] = args.duration
     if args.controller is not None:
         overrides["controller"] = args.controller
-    sc = load_scenario(args.scenario, overrides)
     if args.mechanism is not None:
-        from .experiments.encounter import with_mechanism
-
-        sc = with_mechanism(sc, args.mechanism)
+        overrides["swarms[*].mechanism"] = args.mechanism
+    sc = load_scenario(args.scenario, overrides)
     out = args.out if args.out is not None else default_out(sc.name)
     cost = check_run(sc)
     claim(out)
