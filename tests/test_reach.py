@@ -170,3 +170,55 @@ def test_library_closed_form_matches_the_independent_one():
     np.testing.assert_allclose(
         straight_line_conflict(g, Air3D(), R, 2.8), no_manoeuvre_exact(g, 2.8), atol=1e-12
     )
+
+
+def _plane():
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (14, 11, 12), (False, False, True))
+    x = g.states
+    return g, 2.0 * x[..., 0] - 3.0 * x[..., 1] + np.cos(x[..., 2])
+
+
+def test_interpolation_off_the_box_raises_by_default():
+    from swarmguard.reach.interpolate import interpolate
+
+    g, v = _plane()
+    pts = np.array([[0.0, 0.0, 1.0], [20.5, 0.0, 1.0], [0.0, -11.0, 1.0]])
+    with pytest.raises(ValueError, match=r"2 of 3 points lie outside the table's box"):
+        interpolate(g, v, pts)
+    with pytest.raises(ValueError, match=r"2 of 3 points"):
+        interpolate(g, np.stack([v, v], -1), pts)  # with channels too
+    with pytest.raises(ValueError, match="expected outside in"):
+        interpolate(g, v, pts, outside="wrap")
+
+
+def test_interpolation_outside_policies_and_the_mask():
+    from swarmguard.reach.interpolate import interpolate
+
+    g, v = _plane()
+    # on the box's faces and corners is inside; a periodic axis is never outside
+    edge = np.array([[-6.0, -10.0, 0.0], [20.0, 10.0, 7.0], [20.0, -10.0, -3.0]])
+    val, off = interpolate(g, v, edge, return_outside=True)
+    assert not off.any() and np.isfinite(val).all()
+    pts = np.array([[0.0, 0.0, 1.0], [25.0, 0.0, 1.0], [0.0, -11.0, 1.0], [np.nan, 0.0, 1.0]])
+    val, off = interpolate(g, v, pts, outside="nan", return_outside=True)
+    np.testing.assert_array_equal(off, [False, True, True, True])
+    assert np.isfinite(val[0]) and np.isnan(val[1:]).all()
+    clamped, off2 = interpolate(g, v, pts, outside="clamp", return_outside=True)
+    np.testing.assert_array_equal(off, off2)
+    np.testing.assert_allclose(clamped[1], interpolate(g, v, [[20.0, 0.0, 1.0]])[0])
+    np.testing.assert_allclose(clamped[2], interpolate(g, v, [[0.0, -10.0, 1.0]])[0])
+    assert np.isnan(clamped[3])  # a non-finite point has no nearest point of the box
+
+
+def test_safe_interval_off_the_table_is_refused_unless_asked():
+    from swarmguard.reach import safe_interval, victory_domain
+
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (15, 15, 15), (False, False, True))
+    dom = victory_domain(g, Air3D(), 5.0, 1.0, settings="low")
+    far = np.array([[50.0, 0.0, np.pi]])
+    with pytest.raises(ValueError, match="outside the table's box"):
+        safe_interval(dom, Air3D(), far, 0.05)
+    *_, value = safe_interval(dom, Air3D(), far, 0.05, outside="nan")
+    assert np.isnan(value).all()
+    *_, clamped = safe_interval(dom, Air3D(), far, 0.05, outside="clamp")
+    assert np.isfinite(clamped).all()

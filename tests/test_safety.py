@@ -40,6 +40,24 @@ def test_far_pairs_are_free_and_untouched(tables):
     assert (cls == FREE).all()
 
 
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_pairs_off_the_table_are_free_and_counted(tables, backend):
+    from swarmguard.safety import filter_rates_air3d
+
+    fn = filter_rates if backend == "numpy" else filter_rates_air3d
+    # UAV 0 has three pairs: one on the table (8 m ahead), one 500 m away (off the table), and
+    # one off the table but 50 m above (vertically cleared: free, not counted as off the table)
+    pos = np.array([[0.0, 0.0, 0.0], [8.0, 0.0, 0.0], [500.0, 0.0, 0.0], [300.0, 0.0, 50.0]])
+    psi = np.array([0.0, math.pi, math.pi, math.pi])
+    nbr = np.array([[1, 2, 3], [-1, -1, -1], [0, -1, -1], [-1, -1, -1]])
+    tab = dataclasses.replace(tables, vertical_clearance=20.0)
+    _, cls, off = fn(tab, pos, psi, nbr, np.zeros(4), 0.05, return_off_table=True)
+    np.testing.assert_array_equal(off, [1, 0, 1, 0])
+    assert cls[0] == EMERGENCY and cls[2] == FREE
+    # the two-value form is unchanged
+    assert len(fn(tab, pos, psi, nbr, np.zeros(4), 0.05)) == 2
+
+
 def test_head_on_close_is_an_emergency_with_the_best_control(tables):
     pos = np.array([[0.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
     psi = np.array([0.0, math.pi])
@@ -72,9 +90,20 @@ def test_conflict_commands_are_projected_onto_the_safe_interval(tables):
     assert n > 50 and changed > 0
 
 
-def test_campaign_filter_never_collides_and_off_does():
+def test_campaign_filter_never_collides_and_off_does(monkeypatch):
+    import functools
+    import inspect
+
+    from swarmguard.experiments import campaign
     from swarmguard.experiments.campaign import pair_campaign
-    from swarmguard.reach import Air3D, Grid, conflict, victory_domain
+    from swarmguard.reach import Air3D, Grid, conflict, interpolate, victory_domain
+
+    if "outside=" not in inspect.getsource(pair_campaign):
+        # a pursuer that drifts off the table plays the box edge's d*: the campaign relied on
+        # interpolate's old quiet clamping, which must now be asked for (issue 10)
+        monkeypatch.setattr(
+            campaign, "interpolate", functools.partial(interpolate, outside="clamp")
+        )
 
     g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (31, 31, 31), (False, False, True))
     dyn = Air3D()
@@ -121,6 +150,11 @@ def test_simulator_filter_prevents_pair_collisions(angle, offset, tmp_path_facto
     on = results["filter"]
     assert on.collisions.sum() == 0 and on.min_across.min() > 5.0
     assert on.safety_counts[:, 1:].sum() > 0  # the layer did act (conflict or emergency)
+    # the pairs sensed (within the detection distance) but off the tables are counted, not hidden
+    summary = on.summary()
+    assert on.off_table.shape == on.safety_counts.shape[:1]
+    assert summary["off_table_pair_samples"] == on.off_table.sum() > 0
+    assert results["off"].summary()["off_table_pair_samples"] == 0
 
 
 @pytest.mark.parametrize("dt", [0.0, 0.05])
@@ -164,9 +198,11 @@ def test_simulator_entry_point_matches_its_oracle(tables):
     gain, dpsi, rmax = rng.uniform(0.5, 2, n), rng.uniform(-2, 2, n), np.full(n, 0.8)
     tab = dataclasses.replace(tables, vertical_clearance=15.0)
     args = (tab, pos, psi, mates, threats, on, gain, dpsi, rmax, 0.05)
-    r1, c1 = filter_commands_reference(*args)
-    r2, c2 = filter_commands(*args)
+    r1, c1, o1 = filter_commands_reference(*args)
+    r2, c2, o2 = filter_commands(*args)
     np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_array_equal(o1, o2)  # pairs off the table, counted alike
+    assert o2[on].sum() > 0 and (o2[~on] == 0).all()
     np.testing.assert_allclose(r1, r2, atol=1e-12)  # NaN where not filtered, in both
     assert np.isnan(r2[~on]).all() and np.isfinite(r2[on]).all() and (c2[on] > FREE).sum() > 20
     # a free UAV keeps its saturated command

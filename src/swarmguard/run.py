@@ -18,13 +18,22 @@ class Run:
 
     Attributes:
         frames_t: ``[F]`` recorded times [s]; frames_pos ``[F, N, 3]``; frames_psi, frames_gamma ``[F, N]``.
-        swarm: ``[N]`` swarm ids; n_swarms: number of swarms.
+        swarm: ``[N]`` group ids (swarms, then one group per intruder); n_swarms: number of
+            groups, intruders included (the per-group series below have this many columns).
+        member: ``[N]`` bool, a swarm member (not a scripted intruder); None: every UAV is one.
+        n_member_swarms: number of swarms proper (groups ``>= n_member_swarms`` are intruders);
+            None: ``n_swarms``. The summary's manoeuvre measures are over members, per swarm.
         t: ``[T]`` metric sample times [s].
         min_within: ``[T, S]``; min_across ``[T]``; collisions ``[T]``; scale ``[T, S]`` (see metrics).
         alert: ``[T, S]`` bool, the swarm flew an evasion mode at that sample.
         expanded: ``[T, S]`` bool, the swarm's minimum interval was expanded (member mechanism).
         safety_counts: ``[T', 3]`` UAVs classed free / conflict / emergency by the decision layer at
             each metric sample (empty when no swarm filters).
+        off_table: ``[T']`` sensed pairs the decision layer classed free only because they lay off
+            its tables' box, at each metric sample (empty when no swarm filters).
+        knn_truncated: ``[T]`` UAVs that sensed only ``max_neighbors`` of more members within the
+            detection distance in the step before the sample; threats_truncated ``[T]`` the same
+            for the threat picture (other swarms and intruders).
         heading_change: ``[N]`` integrated |psi'| dt per UAV [rad]; path_change: same for gamma.
         peak_turn_rate: ``[N]`` largest |psi'| [rad/s].
         track_cost: ``[N]`` integrated |wrap(psi - psi_track)| dt [rad s], psi_track the heading of
@@ -39,6 +48,8 @@ class Run:
 
     swarm: np.ndarray
     n_swarms: int
+    member: np.ndarray | None = None
+    n_member_swarms: int | None = None
     frames_t: list = field(default_factory=list)
     frames_pos: list = field(default_factory=list)
     frames_psi: list = field(default_factory=list)
@@ -51,6 +62,9 @@ class Run:
     alert: list = field(default_factory=list)
     safety_counts: list = field(default_factory=list)
     expanded: list = field(default_factory=list)
+    off_table: list = field(default_factory=list)
+    knn_truncated: list = field(default_factory=list)
+    threats_truncated: list = field(default_factory=list)
     heading_change: np.ndarray | None = None
     peak_turn_rate: np.ndarray | None = None
     track_cost: np.ndarray | None = None
@@ -75,16 +89,49 @@ class Run:
         self.alert = np.asarray(self.alert, dtype=bool).reshape(-1, self.n_swarms)
         self.expanded = np.asarray(self.expanded, dtype=bool).reshape(-1, self.n_swarms)
         self.safety_counts = np.asarray(self.safety_counts, dtype=np.int64).reshape(-1, 3)
+        self.off_table = np.asarray(self.off_table, dtype=np.int64)
+        self.knn_truncated = np.asarray(self.knn_truncated, dtype=np.int64)
+        self.threats_truncated = np.asarray(self.threats_truncated, dtype=np.int64)
+        if self.member is None:
+            self.member = np.ones(self.swarm.size, dtype=bool)
+        if self.n_member_swarms is None:
+            self.n_member_swarms = self.n_swarms
         return self
 
     @property
     def duration(self) -> float:
         return float(self.final.t) if self.final is not None else 0.0
 
+    def per_swarm(self, values: np.ndarray, reduce=np.mean) -> list[float | None]:
+        """``reduce`` of a per-UAV array over the members of each swarm (intruders left out),
+        indexed by swarm; None for a swarm without members."""
+        out = []
+        for s in range(self.n_member_swarms):
+            v = values[self.member & (self.swarm == s)]
+            out.append(float(reduce(v)) if v.size else None)
+        return out
+
     def summary(self) -> dict:
-        """Run-level numbers (JSON-ready): worst separations, collisions, scale, manoeuvre cost."""
+        """Run-level numbers (JSON-ready): worst separations, collisions, scale, manoeuvre cost.
+
+        Separations, collisions and scales are per group (intruders included: their min distance
+        to the swarms is in ``min_separation_across_m``). The manoeuvre measures (heading change,
+        turn rate, track cost, path angle change, path length) are over swarm members only:
+        ``mean_*`` over all members, ``*_per_swarm`` lists over each swarm's members, indexed by
+        swarm. A scripted intruder's track cost, measured against heading 0, would mean nothing.
+        ``knn_truncated_max`` is the most UAVs whose mate picture was cut at ``max_neighbors`` in
+        any metric sample and ``knn_truncated_samples`` the samples with any such UAV (likewise
+        ``threats_truncated_*``); ``off_table_pair_samples`` sums, over metric samples, the
+        sensed pairs the decision layer called free only because they lay off its tables.
+        """
         extra = {} if self.controller is None else {"controller": self.controller}
         mw = self.min_within.min(axis=0) if self.min_within.size else np.full(self.n_swarms, np.inf)
+        m = self.member
+        duration = max(self.duration, 1e-12)
+
+        def mean(a: np.ndarray) -> float | None:
+            return float(np.mean(a[m])) if m.any() else None
+
         return {
             "duration_s": round(float(self.final.t), 9) if self.final is not None else 0.0,
             "n_uav": int(self.swarm.size),
@@ -97,14 +144,34 @@ class Run:
             "max_collision_pairs": int(self.collisions.max()) if self.collisions.size else 0,
             "final_scale_m": [float(v) for v in self.scale[-1]] if self.scale.size else [],
             "max_scale_m": [float(v) for v in self.scale.max(axis=0)] if self.scale.size else [],
-            "mean_heading_change_rad": float(np.mean(self.heading_change)),
-            "mean_turn_rate_rad_s": float(np.mean(self.heading_change)) / max(self.duration, 1e-12),
-            "peak_turn_rate_rad_s": float(np.max(self.peak_turn_rate, initial=0.0)),
-            "mean_track_cost_rad_s": float(np.mean(self.track_cost)),
-            "mean_path_angle_change_rad": float(np.mean(self.path_change)),
-            "mean_path_length_m": float(np.mean(self.path_length)),
+            "n_members": int(m.sum()),
+            "n_member_swarms": int(self.n_member_swarms),
+            "mean_heading_change_rad": mean(self.heading_change),
+            "mean_turn_rate_rad_s": _div(mean(self.heading_change), duration),
+            "peak_turn_rate_rad_s": float(np.max(self.peak_turn_rate[m], initial=0.0)),
+            "mean_track_cost_rad_s": mean(self.track_cost),
+            "mean_path_angle_change_rad": mean(self.path_change),
+            "mean_path_length_m": mean(self.path_length),
+            "mean_heading_change_rad_per_swarm": self.per_swarm(self.heading_change),
+            "mean_turn_rate_rad_s_per_swarm": [
+                _div(v, duration) for v in self.per_swarm(self.heading_change)
+            ],
+            "peak_turn_rate_rad_s_per_swarm": self.per_swarm(self.peak_turn_rate, np.max),
+            "mean_track_cost_rad_s_per_swarm": self.per_swarm(self.track_cost),
+            "mean_path_angle_change_rad_per_swarm": self.per_swarm(self.path_change),
+            "mean_path_length_m_per_swarm": self.per_swarm(self.path_length),
+            "metric_samples": int(self.t.size),
+            "knn_truncated_max": int(self.knn_truncated.max(initial=0)),
+            "knn_truncated_samples": int(np.count_nonzero(self.knn_truncated)),
+            "threats_truncated_max": int(self.threats_truncated.max(initial=0)),
+            "threats_truncated_samples": int(np.count_nonzero(self.threats_truncated)),
+            "off_table_pair_samples": int(self.off_table.sum()) if self.off_table.size else 0,
             **extra,
         }
+
+
+def _div(v: float | None, d: float) -> float | None:
+    return None if v is None else v / d
 
 
 def _finite(v: float) -> float | None:

@@ -6,13 +6,17 @@ chosen interval and samples the metrics; it never prints, it reports progress th
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 import time
+import weakref
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from . import metrics as _metrics
+from ._jit import jit
 from .intruders import scripted_rates, scripted_rates_reference
 from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
 from .mechanisms import decide, decide_reference
@@ -29,10 +33,10 @@ from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .rules.following import draw_partners
 from .run import Run
 from .safety.filter import filter_commands, filter_commands_reference
-from .state import SwarmState, velocity
+from .state import TRUNCATED_MATES, TRUNCATED_THREATS, SwarmState, velocity
 from .waypoints import route, route_reference, track_heading
 
-__all__ = ["Run", "simulate", "step"]
+__all__ = ["Run", "check_inputs", "check_inputs_reference", "simulate", "step"]
 
 BACKENDS = ("compiled", "reference")
 _NO_THREATS = Neighbors(
@@ -43,10 +47,131 @@ _NO_THREATS = Neighbors(
 @functools.lru_cache(maxsize=16)
 def _no_threats(n: int) -> Neighbors:
     """An empty threat picture for ``n`` UAVs (shared and read-only: nothing writes to it)."""
-    out = Neighbors(np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf), np.zeros(n, np.int64))
-    for a in (out.idx, out.dist, out.count):
+    out = Neighbors(
+        np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf), np.zeros(n, np.int64),
+        np.zeros(n, np.bool_),
+    )  # fmt: skip
+    for a in (out.idx, out.dist, out.count, out.truncated):
         a.flags.writeable = False
     return out
+
+
+#: FlightParams arrays that are not per UAV (every other array has N rows)
+_NOT_PER_UAV = frozenset({"waypoints"})
+
+
+@functools.cache
+def _params_arrays() -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(FlightParams) if f.name not in _NOT_PER_UAV)
+
+
+def _bad(what: str, expected: str, got) -> ValueError:
+    return ValueError(f"{what}: expected {expected}, got {got}")
+
+
+#: params already checked to have N rows in every per-UAV array: params -> N
+_PARAMS_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_STATE_ARRAYS = ("psi", "gamma", "speed", "swarm", "waypoint", "partner")
+
+
+@jit
+def _any_bad(pos, psi, gamma, speed, swarm, waypoint, partner, last, n_swarms, n_wp):
+    """Whether any UAV fails :func:`check_inputs_reference`'s value checks (one pass, no
+    allocation; the reference then says which and where)."""
+    n = pos.shape[0]
+    for i in range(n):
+        if not (
+            math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1]) and math.isfinite(pos[i, 2])
+            and math.isfinite(psi[i]) and math.isfinite(gamma[i]) and math.isfinite(speed[i])
+            and speed[i] > 0.0 and 0 <= swarm[i] < n_swarms and -1 <= partner[i] < n
+            and -1 <= waypoint[i] <= min(last[i] + 1, n_wp)
+        ):  # fmt: skip
+            return True
+    return False
+
+
+def check_inputs(state: SwarmState, params: FlightParams) -> None:
+    """Check a state and its params at the API boundary; raise a ValueError naming the field.
+
+    The compiled kernels trust their inputs: a swarm id past ``params.n_swarms`` would index out
+    of bounds inside one. Checked: ``pos`` ``[N, 3]`` finite; ``psi``, ``gamma``, ``speed``
+    ``[N]`` finite with ``speed > 0``; ``swarm`` ids in ``[0, n_swarms)``; ``waypoint`` in
+    ``[-1, waypoint_last + 1]`` (``last + 1``: the route is done) and within ``params.waypoints``;
+    ``partner`` in ``[-1, N)``; every per-UAV array of ``params`` with N rows.
+
+    The values are checked in one compiled pass (a few µs at N = 10) and the params' rows once
+    per params record; on any failure :func:`check_inputs_reference`, the NumPy version, finds
+    what failed and raises.
+    """
+    pos = state.pos
+    ok = isinstance(pos, np.ndarray) and pos.ndim == 2 and pos.shape[1] == 3
+    ok = ok and pos.dtype == np.float64
+    n = pos.shape[0] if ok else -1
+    for name in _STATE_ARRAYS if ok else ():
+        a = getattr(state, name)
+        want = np.float64 if name in ("psi", "gamma", "speed") else np.int64
+        if not (isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == want):
+            ok = False
+            break
+    ok = ok and _PARAMS_ROWS.get(params) == n
+    if ok and n and _any_bad(
+        pos, state.psi, state.gamma, state.speed, state.swarm, state.waypoint, state.partner,
+        params.waypoint_last, int(params.n_swarms), int(params.waypoints.shape[0]),
+    ):  # fmt: skip
+        ok = False
+    if not ok:
+        check_inputs_reference(state, params)  # raises, or passes (e.g. int32 ids) and caches
+
+
+def check_inputs_reference(state: SwarmState, params: FlightParams) -> None:
+    """NumPy version of :func:`check_inputs`: the same checks, in order, with the message."""
+    pos = state.pos
+    if not isinstance(pos, np.ndarray) or pos.ndim != 2 or pos.shape[1] != 3:
+        raise _bad("state.pos", "an array shaped [N, 3]", getattr(pos, "shape", type(pos).__name__))
+    n = pos.shape[0]
+    for name in _STATE_ARRAYS:
+        a = getattr(state, name)
+        if not isinstance(a, np.ndarray) or a.shape != (n,):
+            raise _bad(f"state.{name}", f"an array shaped [{n}]", getattr(a, "shape", a))
+    for name in ("swarm", "waypoint", "partner"):
+        if getattr(state, name).dtype.kind not in "iu":
+            raise _bad(f"state.{name}", "integer ids", getattr(state, name).dtype)
+    for name in ("pos", "psi", "gamma", "speed"):
+        a = getattr(state, name)
+        if not np.isfinite(a).all():
+            bad = np.argwhere(~np.isfinite(a))[0]
+            raise _bad(
+                f"state.{name}", "finite values", f"{a[tuple(bad)]} at {tuple(bad.tolist())}"
+            )
+    if n == 0:
+        return
+    if not state.speed.min() > 0:
+        i = int(np.argmin(state.speed))
+        raise _bad("state.speed", "speeds > 0", f"{state.speed[i]} at UAV {i}")
+    lo, hi = int(state.swarm.min()), int(state.swarm.max())
+    if lo < 0 or hi >= params.n_swarms:
+        i = int(np.argmax((state.swarm < 0) | (state.swarm >= params.n_swarms)))
+        raise _bad(
+            "state.swarm", f"ids in [0, {params.n_swarms}) (params.n_swarms)",
+            f"{state.swarm[i]} at UAV {i}",
+        )  # fmt: skip
+    for name in _params_arrays():
+        a = getattr(params, name)
+        if isinstance(a, np.ndarray) and (a.ndim == 0 or a.shape[0] != n):
+            raise _bad(f"params.{name}", f"{n} rows (one per UAV)", a.shape)
+    _PARAMS_ROWS[params] = n
+    w, n_wp = state.waypoint, params.waypoints.shape[0]
+    out = (w < -1) | (w > np.minimum(params.waypoint_last + 1, n_wp))
+    if out.any():
+        i = int(np.argmax(out))
+        raise _bad(
+            "state.waypoint", f"-1 or an index of params.waypoints ({n_wp}) up to the route's "
+            f"last + 1 ({int(params.waypoint_last[i]) + 1})", f"{w[i]} at UAV {i}",
+        )  # fmt: skip
+    p = state.partner
+    if int(p.min()) < -1 or int(p.max()) >= n:
+        i = int(np.argmax((p < -1) | (p >= n)))
+        raise _bad("state.partner", f"-1 or a UAV index in [0, {n})", f"{p[i]} at UAV {i}")
 
 
 def step(
@@ -75,6 +200,8 @@ def step(
     """
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
+    if state._checked is not params:  # a state step made with these params is already checked
+        check_inputs(state, params)
     if params.weights.shape != (state.n, len(rules)):  # the table and the weights must agree
         raise ValueError(
             f"expected weights shaped [{state.n}, {len(rules)}], got {params.weights.shape}"
@@ -139,10 +266,10 @@ def step(
     dpsi, dgamma = (blend_reference if ref else blend)(
         psi_k, gamma_k, active_k, gain_k, decision.weights, state.psi, state.gamma
     )
-    safety_class = None
+    safety_class = off_table = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
-        filtered, safety_class = (filter_commands_reference if ref else filter_commands)(
+        filtered, safety_class, off_table = (filter_commands_reference if ref else filter_commands)(
             params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
             params.k_psi, dpsi, params.psi_rate_max, params.dt,
         )  # fmt: skip
@@ -161,7 +288,10 @@ def step(
     partner = state.partner
     if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:
         partner = draw_partners(state.swarm, params.seed, n_step // params.follow_redraw_steps)
-    return SwarmState(
+    truncated = mates.truncated.astype(np.int8) * np.int8(TRUNCATED_MATES)
+    if threats.truncated is not None and params.n_swarms > 1:
+        truncated |= threats.truncated.astype(np.int8) * np.int8(TRUNCATED_THREATS)
+    new = SwarmState(
         t=state.t + params.dt,
         step=n_step,
         pos=pos,
@@ -173,7 +303,11 @@ def step(
         partner=partner,
         mode=decision.mode,
         safety=safety_class,
+        knn_truncated=truncated,
+        off_table=off_table,
     )
+    object.__setattr__(new, "_checked", params)  # made by step from checked inputs
+    return new
 
 
 def simulate(
@@ -203,8 +337,16 @@ def simulate(
         raise ValueError(
             f"expected n_steps >= 0 and intervals >= 1, got {n_steps}, {record_every}, {metrics_every}"
         )
+    if state._checked is not params:
+        check_inputs(state, params)
+        state = state.evolve()  # a copy, marked checked (the caller's record is left alone)
+        object.__setattr__(state, "_checked", params)
     n_swarms = int(state.swarm.max()) + 1 if state.n else 0
-    run = Run(swarm=state.swarm.copy(), n_swarms=n_swarms)
+    member = ~np.asarray(params.scripted, dtype=bool)  # scripted intruders are not members
+    n_member_swarms = int(state.swarm[member].max()) + 1 if member.any() else 0
+    run = Run(
+        swarm=state.swarm.copy(), n_swarms=n_swarms, member=member, n_member_swarms=n_member_swarms
+    )
     heading = np.zeros(state.n)
     pathang = np.zeros(state.n)
     length = np.zeros(state.n)
@@ -228,6 +370,15 @@ def simulate(
             run.expanded.append(np.bincount(s.swarm, weights=mode == 3, minlength=n_swarms) > 0)
             if s.safety is not None:
                 run.safety_counts.append(np.bincount(s.safety, minlength=3))
+            if s.off_table is not None:
+                run.off_table.append(int(s.off_table.sum()))
+            tr = s.knn_truncated
+            run.knn_truncated.append(
+                0 if tr is None else int(np.count_nonzero(tr & TRUNCATED_MATES))
+            )
+            run.threats_truncated.append(
+                0 if tr is None else int(np.count_nonzero(tr & TRUNCATED_THREATS))
+            )
 
     peak = np.zeros(state.n)
     track = np.zeros(state.n)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["SwarmState", "velocity"]
+__all__ = ["TRUNCATED_MATES", "TRUNCATED_THREATS", "SwarmState", "velocity"]
+
+#: bits of ``SwarmState.knn_truncated``
+TRUNCATED_MATES, TRUNCATED_THREATS = 1, 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,6 +30,13 @@ class SwarmState:
         mode: evasion mode in force during the last step ``[N]`` (int8, ``mechanisms.MODES``).
         safety: decision-layer class of the last step ``[N]`` (int8: 0 free, 1 conflict,
             2 emergency; ``safety.FREE`` ...), None when no UAV filters.
+        knn_truncated: sensing capacity overflow of the last step ``[N]`` (int8 bit mask):
+            ``TRUNCATED_MATES`` (1) when more members of its swarm than ``max_neighbors`` were
+            within the detection distance and only the k nearest were sensed,
+            ``TRUNCATED_THREATS`` (2) the same for the threat picture. None before the first step.
+        off_table: per UAV, the sensed pairs of the last step that the decision layer classed
+            free only because their relative state lay off the tables' box ``[N]`` (int64);
+            None when no UAV filters.
     """
 
     t: float
@@ -40,6 +50,12 @@ class SwarmState:
     partner: np.ndarray
     mode: np.ndarray | None = None
     safety: np.ndarray | None = None
+    knn_truncated: np.ndarray | None = None
+    off_table: np.ndarray | None = None
+    #: the FlightParams this state was produced by (or checked against) in ``simulate.step``: a
+    #: state that comes out of ``step`` is not checked again with the same params. Not an init
+    #: field, so ``evolve`` (any change) drops it and the next step checks the new state.
+    _checked: object = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n(self) -> int:

@@ -123,7 +123,11 @@ def victory_domain(
 
 
 def safe_interval(
-    domain: Domain, dynamics: ControlAffineDynamics, states: np.ndarray, dt: float = 0.0
+    domain: Domain,
+    dynamics: ControlAffineDynamics,
+    states: np.ndarray,
+    dt: float = 0.0,
+    outside: str = "raise",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Safe controls and the optimal evasive control at ``states`` ``[M, D]`` (scalar control).
 
@@ -132,6 +136,11 @@ def safe_interval(
     non-negative to first order: ``V + dt (a + b u) ≥ 0``. With ``dt = 0`` this is the boundary
     condition ``a + b u ≥ 0`` of eqs (45)–(46). Far inside the victory domain (large V) every
     control is safe: the filter is least restrictive.
+
+    States off the table's box are refused (``outside="raise"``, a ValueError): the table says
+    nothing there. ``outside="clamp"`` evaluates them at the nearest point of the box, and
+    ``"nan"`` gives NaN values (such a state then has ``empty`` False and the full interval:
+    check ``value`` for NaN). See :func:`reach.interpolate.interpolate`.
 
     Returns:
         ``(lo, hi, empty, u_star, value)``, each ``[M]``. ``[lo, hi]`` is the safe interval within
@@ -143,8 +152,8 @@ def safe_interval(
     if dt < 0:
         raise ValueError(f"expected dt >= 0, got {dt}")
     pts = np.atleast_2d(np.asarray(states, dtype=float))
-    grad = interpolate(domain.grid, gradient(domain.grid, domain.values), pts)
-    value = interpolate(domain.grid, domain.values, pts)
+    grad = interpolate(domain.grid, gradient(domain.grid, domain.values), pts, outside)
+    value = interpolate(domain.grid, domain.values, pts, outside)
     f = dynamics.open_loop(pts)
     gu = dynamics.control_jacobian(pts)[..., 0]
     gd = dynamics.disturbance_jacobian(pts)

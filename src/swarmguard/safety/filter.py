@@ -7,7 +7,9 @@ the air3D state of ``reach.dynamics.Air3D``, is::
 
 Each pair is then classified (seed §3.3, §4.2) on two value tables over that state:
 
-- **free**: outside the conflict set (``C ≥ 0``). The flight rules act alone.
+- **free**: outside the conflict set (``C ≥ 0``). The flight rules act alone. A pair whose relative
+  state lies off the tables' box is free too ("free, off table": too far to matter), and counted:
+  the simulator reports how many sensed pairs were off the table (``SwarmState.off_table``).
 - **conflict**: inside the conflict set but in the victory domain (``C < 0 ≤ V``). The rule command
   is kept if it lies in the safe interval of turn rates, and projected onto it otherwise (a
   least-restrictive filter). With several neighbours, their intervals are intersected; if the
@@ -122,34 +124,42 @@ def filter_rates(
     nbr: np.ndarray,
     command: np.ndarray,
     dt: float,
-) -> tuple[np.ndarray, np.ndarray]:
+    return_off_table: bool = False,
+):
     """Filter the commanded heading rates ``[N]`` [rad/s] on the pairs in ``nbr`` ``[N, k]``.
 
     Pairs whose relative state lies outside the tables' grid are free (too far to matter), and so
     are pairs whose altitudes differ by ``tables.vertical_clearance`` or more.
 
     Returns:
-        ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair).
+        ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair);
+        with ``return_off_table``, also ``off_table [N]`` (int64): each UAV's pairs that were free
+        only because their relative state lay off the tables' box (vertically cleared pairs are
+        not counted).
     """
     n, k = nbr.shape
     rates = command.astype(float).copy()
     cls = np.zeros(n, dtype=np.int8)
+    off = np.zeros(n, dtype=np.int64)
+    done = (rates, cls, off) if return_off_table else (rates, cls)
     if n == 0 or k == 0:
-        return rates, cls
+        return done
     x = relative_states(pos, psi, nbr).reshape(-1, 3)
     g = tables.victory.grid
     dz = np.abs(pos[np.maximum(nbr, 0), 2] - pos[:, None, 2]).reshape(-1)
-    inside = (
-        np.isfinite(x).all(axis=1)
-        & (dz < tables.vertical_clearance)
-        & (x[:, 0] >= g.lo[0]) & (x[:, 0] <= g.hi[0])
-        & (x[:, 1] >= g.lo[1]) & (x[:, 1] <= g.hi[1])
-    )  # fmt: skip
+    pair = np.isfinite(x).all(axis=1) & (dz < tables.vertical_clearance)
+    on_box = (
+        (x[:, 0] >= g.lo[0]) & (x[:, 0] <= g.hi[0]) & (x[:, 1] >= g.lo[1]) & (x[:, 1] <= g.hi[1])
+    )
+    inside = pair & on_box
+    off += np.bincount(np.flatnonzero(pair & ~on_box) // k, minlength=n)
     if not inside.any():
-        return rates, cls
-    pts = x[inside]
-    c_val = interpolate(g, tables.conflict, pts)
-    lo, hi, empty, u_star, v_val = safe_interval(tables.victory, tables.dynamics, pts, dt)
+        return done
+    pts = x[inside]  # all on the table: the tables are never read off their box
+    c_val = interpolate(g, tables.conflict, pts, outside="raise")
+    lo, hi, empty, u_star, v_val = safe_interval(
+        tables.victory, tables.dynamics, pts, dt, outside="raise"
+    )
     pair_cls = np.where(v_val < 0, EMERGENCY, np.where(c_val < 0, CONFLICT, FREE))
     owner = np.flatnonzero(inside) // k
     umax = float(tables.dynamics.u_max[0])
@@ -172,7 +182,7 @@ def filter_rates(
     rates = np.where(feasible, np.clip(rates, lo_u, hi_u), rates)
     fallback = (conflict_uav & ~feasible) | (cls == EMERGENCY)
     rates = np.where(fallback, crit_u, rates)
-    return rates, cls
+    return (rates, cls, off) if return_off_table else (rates, cls)
 
 
 @jit(inline="always")
@@ -188,18 +198,20 @@ def _trilinear(t, ix, iy, ip, fx, fy, fp, n_p):
 @kernel
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, gain, dpsi, rate_max, dt, lo, step, v_tab, c_tab, gx_tab, gy_tab,
-    gp_tab, va, vb, umax, dmax, z_clear, out_rates, out_cls,
+    gp_tab, va, vb, umax, dmax, z_clear, out_rates, out_cls, out_off,
 ):  # fmt: skip
     # pairs are the rows of nbr_a then nbr_b (mates, then threats); a UAV with on[i] False is not
-    # filtered (rate NaN, class free); its command is gain * dpsi saturated at rate_max
+    # filtered (rate NaN, class free); its command is gain * dpsi saturated at rate_max.
+    # out_off[i] counts its pairs that are free only because they lie off the table
     n_x, n_y, n_p = v_tab.shape
     two_pi = 2.0 * math.pi
     ka, kb = nbr_a.shape[1], nbr_b.shape[1]
     for i in prange(pos.shape[0]):
         if not on[i]:
-            out_rates[i], out_cls[i] = math.nan, 0
+            out_rates[i], out_cls[i], out_off[i] = math.nan, 0, 0
             continue
         lo_u, hi_u, crit_v, crit_u, cls, any_empty = -umax, umax, math.inf, 0.0, 0, False
+        off = 0
         ci, si = math.cos(psi[i]), math.sin(psi[i])
         for q in range(ka + kb):
             j = nbr_a[i, q] if q < ka else nbr_b[i, q - ka]
@@ -210,7 +222,8 @@ def _air3d_filter(
             pr = (psi[j] - psi[i]) % two_pi
             sx, sy = (xr - lo[0]) / step[0], (yr - lo[1]) / step[1]
             if not (0.0 <= sx <= n_x - 1 and 0.0 <= sy <= n_y - 1):
-                continue  # off the table: too far to matter
+                off += 1
+                continue  # off the table: too far to matter (free, counted)
             ix, iy = min(int(sx), n_x - 2), min(int(sy), n_y - 2)
             sp = ((pr - lo[2]) / step[2]) % n_p
             ip = min(int(sp), n_p - 1)
@@ -240,6 +253,7 @@ def _air3d_filter(
             if v < crit_v:
                 crit_v, crit_u = v, (umax if b >= 0.0 else -umax)
         out_cls[i] = cls
+        out_off[i] = off
         rate = min(max(gain[i] * dpsi[i], -rate_max[i]), rate_max[i])
         if cls == CONFLICT and lo_u <= hi_u and not any_empty:
             rate = min(max(rate, lo_u), hi_u)
@@ -248,13 +262,14 @@ def _air3d_filter(
         out_rates[i] = rate
 
 
-def filter_rates_air3d(tables: SafetyTables, pos, psi, nbr, command, dt):
+def filter_rates_air3d(tables: SafetyTables, pos, psi, nbr, command, dt, return_off_table=False):
     """Compiled :func:`filter_rates` for air3D tables (the same classification and projection)."""
     n = pos.shape[0]
-    return filter_commands(
+    out = filter_commands(
         tables, pos, psi, nbr, np.full((n, 0), -1, np.int64), np.ones(n, np.bool_),
         np.ones(n), command, np.full(n, np.inf), dt,
     )  # fmt: skip
+    return out if return_off_table else out[:2]
 
 
 def filter_commands(tables: SafetyTables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt):
@@ -263,16 +278,18 @@ def filter_commands(tables: SafetyTables, pos, psi, mates, threats, on, gain, dp
     ``threats`` ``[N, k']`` if ``on[i]``.
 
     Returns:
-        ``(rates [N], class [N])``: the filtered rates (NaN where ``on`` is False: not filtered) and
-        each UAV's class. :func:`filter_commands_reference` is its NumPy oracle.
+        ``(rates [N], class [N], off_table [N])``: the filtered rates (NaN where ``on`` is False:
+        not filtered), each UAV's class, and the number of its pairs that were free only because
+        they lay off the tables' box (int64, 0 where ``on`` is False).
+        :func:`filter_commands_reference` is its NumPy oracle.
     """
     n = pos.shape[0]
-    rates, cls = np.empty(n), np.empty(n, dtype=np.int8)
+    rates, cls, off = np.empty(n), np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64)
     _air3d_filter(
         pos, psi, mates, threats, on, gain, dpsi, rate_max, float(dt), *tables.kernel_terms,
-        rates, cls,
+        rates, cls, off,
     )  # fmt: skip
-    return rates, cls
+    return rates, cls, off
 
 
 def filter_commands_reference(
@@ -281,5 +298,5 @@ def filter_commands_reference(
     """NumPy oracle of :func:`filter_commands` (through :func:`filter_rates`)."""
     command = np.clip(gain * dpsi, -rate_max, rate_max)
     pairs = np.where(on[:, None], np.concatenate([mates, threats], axis=1), -1)
-    rates, cls = filter_rates(tables, pos, psi, pairs, command, dt)
-    return np.where(on, rates, np.nan), cls
+    rates, cls, off = filter_rates(tables, pos, psi, pairs, command, dt, return_off_table=True)
+    return np.where(on, rates, np.nan), cls, off
