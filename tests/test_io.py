@@ -317,3 +317,16 @@ def test_metrics_json_of_a_swarm_named_nano(tmp_path):
     data = _strict((out / "metrics.json").read_text())
     assert data["scenario"] == "NaNo"
     assert 'name = "NaNo"' in (out / "scenario.toml").read_text()
+
+
+def test_a_run_folder_of_an_older_swarmguard_may_be_overwritten(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out), *RUN]) == 0
+    (out / MARKER).unlink()  # as written before the marker existed
+    assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 0
+    assert (out / MARKER).is_file()
+    (out / MARKER).unlink()
+    (out / "notes.txt").write_text("mine")  # no longer only what swarmguard writes
+    assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 2
+    assert "not a swarmguard run folder" in _one_line_error(capsys)
+    assert (out / "notes.txt").read_text() == "mine"

@@ -6,7 +6,8 @@ Nothing a user made is ever deleted, and a run folder is written whole or not at
   of its parents, a filesystem root or mount point, a symlink, under ``/proc``, ``/sys`` or
   ``/dev``, a file, or not writable (:func:`check_out_dir`).
 - Every folder swarmguard writes holds a marker file, :data:`MARKER` (``.swarmguard-run.json``:
-  kind, version, time). ``overwrite`` replaces only a folder that holds the marker (or is empty).
+  kind, version, time). ``overwrite`` replaces only a folder that holds the marker, is empty, or
+  holds nothing but files an older swarmguard wrote (a run's or a table's, and figures).
 - A folder ``NAME`` is written into a hidden sibling ``.NAME.new-PID-XXXX``; the old ``NAME`` is
   renamed aside to ``.NAME.old-PID-XXXX``, the new one renamed in, then the old one deleted. A crash
   at any moment leaves the old run or the new one.
@@ -108,8 +109,26 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+_RUN_FILES = {"trajectories.parquet", "trajectories.csv", "metrics.parquet", "metrics.json",
+              "scenario.toml"}  # fmt: skip
+
+
+def _is_legacy(folder: Path) -> bool:
+    """A folder an older swarmguard wrote (before the marker): plain files only, every one a name
+    swarmguard writes: a run (metrics.json and scenario.toml) or a table ``STEM.csv/.md/.json``,
+    plus figures."""
+    entries = list(folder.iterdir())
+    if not entries or any(p.is_symlink() or not p.is_file() for p in entries):
+        return False
+    names = {p.name for p in entries if p.suffix != ".png"}
+    if {"metrics.json", "scenario.toml"} <= names and names <= _RUN_FILES:
+        return True
+    stems = {Path(n).stem for n in names}
+    return len(stems) == 1 and names == {f"{stems.pop()}{x}" for x in (".csv", ".md", ".json")}
+
+
 def _is_marked(folder: Path) -> bool:
-    return (folder / MARKER).is_file()
+    return (folder / MARKER).is_file() or _is_legacy(folder)
 
 
 def _unwritable(folder: Path) -> str | None:
