@@ -77,6 +77,7 @@ def test_cli_refuses_a_long_recorded_run(tmp_path, monkeypatch, capsys):
     ("argv", "key"),
     [
         (["domain", "--grid", "100000"], "--grid"),
+        (["domain", "--horizon", "1e308"], "--horizon"),
         (["stability", "--count", "1000000"], "--count"),
         (["stability", "--sweep", "cohesion=0:1:1000000000000"], "--sweep"),
         (["experiment", "campaign", "--n", "1000000000000"], "--n"),

@@ -232,7 +232,8 @@ def test_sigkill_while_writing_leaves_the_old_run_and_the_next_run_cleans(tmp_pa
     _survive(tmp_path / "mine", files)
 
 
-def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path, sig):
     out = tmp_path / "run"
     assert main(["run", "--out", str(out), *RUN]) == 0
     stamp = (out / MARKER).read_text()
@@ -243,7 +244,7 @@ def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path):
     )  # fmt: skip
     _wait_for(lambda: (tmp_path / ".run.lock").exists())
     time.sleep(0.5)  # well into the simulation
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "interrupted; nothing was written" in err
     assert "Traceback" not in err
@@ -330,3 +331,7 @@ def test_a_run_folder_of_an_older_swarmguard_may_be_overwritten(tmp_path, capsys
     assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 2
     assert "not a swarmguard run folder" in _one_line_error(capsys)
     assert (out / "notes.txt").read_text() == "mine"
+    rows = sio.write_rows(tmp_path / "rows", "t", [{"a": 1}])
+    (rows / MARKER).unlink()  # an older swarmguard's table folder
+    sio.write_rows(rows, "t", [{"a": 2}], overwrite=True)
+    assert (rows / MARKER).is_file()

@@ -39,6 +39,7 @@ __all__ = [
     "check_run",
     "check_scenario",
     "domain_cost",
+    "flights_cost",
     "format_bytes",
     "memory_limit",
     "parse_size",
@@ -57,6 +58,8 @@ FRAME_BYTES = 240
 SAMPLE_BYTES, SAMPLE_FIXED = 64, 256
 #: bytes per HJI grid node while a table is solved, and seconds per node⁴ᐟ³ (time ~ n⁴)
 NODE_BYTES, NODE_SECONDS = 480, 4.76 / 51**4
+#: the solver's CFL number (a lower bound over the presets) and seconds per grid node and step
+CFL, NODE_STEP_SECONDS = 0.5, 3.5e-8
 #: seconds per UAV-step and per step
 UAV_STEP_SECONDS, STEP_SECONDS = 1.7e-6, 1.0e-4
 #: the largest count of anything (steps, frames, nodes) taken seriously
@@ -214,11 +217,20 @@ def run_cost(sc, source: str = "") -> Cost:
     return cost
 
 
-def domain_cost(n: int, key: str = "--grid") -> Cost:
-    """A security domain on an n³ grid: two solves (victory domain and conflict) and the slices."""
-    _count(key, n, float(n) ** 3, "grid node count")
+def domain_cost(
+    n: int, key: str = "--grid", horizon: float | None = None, rate: float = 0.0
+) -> Cost:
+    """A security domain on an n³ grid: two solves (victory domain and conflict) and the slices.
+
+    With ``horizon`` [s] and ``rate`` (the solver's CFL rate Σ α/Δx [1/s]) the solver's step count
+    ``horizon · rate / CFL`` is checked for overflow and sets the time estimate.
+    """
+    _count(key, n, float(n) ** 3, "grid nodes")
     cost = Cost()
     _tables_cost(cost, n, key)
+    if horizon is not None and rate > 0:
+        steps = _count("--horizon", horizon, horizon * rate / CFL, "solver steps")
+        cost.seconds = 2 * steps * float(n) ** 3 * NODE_STEP_SECONDS
     return cost
 
 
@@ -243,3 +255,20 @@ def check_scenario(sc, source: str = "") -> Cost:
 def check_run(sc, source: str = "") -> Cost:
     """:func:`check` of :func:`run_cost`: called by ``swarmguard run`` before anything is built."""
     return check(run_cost(sc, source), source)
+
+
+def flights_cost(
+    n_uav: int, duration: float, flights: int, repeats: int = 1, key: str = "--sizes",
+    value: object = None, dt: float = 0.05, record_interval: float = 0.5,
+) -> Cost:  # fmt: skip
+    """An experiment of ``flights * repeats`` flights of up to ``n_uav`` UAVs for ``duration`` s
+    each (one flight in memory at a time, about 4 KB of results kept per flight)."""
+    steps = _count("--duration", duration, duration / dt, f"steps (dt = {dt} s)")
+    frames = steps * dt / record_interval + 2
+    total = _count(key, value if value is not None else n_uav, float(flights) * repeats, "flights")
+    cost = Cost()
+    cost.add("flight", float(n_uav) * (UAV_BYTES + frames * FRAME_BYTES), 0.0, key,
+             n_uav if value is None else value)  # fmt: skip
+    cost.add("results", total * 4096.0, 0.0, key, n_uav if value is None else value)
+    cost.seconds = float(total) * steps * (STEP_SECONDS + UAV_STEP_SECONDS * n_uav)
+    return cost

@@ -245,8 +245,7 @@ def _hji_progress(quiet: bool, horizon: float, desc: str):
             seen["last"] = tau
             done = seen["offset"] + tau
             bar.total = max(bar.total, done, seen["offset"] + total)
-            bar.n = done
-            bar.refresh()
+            bar.update(done - bar.n)  # tqdm draws at most every 0.1 s
 
         try:
             yield progress
@@ -468,6 +467,8 @@ def _cmd_campaign(args, claim) -> int:
 
 
 def _cmd_domain(args, claim) -> int:
+    import numpy as np
+
     from . import budget
     from .experiments import domain as dm
     from .io import write_rows
@@ -482,7 +483,12 @@ def _cmd_domain(args, claim) -> int:
         raise ScenarioError("--grid", args.grid, f"at least {dm.MIN_GRID} points per axis")
     if not args.dt >= 0:
         raise ScenarioError("--dt", args.dt, "a control period >= 0 s")
-    cost = budget.check(budget.domain_cost(args.grid))
+    cells = (args.grid - 1) * np.array(
+        [1 / (5.2 * args.radius), 1 / (4 * args.radius), 0.5 / np.pi]
+    )
+    speeds = np.array([args.speed_a + args.speed_b] * 2 + [args.turn_a + args.turn_b])
+    rate = float(cells @ speeds)
+    cost = budget.check(budget.domain_cost(args.grid, horizon=args.horizon, rate=rate))
     claim(args.out)
     _note_time(cost, args.quiet)
     with _hji_progress(args.quiet, args.horizon, "HJI solve") as progress:
@@ -568,6 +574,27 @@ def _cmd_scenarios(args, claim) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM (``kill``, ``timeout``) unwinds like Ctrl-C, so locks and half-written folders are
+    removed on the way out."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmguard`` command; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -583,6 +610,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     try:
         with contextlib.ExitStack() as stack:
+            stack.enter_context(_terminate_as_interrupt())
 
             def claim(out: Path) -> Path:
                 """Check ``out`` and hold its lock until the command ends."""

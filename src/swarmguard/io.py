@@ -124,7 +124,10 @@ def _is_legacy(folder: Path) -> bool:
     if {"metrics.json", "scenario.toml"} <= names and names <= _RUN_FILES:
         return True
     stems = {Path(n).stem for n in names}
-    return len(stems) == 1 and names == {f"{stems.pop()}{x}" for x in (".csv", ".md", ".json")}
+    if len(stems) != 1:
+        return False
+    (stem,) = stems
+    return names == {f"{stem}{x}" for x in (".csv", ".md", ".json")}
 
 
 def _is_marked(folder: Path) -> bool:
