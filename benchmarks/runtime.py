@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import os
 import subprocess
 import sys
@@ -122,9 +121,10 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(lines))
     if args.json:
         payload = {"rows": rows, **extra, "checks": check_lines, "load": [load0, load1]}
-        text = json.dumps(payload, indent=2, default=float).replace("NaN", "null")
+        from swarmguard.io import dumps_json
+
         with open(args.json, "w") as f:
-            f.write(text + "\n")
+            f.write(dumps_json(payload) + "\n")
     return exit_status(check_lines)
 
 
