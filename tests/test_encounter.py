@@ -10,7 +10,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from swarmguard import build, simulate
-from swarmguard.experiments.encounter import ENCOUNTERS, row, run_all, with_mechanism
+from swarmguard.experiments.encounter import (
+    ENCOUNTERS,
+    REFORM_FACTOR,
+    peak_scale_ratio,
+    reform_time,
+    row,
+    run_all,
+    with_mechanism,
+)
+from swarmguard.run import Run
 from swarmguard.scenario import parse_scenario
 
 
@@ -47,6 +56,87 @@ def test_member_mechanism_expands_the_interval_only_while_a_threat_is_near(table
     assert expanded.any() and not expanded[0] and not expanded[-1]
     e_over, _ = table[("crossing", "overall")]
     assert not e_over.run.expanded.any()
+
+
+def test_peak_scale_ratio_is_reported_per_swarm(table):
+    for (name, mechanism), (e, r) in table.items():
+        n = len(e.scenario.swarms)
+        for s in range(2):
+            got = r[f"peak_scale_ratio_{s + 1}"]
+            if s >= n or mechanism == "none":
+                assert math.isnan(got)
+                continue
+            # independent: the scale over the evading samples, over the scale at the first one
+            alert = np.flatnonzero(e.run.alert[:, s])
+            scale = e.run.scale[alert[0] : alert[-1] + 1, s]
+            assert got == pytest.approx(scale.max() / scale[0])
+            assert got >= 1.0
+
+
+def test_overall_mechanism_does_not_keep_the_scale_within_the_reform_factor(table):
+    # docs/results.md once said the overall mechanism "keeps the swarm whole (its scale never
+    # leaves 1.25x its pre-encounter scale)" and read time_to_reform = 0 as "never grew beyond".
+    # Measured: swarm 2 opens to 1.39x (head-on), 1.32x (90 deg), 1.49x (135 deg), and is back
+    # within the factor by the end of its evasion, so its time to re-form is 0 all the same.
+    for name in ("head-on", "crossing", "crossing-135"):
+        _, r = table[(name, "overall")]
+        assert r["peak_scale_ratio_2"] > REFORM_FACTOR
+        assert r["time_to_reform_s"] == 0.0
+    # the member mechanism opens the swarm much wider, and takes time to close it again
+    for name in ENCOUNTERS:
+        _, r = table[(name, "member")]
+        assert r["peak_scale_ratio_1"] > 2.0 and r["time_to_reform_s"] > 0
+
+
+def _hand_run(scale, alert, dt=1.0):
+    t = np.arange(len(scale)) * dt
+    run = Run(swarm=np.zeros(1, np.int64), n_swarms=1, t=list(t), scale=list(scale))
+    run.alert = list(alert)
+    run.min_within, run.min_across = [np.inf] * len(t), [np.inf] * len(t)
+    run.collisions, run.expanded = [0] * len(t), [False] * len(t)
+    return run.finish()
+
+
+def test_reform_time_and_peak_ratio_on_a_hand_built_series():
+    # grows to 1.5x during the evasion and is back within 1.25x before it ends: time to re-form
+    # 0, but the peak ratio says it did leave the factor
+    run = _hand_run([100, 100, 150, 120, 110, 100], [0, 1, 1, 1, 1, 0])
+    assert peak_scale_ratio(run, 0) == pytest.approx(1.5)
+    assert reform_time(run, 0) == 0.0
+    # still open at the end of the evasion: counted from its last evading sample
+    run = _hand_run([100, 100, 200, 180, 130, 125, 90], [0, 1, 1, 1, 0, 0, 0])
+    assert peak_scale_ratio(run, 0) == pytest.approx(2.0)
+    assert reform_time(run, 0) == pytest.approx(2.0)  # t=3 (last evading) -> t=5 (1.25x)
+    # never back: NaN; never evaded: 0 and no ratio
+    assert math.isnan(reform_time(_hand_run([100, 100, 200, 200], [0, 1, 1, 0]), 0))
+    quiet = _hand_run([100, 300, 100], [0, 0, 0])
+    assert reform_time(quiet, 0) == 0.0 and math.isnan(peak_scale_ratio(quiet, 0))
+
+
+def test_results_md_table_is_what_the_experiment_gives(table):
+    # the encounter table in docs/results.md, cell by cell, against a fresh run
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "results.md").read_text()
+    lines = text.splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("| encounter | mechanism |"))
+    keys = [c.strip() for c in lines[at].strip("|").split("|")]
+    rows = []
+    for ln in lines[at + 2 :]:
+        if not ln.startswith("|"):
+            break
+        rows.append(ln)
+    assert len(rows) == len(table)
+    for ln in rows:
+        cells = dict(zip(keys, (c.strip() for c in ln.strip("|").split("|")), strict=True))
+        _, r = table[(cells["encounter"], cells["mechanism"])]
+        assert set(keys) == set(r)
+        for k in keys[2:]:
+            want = r[k]
+            if isinstance(want, float) and math.isnan(want):
+                assert cells[k] == "-", k
+            else:
+                assert float(cells[k]) == pytest.approx(want, abs=0.006), (cells["encounter"], k)
 
 
 def _random_encounter(angle_deg, offset, speed2, mechanism):

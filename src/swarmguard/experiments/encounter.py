@@ -3,7 +3,12 @@
 Each built-in encounter (head-on, 90° and 135° crossings, a swarm against one non-cooperative
 intruder) is flown with every swarm on the same mechanism. The comparison measures what the seed's
 Figs 3–5 show, plus what a user needs to trust the numbers: separations, collisions, track cost,
-turn rates and the time to re-form.
+turn rates, how far each swarm opened and the time to re-form.
+
+Scale ratio: a swarm's scale (largest member-to-centroid distance) divided by its scale at the
+sample its evasion began (the first sample any member flew an evasion mode). The table gives its
+peak during the evasion (first to last evading sample), per swarm, and the time to re-form against
+``REFORM_FACTOR`` (see :func:`reform_time`).
 """
 
 from __future__ import annotations
@@ -17,12 +22,26 @@ import numpy as np
 from ..scenario import Scenario, build, load_scenario, parse_scenario, schedule
 from ..simulate import Run, simulate
 
-__all__ = ["ENCOUNTERS", "MECHANISM_ORDER", "Encounter", "fly", "reform_time", "row", "run_all"]
+__all__ = [
+    "ENCOUNTERS",
+    "MECHANISM_ORDER",
+    "REFORM_FACTOR",
+    "Encounter",
+    "fly",
+    "peak_scale_ratio",
+    "reform_time",
+    "row",
+    "run_all",
+    "scale_ratio",
+]
 
 ENCOUNTERS = ("head-on", "crossing", "crossing-135", "intruder")
 MECHANISM_ORDER = ("none", "overall", "member")
-#: a swarm has re-formed when its scale is back within this factor of its scale before the encounter
+#: a swarm has re-formed when its scale ratio (scale / scale when its evasion began) is back
+#: within this factor, for the rest of the run
 REFORM_FACTOR = 1.25
+#: the table has a peak-ratio column for at least this many swarms (NaN where there are fewer)
+TABLE_SWARMS = 2
 
 
 @dataclass(eq=False)
@@ -51,18 +70,48 @@ def fly(name: str, mechanism: str, seed: int | None = None) -> Encounter:
     return Encounter(name, mechanism, sc, simulate(state, params, *schedule(sc)))
 
 
-def reform_time(run: Run, swarm: int) -> float:
-    """Seconds from the end of the swarm's last evasion until its scale is back within
-    ``REFORM_FACTOR`` of its scale when the evasion began; 0 if it never evaded, NaN if it never
-    re-formed."""
+def _evasion(run: Run, swarm: int) -> tuple[int, int] | None:
+    """Metric-sample indices of the first and last sample the swarm evaded (None: never)."""
     alert = run.alert[:, swarm]
     if not alert.any():
+        return None
+    return int(np.argmax(alert)), len(alert) - 1 - int(np.argmax(alert[::-1]))
+
+
+def scale_ratio(run: Run, swarm: int) -> np.ndarray:
+    """``[T]`` the swarm's scale divided by its scale when its evasion began (NaN: never
+    evaded)."""
+    span = _evasion(run, swarm)
+    if span is None:
+        return np.full(run.t.size, math.nan)
+    return run.scale[:, swarm] / run.scale[span[0], swarm]
+
+
+def peak_scale_ratio(run: Run, swarm: int) -> float:
+    """Peak of :func:`scale_ratio` during the evasion (first to last evading sample); NaN if the
+    swarm never evaded."""
+    span = _evasion(run, swarm)
+    if span is None:
+        return math.nan
+    return float(scale_ratio(run, swarm)[span[0] : span[1] + 1].max())
+
+
+def reform_time(run: Run, swarm: int) -> float:
+    """Seconds from the end of the swarm's last evasion (its last evading sample) until its scale
+    ratio is first back within ``REFORM_FACTOR``.
+
+    0 means the ratio was already within the factor when the evasion ended; it does *not* mean
+    the swarm never grew beyond it during the evasion (that is :func:`peak_scale_ratio`). 0 also
+    if the swarm never evaded; NaN if the ratio never came back within the factor. Later growth
+    is not counted: at the end of its route a swarm's homing goes quiet and its scale drifts, which
+    has nothing to do with the encounter.
+    """
+    span = _evasion(run, swarm)
+    if span is None:
         return 0.0
-    first = int(np.argmax(alert))
-    last = len(alert) - 1 - int(np.argmax(alert[::-1]))
-    target = REFORM_FACTOR * run.scale[first, swarm]
-    after = np.flatnonzero(run.scale[last:, swarm] <= target)
-    return float(run.t[last + after[0]] - run.t[last]) if after.size else math.nan
+    last = span[1]
+    back = np.flatnonzero(scale_ratio(run, swarm)[last:] <= REFORM_FACTOR)
+    return float(run.t[last + back[0]] - run.t[last]) if back.size else math.nan
 
 
 def row(e: Encounter) -> dict:
@@ -74,6 +123,8 @@ def row(e: Encounter) -> dict:
     within = run.min_within[:, list(swarms)].min(axis=1)
     dmin = min(s.distances.min_interval for s in sc.swarms)
     reform = [reform_time(run, s) for s in swarms]
+    peaks = [peak_scale_ratio(run, s) for s in swarms]
+    peaks += [math.nan] * (TABLE_SWARMS - len(peaks))
     return {
         "encounter": e.name,
         "mechanism": e.mechanism,
@@ -88,6 +139,7 @@ def row(e: Encounter) -> dict:
         "heading_change_rad": float(run.heading_change[members].mean()),
         "mean_turn_rate_rad_s": float(run.heading_change[members].mean() / run.duration),
         "peak_turn_rate_rad_s": float(run.peak_turn_rate[members].max()),
+        **{f"peak_scale_ratio_{k + 1}": v for k, v in enumerate(peaks)},
         "time_to_reform_s": float(max(reform)) if not any(map(math.isnan, reform)) else math.nan,
     }
 
