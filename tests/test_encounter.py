@@ -59,7 +59,7 @@ def test_member_mechanism_expands_the_interval_only_while_a_threat_is_near(table
 
 
 def test_peak_scale_ratio_is_reported_per_swarm(table):
-    for (name, mechanism), (e, r) in table.items():
+    for (_, mechanism), (e, r) in table.items():
         n = len(e.scenario.swarms)
         for s in range(2):
             got = r[f"peak_scale_ratio_{s + 1}"]
