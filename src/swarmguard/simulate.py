@@ -37,6 +37,7 @@ from .state import TRUNCATED_MATES, TRUNCATED_THREATS, SwarmState, velocity
 from .waypoints import route, route_reference, track_heading
 
 __all__ = ["Run", "check_inputs", "check_inputs_reference", "simulate", "step"]
+assert (TRUNCATED_MATES, TRUNCATED_THREATS) == (1, 2)  # step builds the mask from these bits
 
 BACKENDS = ("compiled", "reference")
 _NO_THREATS = Neighbors(
@@ -288,9 +289,10 @@ def step(
     partner = state.partner
     if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:
         partner = draw_partners(state.swarm, params.seed, n_step // params.follow_redraw_steps)
-    truncated = mates.truncated.astype(np.int8) * np.int8(TRUNCATED_MATES)
-    if threats.truncated is not None and params.n_swarms > 1:
-        truncated |= threats.truncated.astype(np.int8) * np.int8(TRUNCATED_THREATS)
+    # bit masks from the bool pictures without copies: a bool viewed as int8 is 0 or 1
+    truncated = mates.truncated.view(np.int8)  # TRUNCATED_MATES == 1
+    if params.n_swarms > 1:
+        truncated = truncated | (threats.truncated.view(np.int8) << 1)  # TRUNCATED_THREATS == 2
     new = SwarmState(
         t=state.t + params.dt,
         step=n_step,
