@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .domain import Domain, conflict, victory_domain
-from .dynamics import Air3D, ControlAffineDynamics
+from .dynamics import ControlAffineDynamics
 from .grid import Grid
 from .solver import PRESETS, SolverSettings
 
@@ -181,7 +181,7 @@ def cached_domain(
 
 def cached_conflict(
     grid: Grid,
-    dynamics: Air3D,
+    dynamics: ControlAffineDynamics,
     radius: float,
     horizon: float,
     settings: SolverSettings | str = "high",

@@ -7,7 +7,8 @@ On a relative-state grid, with the collision region C = {‖(x_r, y_r)‖ < R}:
   minimising: :func:`unavoidable`.
 - **conflict set** (set (2)): states from which, without any manoeuvre of the UAV, the pair may reach
   C before T. ``worst=True`` lets the other do its worst (:func:`conflict`); ``worst=False`` is the
-  nominal version, both flying straight, which has the closed form :func:`straight_line_conflict`.
+  nominal version, both flying straight, which has a closed form for air3D
+  (:func:`swarmguard.reach.systems.air3d.straight_line_conflict`).
 - **victory domain** of the UAV (§4.2): the complement of the unavoidable set. Grown in T until it
   stops changing, it is the discriminating kernel: :func:`victory_domain`.
 - **safe control set** at a state (eqs 45–46): {u : min_d ∇V·f(x, u, d) ≥ 0}, an interval of turn
@@ -19,11 +20,11 @@ Value functions are negative inside their set.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import Air3D, ControlAffineDynamics
+from .dynamics import ControlAffineDynamics
 from .grid import Grid
 from .interpolate import gradient, interpolate
 from .solver import SolverSettings, backward_reachable_tube
@@ -33,7 +34,6 @@ __all__ = [
     "collision_region",
     "conflict",
     "safe_interval",
-    "straight_line_conflict",
     "unavoidable",
     "victory_domain",
 ]
@@ -53,27 +53,16 @@ def unavoidable(grid, dynamics, radius, horizon, settings="high", progress=None)
     ]
 
 
-def conflict(grid, dynamics: Air3D, radius, horizon, settings="high", progress=None) -> np.ndarray:
-    """Value function of the no-manoeuvre conflict set: the UAV flies straight, the other does its
-    worst (negative inside)."""
-    straight = replace(dynamics, u_bound=0.0)
+def conflict(
+    grid, dynamics: ControlAffineDynamics, radius, horizon, settings="high", progress=None
+) -> np.ndarray:
+    """Value function of the no-manoeuvre conflict set: the UAV flies on (its control held at zero,
+    ``dynamics.no_manoeuvre()``), the other does its worst (negative inside)."""
+    straight = dynamics.no_manoeuvre()
     target = collision_region(grid, radius)
     return backward_reachable_tube(grid, straight, target, horizon, settings, progress=progress)[1][
         0
     ]
-
-
-def straight_line_conflict(grid: Grid, dynamics: Air3D, radius: float, horizon: float):
-    """Nominal conflict set, both UAVs straight: ``min_{t∈[0,T]} ‖p + w t‖ − R`` in closed form,
-    ``w = (−va + vb cos ψ_r, vb sin ψ_r)``."""
-    x = grid.states
-    w = np.stack(
-        [-dynamics.va + dynamics.vb * np.cos(x[..., 2]), dynamics.vb * np.sin(x[..., 2])], -1
-    )
-    p = x[..., :2]
-    ww = (w * w).sum(-1)
-    t = np.clip(-(p * w).sum(-1) / np.where(ww > 0, ww, 1.0), 0.0, horizon)
-    return np.linalg.norm(p + w * t[..., None], axis=-1) - radius
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,11 +10,10 @@ control). The bounds of the dissipation that Lax–Friedrichs needs are derived 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Air3D", "ControlAffineDynamics"]
+__all__ = ["ControlAffineDynamics"]
 
 
 class ControlAffineDynamics(ABC):
@@ -37,6 +36,11 @@ class ControlAffineDynamics(ABC):
     @abstractmethod
     def disturbance_jacobian(self, x: np.ndarray) -> np.ndarray:
         """G_d(x): ``[..., D] -> [..., D, W]``."""
+
+    def no_manoeuvre(self) -> ControlAffineDynamics:
+        """The same system with the control held at zero (the UAV flies on): what the
+        no-manoeuvre conflict set (seed §3.3, set (2)) is solved for. Systems define it."""
+        raise NotImplementedError(f"{type(self).__name__} defines no no-manoeuvre version")
 
     def _sign(self) -> float:
         return 1.0 if self.control_mode == "max" else -1.0
@@ -95,43 +99,3 @@ class ControlAffineDynamics(ABC):
             + np.einsum("...du,u->...d", np.abs(self.control_jacobian(x)), self.u_max)
             + np.einsum("...dw,w->...d", np.abs(self.disturbance_jacobian(x)), self.d_max)
         )
-
-
-@dataclass(frozen=True)
-class Air3D(ControlAffineDynamics):
-    """The planar two-aircraft game in the evader's frame (Mitchell, Bayen & Tomlin 2005).
-
-    State (x_r, y_r, ψ_r): the other UAV's position relative to the evader (m) and heading relative to
-    the evader's (rad). Evader speed ``va``, turn rate u ∈ [−u_max, u_max]; pursuer speed ``vb``, turn
-    rate d ∈ [−d_max, d_max]::
-
-        x_r' = −va + vb cos ψ_r + u y_r
-        y_r' =       vb sin ψ_r − u x_r
-        ψ_r' = d − u
-    """
-
-    va: float = 5.0
-    vb: float = 5.0
-    u_bound: float = 1.0
-    d_bound: float = 1.0
-
-    @property
-    def u_max(self) -> np.ndarray:  # type: ignore[override]
-        return np.array([self.u_bound])
-
-    @property
-    def d_max(self) -> np.ndarray:  # type: ignore[override]
-        return np.array([self.d_bound])
-
-    def open_loop(self, x):
-        return np.stack(
-            [-self.va + self.vb * np.cos(x[..., 2]), self.vb * np.sin(x[..., 2]), 0.0 * x[..., 2]],
-            -1,
-        )
-
-    def control_jacobian(self, x):
-        return np.stack([x[..., 1], -x[..., 0], -np.ones_like(x[..., 0])], -1)[..., None]
-
-    def disturbance_jacobian(self, x):
-        z = np.zeros_like(x[..., 0])
-        return np.stack([z, z, np.ones_like(z)], -1)[..., None]

@@ -31,8 +31,8 @@ import numpy as np
 from .._jit import jit, kernel, prange
 from ..kinematics import wrap_angle
 from ..reach.domain import Domain, safe_interval
-from ..reach.dynamics import Air3D
 from ..reach.interpolate import gradient, interpolate
+from ..reach.systems.air3d import Air3D
 
 __all__ = [
     "CONFLICT",

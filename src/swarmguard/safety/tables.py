@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..reach.cache import cached_conflict, cached_domain
-from ..reach.dynamics import Air3D
 from ..reach.grid import Grid
+from ..reach.systems.air3d import Air3D
 from .filter import SafetyTables, vertical_clearance
 
 __all__ = ["TableSpec", "pair_tables", "table_grid", "table_radius"]
