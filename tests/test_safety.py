@@ -90,20 +90,9 @@ def test_conflict_commands_are_projected_onto_the_safe_interval(tables):
     assert n > 50 and changed > 0
 
 
-def test_campaign_filter_never_collides_and_off_does(monkeypatch):
-    import functools
-    import inspect
-
-    from swarmguard.experiments import campaign
+def test_campaign_filter_never_collides_and_off_does():
     from swarmguard.experiments.campaign import pair_campaign
-    from swarmguard.reach import Air3D, Grid, conflict, interpolate, victory_domain
-
-    if "outside=" not in inspect.getsource(pair_campaign):
-        # a pursuer that drifts off the table plays the box edge's d*: the campaign relied on
-        # interpolate's old quiet clamping, which must now be asked for (issue 10)
-        monkeypatch.setattr(
-            campaign, "interpolate", functools.partial(interpolate, outside="clamp")
-        )
+    from swarmguard.reach import Air3D, Grid, conflict, victory_domain
 
     g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (31, 31, 31), (False, False, True))
     dyn = Air3D()

@@ -397,6 +397,11 @@ def series_table(run) -> pa.Table:
     for s in range(run.n_swarms):
         cols[f"min_within_{s}"] = run.min_within[:, s]
         cols[f"scale_{s}"] = run.scale[:, s]
+    # what the sensing and the decision layer could not see (issue 10: truncations are counted)
+    for name in ("knn_truncated", "threats_truncated", "off_table"):
+        series = np.asarray(getattr(run, name, ()))
+        if series.shape == (len(run.t),):
+            cols[name] = series
     return pa.table(cols)
 
 

@@ -97,7 +97,8 @@ def pair_campaign(
             psi = np.concatenate([np.zeros(n), x[:, 2]])
             nbr = np.concatenate([np.arange(n, 2 * n), np.full(n, -1)])[:, None]
             u = filter_rates(tables, pos, psi, nbr, np.zeros(2 * n), dt)[0][:n]
-        p = interpolate(g, grad_table, x)
+        # off the table the pursuer plays the box edge's d* (the pair is free there anyway)
+        p = interpolate(g, grad_table, x, outside="clamp")
         d = -np.sign((p * dyn.disturbance_jacobian(x)[..., 0]).sum(-1)) * dyn.d_max[0]
         xdot = dyn.open_loop(x) + dyn.control_jacobian(x)[..., 0] * u[:, None]
         xdot = xdot + dyn.disturbance_jacobian(x)[..., 0] * d[:, None]

@@ -154,10 +154,7 @@ def measure(n: int, controller: str, duration: float = DURATION, seed: int = 0) 
     )  # fmt: skip
     wall = time.perf_counter() - t0
     times = np.asarray(run.decision_time if ctrl is None else ctrl.cycle_times, dtype=float)
-    members = run.swarm == 0
-    summary = run.summary()
-    summary["mean_track_cost_rad_s"] = float(run.track_cost[members].mean())
-    summary["peak_turn_rate_rad_s"] = float(run.peak_turn_rate[members].max())
+    summary = run.summary()  # over the members (the intruders are not summarised)
     steps = np.asarray(run.step_time, dtype=float) if ctrl is None else None
     return Measurement(controller, n, times, summary, wall, steps)
 
