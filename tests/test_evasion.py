@@ -77,6 +77,22 @@ def test_gain_is_capped_inside_the_collision_radius(impl):
 
 
 @pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_gain_is_floored_at_one_when_no_heading_is_conflict_free(impl):
+    # eight threats on a ring 140 m out, all converging; with R_c = 30 m the required miss
+    # R_s = 120 m cannot be met on any candidate heading. Eq. 32 alone would give (150 - 140) /
+    # (140 - 30) = 0.09; the floor (docs/model.md §5) evades at full weight instead. With
+    # R_c = 5 m a conflict-free heading exists and the gain is eq. 32's.
+    ang = np.arange(8) * math.pi / 4
+    pos = [[0.0, 0.0, 0.0]] + [[140 * math.cos(a), 140 * math.sin(a), 0.0] for a in ang]
+    psi = [0.0, *(ang + math.pi)]
+    boxed = getattr(EVASION, impl)(sense(pos, psi, range(9), rc=30.0))
+    assert boxed.active[0] and boxed.gain[0] == 1.0
+    free = getattr(EVASION, impl)(sense(pos, psi, range(9), rc=5.0))
+    assert free.active[0]
+    np.testing.assert_allclose(free.gain[0], 10.0 / 135.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
 def test_common_picture_turns_the_whole_swarm(impl):
     # swarm 0: a threatened member ahead of a threat and a member far from it
     pos = [[0.0, 0.0, 0.0], [0.0, 400.0, 0.0], [100.0, 0.0, 0.0]]

@@ -58,6 +58,20 @@ def test_pairs_off_the_table_are_free_and_counted(tables, backend):
     assert len(fn(tab, pos, psi, nbr, np.zeros(4), 0.05)) == 2
 
 
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_free_needs_both_tables_non_negative(tables, backend):
+    # a C table that says "no conflict" everywhere must not free a pair inside the unavoidable
+    # set: free is C >= 0 and V >= 0 (docs/model.md §10)
+    from swarmguard.safety import filter_rates_air3d
+
+    fn = filter_rates if backend == "numpy" else filter_rates_air3d
+    lenient = SafetyTables(tables.victory, np.abs(tables.conflict) + 1.0, tables.dynamics)
+    pos = np.array([[0.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
+    psi = np.array([0.0, math.pi])
+    _, cls = fn(lenient, pos, psi, np.array([[1], [0]]), np.zeros(2), 0.05)
+    assert (cls == EMERGENCY).all()
+
+
 def test_head_on_close_is_an_emergency_with_the_best_control(tables):
     pos = np.array([[0.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
     psi = np.array([0.0, math.pi])
