@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .state import swarm_centroids
+
 __all__ = ["Sample", "sample", "swarm_scale"]
 
 
@@ -33,14 +35,7 @@ class Sample:
 
 def swarm_scale(pos: np.ndarray, swarm: np.ndarray, n_swarms: int) -> np.ndarray:
     """Largest member-to-centroid distance ``[S]`` of each swarm (seed Fig. 5b), 0 for an empty one."""
-    counts = np.bincount(swarm, minlength=n_swarms).astype(float)
-    centroid = (
-        np.stack(
-            [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], axis=1
-        )
-        / np.maximum(counts, 1.0)[:, None]
-    )
-    d = np.linalg.norm(pos - centroid[swarm], axis=1)
+    d = np.linalg.norm(pos - swarm_centroids(pos, swarm, n_swarms)[swarm], axis=1)
     out = np.zeros(n_swarms)
     np.maximum.at(out, swarm, d)
     return out

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["TRUNCATED_MATES", "TRUNCATED_THREATS", "SwarmState", "velocity"]
+__all__ = ["TRUNCATED_MATES", "TRUNCATED_THREATS", "SwarmState", "swarm_centroids", "velocity"]
 
 #: bits of ``SwarmState.knn_truncated``
 TRUNCATED_MATES, TRUNCATED_THREATS = 1, 2
@@ -80,3 +80,11 @@ def velocity(psi: np.ndarray, gamma: np.ndarray, speed: np.ndarray | float = 1.0
     if not (np.isscalar(speed) and speed == 1.0):
         out *= np.asarray(speed, dtype=float).reshape(-1, 1)
     return out
+
+
+def swarm_centroids(pos: np.ndarray, swarm: np.ndarray, n_swarms: int) -> np.ndarray:
+    """Centroid ``[S, D]`` [m] of each swarm's members at ``pos`` ``[N, D]`` (``swarm`` ``[N]`` ids
+    in ``[0, S)``); 0 for a swarm without members."""
+    counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
+    sums = [np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(pos.shape[1])]
+    return np.stack(sums, axis=1) / counts[:, None]

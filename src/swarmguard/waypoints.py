@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from ._jit import jit
+from .state import swarm_centroids
 
 __all__ = [
     "capture",
@@ -100,14 +101,6 @@ def targets(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_s
     return out
 
 
-def _centroids_reference(pos, swarm, n_swarms):
-    counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
-    return (
-        np.stack([np.bincount(swarm, weights=pos[:, a], minlength=n_swarms) for a in range(3)], 1)
-        / counts[:, None]
-    )
-
-
 def targets_reference(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms):
     """NumPy oracle of :func:`targets`."""
     n = pos.shape[0]
@@ -120,7 +113,7 @@ def targets_reference(pos, swarm, waypoint, waypoints, first, last, origin, look
     leg = b - a
     length = np.linalg.norm(leg, axis=1)
     u = leg / np.where(length > 0, length, 1.0)[:, None]
-    cen = _centroids_reference(pos, swarm, n_swarms)[swarm]
+    cen = swarm_centroids(pos, swarm, n_swarms)[swarm]
     along = np.minimum(np.maximum(np.einsum("ij,ij->i", cen - a, u), 0.0) + lookahead, length)
     follow = pos + (a + along[:, None] * u) - cen
     direct = (lookahead <= 0) | (length <= 0)
@@ -164,7 +157,7 @@ def capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms: i
     live = (waypoint >= 0) & (waypoint <= last)
     if waypoints.shape[0] == 0:
         return waypoint.copy()
-    cen = _centroids_reference(pos, swarm, n_swarms)[swarm]
+    cen = swarm_centroids(pos, swarm, n_swarms)[swarm]
     gap = np.linalg.norm(cen - waypoints[np.where(live, waypoint, 0)], axis=1)
     return np.where(live & (gap < radius), waypoint + 1, waypoint)
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kinematics import unit_velocity, wrap_angle
+from ..metrics import swarm_scale
 from ..params import FlightParams
 from ..scenario import Scenario, ScenarioError, build, parse_scenario
 from ..simulate import step
@@ -222,8 +223,9 @@ def _positions(c: StabilityCase, x: np.ndarray) -> np.ndarray:
 
 
 def _size(c: StabilityCase, x: np.ndarray) -> float:
+    """The swarm scale [m] at ``x`` (``metrics.swarm_scale`` of the one swarm)."""
     p = _positions(c, x)
-    return float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)))
+    return float(swarm_scale(p, np.zeros(c.n, np.int64), 1)[0])
 
 
 def comoving_field(c: StabilityCase, x: np.ndarray, omega: float) -> np.ndarray:

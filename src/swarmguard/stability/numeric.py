@@ -16,7 +16,7 @@ from scipy import linalg, optimize, signal
 
 from ..kinematics import wrap_angle
 from ..simulate import step
-from .dynamics import StabilityCase, _positions, comoving_field, vector_field
+from .dynamics import StabilityCase, _positions, _size, comoving_field, vector_field
 
 __all__ = [
     "VERDICTS",
@@ -141,7 +141,7 @@ def find_equilibrium(
 
 def _steps(c: StabilityCase, x: np.ndarray, rel: float) -> np.ndarray:
     p = _positions(c, x)
-    size = max(1.0, float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1))))
+    size = max(1.0, _size(c, x))
     h = np.full(c.dim, rel)
     h[: p.shape[1] * c.n] = rel * size
     return h
