@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .arrays import Ids, Positions
 from .state import swarm_centroids
 
 __all__ = ["Sample", "sample", "swarm_scale"]
@@ -33,7 +34,7 @@ class Sample:
     scale: np.ndarray
 
 
-def swarm_scale(pos: np.ndarray, swarm: np.ndarray, n_swarms: int) -> np.ndarray:
+def swarm_scale(pos: Positions, swarm: Ids, n_swarms: int) -> np.ndarray:
     """Largest member-to-centroid distance ``[S]`` of each swarm (seed Fig. 5b), 0 for an empty one."""
     d = np.linalg.norm(pos - swarm_centroids(pos, swarm, n_swarms)[swarm], axis=1)
     out = np.zeros(n_swarms)

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._jit import jit, kernel, prange
+from .arrays import Bools, Distances, Ids, Positions
 
 __all__ = [
     "ANY",
@@ -51,10 +52,10 @@ class Neighbors:
             where a caller built the record by hand.
     """
 
-    idx: np.ndarray
-    dist: np.ndarray
-    count: np.ndarray
-    truncated: np.ndarray | None = None
+    idx: Ids
+    dist: Distances
+    count: Ids
+    truncated: Bools | None = None
 
 
 @jit(inline="always")
@@ -235,7 +236,9 @@ def _validate(pos, group, radius, k):
     return pos, _as(group, n, np.int64), _as(radius, n, np.float64)
 
 
-def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
+def knn(
+    pos: Positions, group: Ids | int, radius: Distances | float, k: int, mode: int = SAME
+) -> Neighbors:
     """k nearest neighbours of every UAV within its radius (compiled).
 
     Args:
@@ -274,7 +277,9 @@ def knn(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
     return Neighbors(idx=idx, dist=d2, count=count, truncated=over)
 
 
-def mates_and_threats(pos, group, radius, k: int) -> tuple[Neighbors, Neighbors]:
+def mates_and_threats(
+    pos: Positions, group: Ids, radius: Distances | float, k: int
+) -> tuple[Neighbors, Neighbors]:
     """``(knn(..., SAME), knn(..., OTHER))`` with one validation, and for small N one scan: the
     simulator needs both pictures every step when there is more than one group."""
     pos, group, radius = _validate(pos, group, radius, k)
@@ -289,7 +294,9 @@ def mates_and_threats_reference(pos, group, radius, k: int) -> tuple[Neighbors, 
     return knn_reference(pos, group, radius, k, SAME), knn_reference(pos, group, radius, k, OTHER)
 
 
-def knn_reference(pos, group, radius, k: int, mode: int = SAME) -> Neighbors:
+def knn_reference(
+    pos: Positions, group: Ids | int, radius: Distances | float, k: int, mode: int = SAME
+) -> Neighbors:
     """SciPy ``cKDTree`` oracle of :func:`knn`: one tree per group (or per complement of a group)."""
     pos, group, radius = _validate(pos, group, radius, k)
     n = pos.shape[0]

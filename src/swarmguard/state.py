@@ -6,6 +6,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .arrays import Angles, Ids, Positions, Speeds, Vectors
+
 __all__ = ["TRUNCATED_MATES", "TRUNCATED_THREATS", "SwarmState", "swarm_centroids", "velocity"]
 
 #: bits of ``SwarmState.knn_truncated``
@@ -41,13 +43,13 @@ class SwarmState:
 
     t: float
     step: int
-    pos: np.ndarray
-    psi: np.ndarray
-    gamma: np.ndarray
-    speed: np.ndarray
-    swarm: np.ndarray
-    waypoint: np.ndarray
-    partner: np.ndarray
+    pos: Positions
+    psi: Angles
+    gamma: Angles
+    speed: Speeds
+    swarm: Ids
+    waypoint: Ids
+    partner: Ids
     mode: np.ndarray | None = None
     safety: np.ndarray | None = None
     knn_truncated: np.ndarray | None = None
@@ -66,7 +68,7 @@ class SwarmState:
         return replace(self, **changes)
 
 
-def velocity(psi: np.ndarray, gamma: np.ndarray, speed: np.ndarray | float = 1.0) -> np.ndarray:
+def velocity(psi: Angles, gamma: Angles, speed: Speeds | float = 1.0) -> Vectors:
     """Velocity vectors ``[N, 3]`` from heading and path angle: seed eqs (1)–(3).
 
     ``x' = V cos(gamma) cos(psi)``, ``y' = V cos(gamma) sin(psi)``, ``z' = V sin(gamma)``.
@@ -82,7 +84,7 @@ def velocity(psi: np.ndarray, gamma: np.ndarray, speed: np.ndarray | float = 1.0
     return out
 
 
-def swarm_centroids(pos: np.ndarray, swarm: np.ndarray, n_swarms: int) -> np.ndarray:
+def swarm_centroids(pos: Positions, swarm: Ids, n_swarms: int) -> np.ndarray:
     """Centroid ``[S, D]`` [m] of each swarm's members at ``pos`` ``[N, D]`` (``swarm`` ``[N]`` ids
     in ``[0, S)``); 0 for a swarm without members."""
     counts = np.maximum(np.bincount(swarm, minlength=n_swarms), 1)
