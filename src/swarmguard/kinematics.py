@@ -89,7 +89,7 @@ def unit_velocity(psi: np.ndarray, gamma: np.ndarray) -> np.ndarray:
 @kernel
 def _advance_kernel(
     pos, psi, gamma, speed, dpsi, dgamma, k_psi, k_gamma, psi_max, gamma_rate_max, gamma_max, dt,
-    planar, override, out_pos, out_psi, out_gamma, out_rate_psi, out_rate_gamma,
+    planar, override, override_gamma, out_pos, out_psi, out_gamma, out_rate_psi, out_rate_gamma,
 ):  # fmt: skip
     for i in prange(pos.shape[0]):
         # a scripted intruder's commanded turn rate replaces the rule command (NaN: none)
@@ -100,7 +100,8 @@ def _advance_kernel(
             rp = -psi_max[i]
         rg = 0.0
         if not planar:
-            rg = k_gamma[i] * dgamma[i]
+            # likewise a guided intruder's commanded path-angle rate (NaN: none)
+            rg = k_gamma[i] * dgamma[i] if math.isnan(override_gamma[i]) else override_gamma[i]
             if rg > gamma_rate_max[i]:
                 rg = gamma_rate_max[i]
             elif rg < -gamma_rate_max[i]:
@@ -123,7 +124,7 @@ def _advance_kernel(
         out_rate_gamma[i] = rg
 
 
-def advance(pos, psi, gamma, speed, dpsi, dgamma, params, override=None):
+def advance(pos, psi, gamma, speed, dpsi, dgamma, params, override=None, override_gamma=None):
     """One integration step of eqs (1)–(7) for all UAVs (compiled).
 
     Args:
@@ -132,6 +133,9 @@ def advance(pos, psi, gamma, speed, dpsi, dgamma, params, override=None):
         params: ``FlightParams``.
         override: ``[N]`` commanded heading rate [rad/s] replacing ``k_psi * dpsi`` (NaN: none);
             still bounded by ``psi_rate_max``.
+        override_gamma: ``[N]`` commanded path-angle rate [rad/s] replacing ``k_gamma * dgamma``
+            (NaN: none); still bounded by ``gamma_rate_max`` and the hard stop at ``gamma_max``,
+            and ignored in planar runs.
 
     Returns:
         ``(pos, psi, gamma, psi_rate, gamma_rate)``: the new state and the applied rates [rad/s].
@@ -140,17 +144,21 @@ def advance(pos, psi, gamma, speed, dpsi, dgamma, params, override=None):
     out_pos = np.empty((n, 3))
     out_psi, out_gamma = np.empty(n), np.empty(n)
     out_rp, out_rg = np.empty(n), np.empty(n)
-    if override is None:
-        override = np.full(n, np.nan)
+    if override is None or override_gamma is None:
+        none = np.full(n, np.nan)
+        override = none if override is None else override
+        override_gamma = none if override_gamma is None else override_gamma
     _advance_kernel(
         pos, psi, gamma, speed, dpsi, dgamma, params.k_psi, params.k_gamma, params.psi_rate_max,
         params.gamma_rate_max, params.gamma_max, float(params.dt), bool(params.planar), override,
-        out_pos, out_psi, out_gamma, out_rp, out_rg,
+        override_gamma, out_pos, out_psi, out_gamma, out_rp, out_rg,
     )  # fmt: skip
     return out_pos, out_psi, out_gamma, out_rp, out_rg
 
 
-def advance_reference(pos, psi, gamma, speed, dpsi, dgamma, params, override=None):
+def advance_reference(
+    pos, psi, gamma, speed, dpsi, dgamma, params, override=None, override_gamma=None
+):
     """NumPy oracle of :func:`advance` (same equations, same order of operations)."""
     dt = float(params.dt)
     cmd = params.k_psi * dpsi
@@ -160,7 +168,10 @@ def advance_reference(pos, psi, gamma, speed, dpsi, dgamma, params, override=Non
     if params.planar:
         rg = np.zeros_like(gamma)
     else:
-        rg = np.clip(params.k_gamma * dgamma, -params.gamma_rate_max, params.gamma_rate_max)
+        cmd_g = params.k_gamma * dgamma
+        if override_gamma is not None:
+            cmd_g = np.where(np.isnan(override_gamma), cmd_g, override_gamma)
+        rg = np.clip(cmd_g, -params.gamma_rate_max, params.gamma_rate_max)
         rg = np.where(gamma + rg * dt > params.gamma_max, (params.gamma_max - gamma) / dt, rg)
         rg = np.where(gamma + rg * dt < -params.gamma_max, (-params.gamma_max - gamma) / dt, rg)
     pm = psi + 0.5 * rp * dt

@@ -52,6 +52,8 @@ class FlightParams:
         scripted_rate: its commanded turn rate [rad/s] inside ``scripted_window`` ``[N, 2]`` [s].
         safety_on: ``[N]`` bool, the decision layer filters this UAV's turn command.
         safety_tables: the layer's ``safety.SafetyTables`` (None when no swarm filters).
+        guided: ``[N]`` bool, an intruder that follows its waypoints (``intruders.guided_rates``);
+            None: none does.
     """
 
     dt: float
@@ -87,6 +89,7 @@ class FlightParams:
     scripted_window: np.ndarray
     safety_on: np.ndarray
     safety_tables: object = None
+    guided: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -105,6 +108,11 @@ class FlightParams:
     def any_scripted(self) -> bool:
         """Whether any UAV is a scripted intruder (checked every step)."""
         return bool(self.scripted.any())
+
+    @cached_property
+    def any_guided(self) -> bool:
+        """Whether any intruder follows waypoints (checked every step)."""
+        return self.guided is not None and bool(self.guided.any())
 
     @cached_property
     def silent_rules(self) -> np.ndarray:

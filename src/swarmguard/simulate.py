@@ -17,7 +17,12 @@ import numpy as np
 
 from . import metrics as _metrics
 from ._jit import jit
-from .intruders import scripted_rates, scripted_rates_reference
+from .intruders import (
+    guided_rates,
+    guided_rates_reference,
+    scripted_rates,
+    scripted_rates_reference,
+)
 from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
 from .mechanisms import decide, decide_reference
 from .neighbors import (
@@ -222,11 +227,16 @@ def step(
         params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
         params.n_swarms,
     )  # fmt: skip
-    override = None
+    override = override_gamma = None
     if params.any_scripted:  # intruders fly their script, not a decision
         override = (scripted_rates_reference if ref else scripted_rates)(
             state.t, params.scripted, params.scripted_rate, params.scripted_window
         )
+        if params.any_guided:  # ... or their waypoints (heading and path angle)
+            rp, override_gamma = (guided_rates_reference if ref else guided_rates)(
+                state.pos, state.psi, state.gamma, target, params.guided, params
+            )
+            override = np.where(params.guided, rp, override)
     # the swarm's decision: from the sensed picture and the route target to commanded rates
     decision_start = time.perf_counter() if clock is not None else 0.0
     decision = (decide_reference if ref else decide)(state.swarm, threats, params)
@@ -283,8 +293,9 @@ def step(
         planned = controller.command(state, params, target, mates, threats)
         override = planned if override is None else np.where(np.isnan(override), planned, override)
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
-        state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override
-    )
+        state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override,
+        override_gamma,
+    )  # fmt: skip
     n_step = state.step + 1
     partner = state.partner
     if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:

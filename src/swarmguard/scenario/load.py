@@ -178,6 +178,27 @@ def _check_relations(sc: Scenario, source: str) -> None:
                         f"altitude z = {s.center[2]} (the swarm's, since simulation.planar = true)",
                         source,
                     )
+    for i, it in enumerate(sc.intruders):
+        if not it.waypoints:
+            continue
+        if not it.turn_rate_deg_s > 0:
+            raise ScenarioError(
+                f"intruders[{i}].turn_rate_deg_s", it.turn_rate_deg_s,
+                "a turn-rate bound > 0 [deg/s] for an intruder that follows waypoints", source,
+            )  # fmt: skip
+        if it.turn_end is not None or it.turn_start != 0:
+            key = "turn_end" if it.turn_end is not None else "turn_start"
+            raise ScenarioError(
+                f"intruders[{i}].{key}", getattr(it, key),
+                "no turn window for an intruder that follows waypoints", source,
+            )  # fmt: skip
+        for w, wp in enumerate(it.waypoints if sim.planar else ()):
+            if wp[2] != it.start[2]:
+                raise ScenarioError(
+                    f"intruders[{i}].waypoints[{w}]", list(wp),
+                    f"altitude z = {it.start[2]} (the intruder's, since simulation.planar = true)",
+                    source,
+                )  # fmt: skip
     from ..budget import check_scenario  # here: budget imports this package
 
     check_scenario(sc, source)  # derived sizes finite, state and tables within memory

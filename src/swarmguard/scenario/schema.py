@@ -6,6 +6,7 @@ table (see :mod:`.load`), then from the defaults below (their sources are given 
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_serializer
@@ -127,7 +128,16 @@ class SwarmConfig(_Model):
 
 
 class IntruderConfig(_Model):
-    """A non-cooperative UAV: flies a fixed track or a scripted turn, obeys no rule."""
+    """A non-cooperative UAV: obeys no rule. It flies a fixed track, a scripted turn, or a path of
+    3-D waypoints (``intruders.py``).
+
+    Without ``waypoints``, ``turn_rate_deg_s`` is the commanded rate inside ``[turn_start,
+    turn_end)`` (straight and level outside it). With ``waypoints``, it steers toward each in turn,
+    and ``turn_rate_deg_s`` (> 0) is its turn-rate bound, ``climb_rate_deg_s`` its path-angle-rate
+    bound and ``max_path_angle_deg`` its path-angle bound; ``capture_radius`` (default: twice its
+    turn radius V / turn rate, at least 50 m, so it never circles a waypoint) says when a waypoint
+    is reached.
+    """
 
     name: str = "intruder"
     start: Vec3
@@ -137,6 +147,18 @@ class IntruderConfig(_Model):
     turn_start: float = Field(0.0, ge=0)
     turn_end: float | None = Field(None, ge=0)
     collision_radius: float = Field(5.0, gt=0)
+    waypoints: list[Vec3] = Field(default_factory=list)
+    climb_rate_deg_s: float = Field(5.0, gt=0)
+    max_path_angle_deg: float = Field(20.0, ge=0, lt=90)
+    capture_radius: float | None = Field(None, gt=0)
+
+    @property
+    def capture(self) -> float:
+        """The capture radius in force [m] (see the class doc)."""
+        if self.capture_radius is not None:
+            return self.capture_radius
+        rate = math.radians(abs(self.turn_rate_deg_s))
+        return max(50.0, 2.0 * self.speed / rate) if rate > 0 else 50.0
 
 
 class SimulationConfig(_Model):

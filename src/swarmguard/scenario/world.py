@@ -85,23 +85,32 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         w_member.append(np.tile([getattr(s.weights_member, r) for r in RULE_NAMES], (n, 1)))
         mech.append(np.full(n, MECHANISMS.index(s.mechanism), dtype=np.int8))
     # intruders: one-UAV groups after the swarms, no rule weights, a scripted turn-rate schedule
+    # or a path of waypoints (intruders.guided_rates: their route is a group-of-one route)
     base = DistancesConfig()
     scripted, rate, window = [np.zeros(sc.n_uav - len(sc.intruders), bool)], [], []
+    guided = [np.zeros(sc.n_uav - len(sc.intruders), bool)]
     for k, it in enumerate(sc.intruders):
         sid = len(sc.swarms) + k
         pos.append(np.asarray([it.start], dtype=float))
         psi.append(np.radians([it.heading_deg]))
         swarm.append(np.array([sid], dtype=np.int64))
-        wp.append(np.array([-1]))
-        wp_last.append(np.array([-1]))
-        first_wp.append(np.array([-1]))
+        first = len(wps) if it.waypoints else -1
+        wps.extend(list(map(list, it.waypoints)))
+        wp.append(np.array([first]))
+        wp_last.append(np.array([len(wps) - 1 if it.waypoints else -1]))
+        first_wp.append(np.array([first]))
         origin.append(np.asarray([it.start], dtype=float))
+        guided.append(np.array([bool(it.waypoints)]))
+        path = bool(it.waypoints) and not sim.planar
         values = {
-            "k_psi": 1.0, "k_gamma": 1.0, "psi_rate_max": 10.0, "gamma_rate_max": 10.0,
-            "gamma_max": 0.0, "detection": base.detection, "min_interval": base.min_interval,
-            "collision_radius": it.collision_radius, "capture_radius": 1.0, "speed": it.speed,
-            "lookahead": 0.0, "extended": base.extended, "evasion": base.evasion,
-            "expanded_interval": base.expanded_interval,
+            "k_psi": 1.0, "k_gamma": 1.0,
+            "psi_rate_max": math.radians(abs(it.turn_rate_deg_s)) if it.waypoints else 10.0,
+            "gamma_rate_max": math.radians(it.climb_rate_deg_s) if path else 10.0,
+            "gamma_max": math.radians(it.max_path_angle_deg) if path else 0.0,
+            "detection": base.detection, "min_interval": base.min_interval,
+            "collision_radius": it.collision_radius, "capture_radius": it.capture,
+            "speed": it.speed, "lookahead": 0.0, "extended": base.extended,
+            "evasion": base.evasion, "expanded_interval": base.expanded_interval,
         }  # fmt: skip
         for key, v in values.items():
             per_uav[key].append(np.array([float(v)]))
@@ -109,9 +118,9 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
             table.append(np.zeros((1, len(RULE_NAMES))))
         mech.append(np.zeros(1, dtype=np.int8))
         scripted.append(np.ones(1, bool))
-        rate.append(math.radians(it.turn_rate_deg_s))
+        rate.append(0.0 if it.waypoints else math.radians(it.turn_rate_deg_s))
         end = math.inf if it.turn_end is None else it.turn_end
-        window.append([it.turn_start, end])
+        window.append([0.0, 0.0] if it.waypoints else [it.turn_start, end])
     n_members = sc.n_uav - len(sc.intruders)
     scripted_rate = np.concatenate([np.zeros(n_members), np.asarray(rate, dtype=float)])
     scripted_window = np.concatenate(
@@ -155,6 +164,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
             + [np.zeros(len(sc.intruders), bool)]
         ),
         safety_tables=_tables(sc),
+        guided=np.concatenate(guided),
         **arr,
     )
     return state, params
