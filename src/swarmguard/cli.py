@@ -78,7 +78,13 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     r.add_argument(
         "--mechanism", choices=["none", "overall", "member"],
-        help="set every swarm's evasion mechanism",
+        help="set the evasion mechanism of every swarm of more than one member (one-member "
+        "'threat swarms' keep their own)",
+    )  # fmt: skip
+    r.add_argument(
+        "--safety", choices=["off", "filter"],
+        help="set the safety filter of every swarm of more than one member (one-member 'threat "
+        "swarms' keep their own)",
     )  # fmt: skip
     r.add_argument(
         "--out", type=Path,
@@ -277,8 +283,14 @@ def _cmd_run(args, claim) -> int:
         overrides["simulation.duration"] = args.duration
     if args.controller is not None:
         overrides["controller"] = args.controller
-    if args.mechanism is not None:
-        overrides["swarms[*].mechanism"] = args.mechanism
+    flying = {"mechanism": args.mechanism, "safety": args.safety}
+    if any(v is not None for v in flying.values()):
+        # only the flying swarms (more than one member): one-member threat swarms keep theirs
+        loaded = load_scenario(args.scenario, dict(overrides))
+        indices = [i for i, s in enumerate(loaded.swarms) if s.count > 1]
+        for key, value in flying.items():
+            for i in indices if value is not None else ():
+                overrides[f"swarms[{i}].{key}"] = value
     sc = load_scenario(args.scenario, overrides)
     out = args.out if args.out is not None else default_out(sc.name)
     cost = check_run(sc)
