@@ -22,7 +22,7 @@ LAYERS: list[tuple[str, set[str]]] = [
     ("ground", {"_jit", "arrays", "state", "params", "reach"}),
     ("sensing and motion", {"kinematics", "neighbors", "waypoints", "metrics", "intruders"}),
     ("decisions", {"rules", "mechanisms", "safety"}),
-    ("scenarios", {"scenario", "scenarios", "budget"}),
+    ("scenarios", {"scenario", "scenarios", "budget", "encounters"}),
     ("controllers and records", {"controllers", "run"}),
     ("simulator", {"simulate"}),
     ("studies and outputs", {"experiments", "stability", "io", "plots"}),

@@ -184,6 +184,24 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     c.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     c.add_argument("--quiet", action="store_true", help="no progress and no table")
+    ge = xs.add_parser(
+        "encounters",
+        help="generated encounters of one family, flown under each mechanism and safety setting: "
+        "collision rate (95 % Wilson), completion, stranded members, re-forming",
+    )
+    ge.add_argument(
+        "--family", required=True,
+        help="converging, sizes, intruders, speeds, 3d, turns or alone (see docs/model.md)",
+    )  # fmt: skip
+    ge.add_argument("--n", type=_positive(int), default=200, help="encounters to generate")
+    ge.add_argument("--out", type=Path, default=Path("results/encounters"), help="results folder")
+    ge.add_argument(
+        "--mechanisms", default="overall,member,none", help="comma-separated mechanisms"
+    )
+    ge.add_argument("--safety", default="off,filter", help="comma-separated safety settings")
+    ge.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the encounter draw")
+    ge.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
+    ge.add_argument("--quiet", action="store_true", help="no progress and no table")
     rt = xs.add_parser(
         "runtime",
         help="simulation 3 (Fig. 7): decision time vs N, rule mechanisms vs MPC (CasADi/IPOPT)",
@@ -386,6 +404,8 @@ def _cmd_experiment(args, claim) -> int:
         return _cmd_campaign(args, claim)
     if args.experiment == "runtime":
         return _cmd_runtime(args, claim)
+    if args.experiment == "encounters":
+        return _cmd_encounters(args, claim)
     from .budget import check_run
     from .experiments import encounter as enc
     from .plots import save_encounter_figures
@@ -411,6 +431,46 @@ def _cmd_experiment(args, claim) -> int:
     return _write_experiment(
         args, "encounter", rows, lambda folder: save_encounter_figures(folder, results), digits=1
     )
+
+
+def _cmd_encounters(args, claim) -> int:
+    from . import budget
+    from .encounters import FAMILIES, generate
+    from .experiments import encounters as ge
+    from .plots import save_encounters_figures
+    from .scenario import ScenarioError
+
+    if args.family not in FAMILIES:
+        raise ScenarioError("--family", args.family, f"one of {', '.join(FAMILIES)}")
+
+    def subset(key, text, allowed):
+        out = tuple(v.strip() for v in text.split(",") if v.strip())
+        if not out or any(v not in allowed for v in out) or len(set(out)) < len(out):
+            raise ScenarioError(key, text, f"a comma-separated subset of {', '.join(allowed)}")
+        return out
+
+    mechanisms = subset("--mechanisms", args.mechanisms, ge.MECHANISMS)
+    safeties = subset("--safety", args.safety, ge.SAFETY)
+    units = generate(args.family, args.n, args.seed)
+    n_uav = sum(sum(s["count"] for s in e.swarms) + len(e.intruders) for e in units)
+    duration = max(e.duration for e in units)
+    budget.check(budget.flights_cost(
+        n_uav, duration, len(mechanisms) * len(safeties) + 1, 1, "--n", args.n,
+        record_interval=ge.FRAME_EVERY * 0.05,
+    ))  # fmt: skip
+    claim(args.out)
+    with _experiment_progress(args.quiet, "step") as progress:
+        flights = ge.run(args.family, args.n, mechanisms, safeties, args.seed, progress=progress)
+    rows = ge.rows(flights)
+    extra = {
+        "family": args.family, "n": args.n, "seed": args.seed,
+        "stranded_distance_m": ge.STRANDED_M, "completion_factor": ge.COMPLETION_FACTOR,
+        "per_encounter": [r for f in flights for r in f.encounter_rows()],
+    }  # fmt: skip
+    return _write_experiment(
+        args, "encounters", rows, lambda folder: save_encounters_figures(folder, flights, rows),
+        extra, 3,
+    )  # fmt: skip
 
 
 def _cmd_runtime(args, claim) -> int:

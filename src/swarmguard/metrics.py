@@ -14,7 +14,14 @@ from scipy.spatial import cKDTree
 from .arrays import Ids, Positions
 from .state import swarm_centroids
 
-__all__ = ["Sample", "sample", "swarm_scale"]
+__all__ = [
+    "Sample",
+    "close_pairs",
+    "sample",
+    "stranded",
+    "swarm_scale",
+    "wilson_interval",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,3 +80,47 @@ def sample(
             r = np.maximum(collision_radius[pairs[:, 0]], collision_radius[pairs[:, 1]])
             collisions = int((d < r).sum())
     return Sample(min_within, min_across, collisions, swarm_scale(pos, swarm, n_swarms))
+
+
+# --------------------------------------------------------------------------------------------------
+# per-encounter measures (experiments/encounters.py): from sensed pictures and the final state
+
+
+def close_pairs(pictures, collision_radius: np.ndarray, counted: np.ndarray) -> np.ndarray:
+    """Codes ``i * N + j`` (i < j) of the pairs closer than their collision radius (the larger of
+    the two) in k-nearest pictures (``neighbors.Neighbors``: ``idx``/``dist`` ``[N, k]``, -1 and
+    inf where empty), unique, keeping the pairs with at least one ``counted`` UAV (``[N]`` bool;
+    e.g. swarm members, so that two intruders meeting are not a collision of the swarms)."""
+    n = collision_radius.shape[0]
+    codes = []
+    for pic in pictures:
+        j = pic.idx
+        ok = j >= 0
+        i = np.broadcast_to(np.arange(n)[:, None], j.shape)
+        jj = np.where(ok, j, 0)
+        hit = ok & (pic.dist < np.maximum(collision_radius[:, None], collision_radius[jj]))
+        hit &= counted[:, None] | counted[jj]
+        a, b = i[hit], jj[hit]
+        codes.append(np.minimum(a, b) * n + np.maximum(a, b))
+    return np.unique(np.concatenate(codes)) if codes else np.zeros(0, np.int64)
+
+
+def stranded(pos: Positions, swarm: Ids, n_swarms: int, distance: float) -> np.ndarray:
+    """``[S]`` members of each swarm farther than ``distance`` [m] from their swarm's centroid."""
+    d = np.linalg.norm(pos - swarm_centroids(pos, swarm, n_swarms)[swarm], axis=1)
+    return np.bincount(swarm[d > distance], minlength=n_swarms)
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval ``(lo, hi)`` of a rate of ``k`` events in ``n`` trials (default: 95 %);
+    ``(nan, nan)`` for ``n = 0``. Unlike the normal approximation it stays inside [0, 1], and for
+    ``k = 0`` its upper bound is ``z² / (n + z²)`` (about 3.7 / n), not 0."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    p = k / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    lo = 0.0 if k <= 0 else max(0.0, centre - half)
+    hi = 1.0 if k >= n else min(1.0, centre + half)
+    return float(lo), float(hi)

@@ -1,0 +1,315 @@
+"""Generated encounters (``swarmguard experiment encounters``): many encounters of one family flown
+under each mechanism and safety setting, and what each did to safety and to the mission.
+
+The encounters (:mod:`swarmguard.encounters`) are packed into one world, each in its own slot: slots
+are farther apart than any UAV can fly in the run plus the detection distance, so no UAV ever
+senses one of another encounter and the world is the encounters flown side by side. A thousand
+encounters are then one simulation of a few tens of thousands of UAVs. The undisturbed time of every
+swarm comes from one more world: every swarm alone in its own slot on the same route (no other
+swarm, no intruder; mechanism "none", safety "off").
+
+Measures per encounter (docs/model.md, "Generated encounters"), from every step of the run:
+
+- collided: any pair (at least one a swarm member) inside its collision radius, checked every
+  step; the distinct colliding pairs; the minimum separation within a swarm and across (to any UAV
+  of another group): exact every step below ``CLOSE_RADIUS``, sampled every ``SEP_EVERY`` steps
+  out to ``MEASURE_RADIUS`` (larger separations are reported as none, "farther");
+- per swarm: route completed (the swarm captured its last waypoint) and when, against its
+  undisturbed time; stranded members (farther than ``STRANDED_M`` from their swarm's centroid at
+  the end); re-formed (after the last sample a threat was within detection, its scale back within
+  ``REFORM_FACTOR`` of its scale when the first threat came within detection, as in
+  :mod:`.encounter`; swarms that never sensed a threat are not counted).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..encounters import DETECTION, GeneratedEncounter, generate
+from ..metrics import close_pairs, stranded, swarm_scale, wilson_interval
+from ..neighbors import ANY, OTHER, knn, mates_and_threats
+from ..scenario import Scenario, build, parse_scenario
+from ..simulate import step
+from .encounter import REFORM_FACTOR
+
+__all__ = [
+    "COMPLETION_FACTOR",
+    "MECHANISMS",
+    "SAFETY",
+    "STRANDED_M",
+    "Flight",
+    "fly",
+    "pack",
+    "rows",
+    "run",
+]
+
+MECHANISMS = ("overall", "member", "none")
+SAFETY = ("off", "filter")
+#: a member farther than this from its swarm's centroid at the end is stranded [m]
+STRANDED_M = 500.0
+#: a route counts as completed in time within this factor of the undisturbed time
+COMPLETION_FACTOR = 1.5
+#: separations are measured within this distance [m] (beyond it: "more than this") every
+#: SEP_EVERY steps, and within CLOSE_RADIUS (every pair that can collide) every step
+MEASURE_RADIUS = 200.0
+CLOSE_RADIUS = 20.0
+SEP_EVERY = 5
+#: steps between the samples of swarm scale and threat presence (and recorded frames: FRAME_EVERY)
+SCALE_EVERY = 10
+FRAME_EVERY = 20
+#: the worst encounters kept as trajectories per flight
+KEEP_WORST = 3
+
+
+def _reach(e: GeneratedEncounter) -> float:
+    """How far from its origin any UAV of ``e`` can be during the run [m]."""
+    pts = [s["center"] for s in e.swarms] + [i["start"] for i in e.intruders]
+    pts += [w for s in e.swarms for w in s["waypoints"]]
+    far = max(math.hypot(p[0], p[1]) for p in pts)
+    vmax = max([s["uav"]["speed"] for s in e.swarms] + [i["speed"] for i in e.intruders])
+    spread = max(s["spread"] for s in e.swarms)
+    return far + spread + vmax * e.duration
+
+
+def pack(
+    units: list[GeneratedEncounter], mechanism: str, safety: str, dt: float = 0.05,
+    alone: bool = False,
+) -> tuple[Scenario, np.ndarray, np.ndarray]:  # fmt: skip
+    """One scenario holding every encounter of ``units`` in its own slot (or, with ``alone``,
+    every *swarm* of them in its own slot, intruders left out).
+
+    Returns ``(scenario, slot_of_group [G], offsets [M, 2])``: the slot (encounter) of every group
+    (swarms, then intruders), and each slot's offset [m].
+    """
+    if alone:
+        parts = [([s], []) for e in units for s in e.swarms]
+    else:
+        parts = [(e.swarms, e.intruders) for e in units]
+    reach = max(_reach(e) for e in units)
+    spacing = 2.0 * reach + DETECTION + 500.0
+    side = math.ceil(math.sqrt(len(parts)))
+    swarms, intruders, slot_s, slot_i, offsets = [], [], [], [], []
+    for m, (ss, ii) in enumerate(parts):
+        ox, oy = spacing * (m % side), spacing * (m // side)
+        offsets.append((ox, oy))
+
+        def shift(p, ox=ox, oy=oy):
+            return [p[0] + ox, p[1] + oy, p[2]]
+
+        for s in ss:
+            swarms.append({
+                **s, "name": f"e{m}-{s['name']}", "center": shift(s["center"]),
+                "waypoints": [shift(w) for w in s["waypoints"]], "mechanism": mechanism,
+                "safety": safety,
+            })  # fmt: skip
+            slot_s.append(m)
+        for it in ii:
+            intruders.append({
+                **it, "name": f"e{m}-{it['name']}", "start": shift(it["start"]),
+                "waypoints": [shift(w) for w in it["waypoints"]],
+            })  # fmt: skip
+            slot_i.append(m)
+    duration = max(e.duration for e in units)
+    raw = {
+        "name": f"{units[0].family}-world",
+        "simulation": {"duration": duration, "dt": dt, "planar": units[0].planar,
+                       "record_interval": duration, "seed": 0},
+        "swarms": swarms,
+        "intruders": intruders,
+    }  # fmt: skip
+    sc = parse_scenario(raw, "generated encounters")
+    return sc, np.asarray(slot_s + slot_i, dtype=np.int64), np.asarray(offsets, dtype=float)
+
+
+@dataclass(eq=False)
+class Flight:
+    """One packed world flown under one setting: per encounter ``[M]`` and per swarm ``[S]``."""
+
+    family: str
+    mechanism: str
+    safety: str
+    collided: np.ndarray
+    pairs: np.ndarray
+    min_within: np.ndarray
+    min_across: np.ndarray
+    swarm_slot: np.ndarray
+    done_t: np.ndarray
+    stranded: np.ndarray
+    reformed: np.ndarray
+    undisturbed_t: np.ndarray | None = None
+    worst: dict = field(default_factory=dict)
+
+    def encounter_rows(self) -> list[dict]:
+        """The measures of each encounter (its swarms' worst)."""
+        out = []
+        ratio = self.time_ratio()
+        for m in range(self.collided.size):
+            own = self.swarm_slot == m
+            out.append({
+                "family": self.family, "mechanism": self.mechanism, "safety": self.safety,
+                "encounter": m, "collided": bool(self.collided[m]), "pairs": int(self.pairs[m]),
+                "min_sep_within_m": _num(self.min_within[m]),
+                "min_sep_across_m": _num(self.min_across[m]),
+                "completed": bool(np.isfinite(self.done_t[own]).all()),
+                "worst_time_ratio": _num(np.max(ratio[own])) if own.any() else None,
+                "stranded": int(self.stranded[own].sum()),
+                "reformed": bool(np.nan_to_num(self.reformed[own], nan=1.0).all()),
+            })  # fmt: skip
+        return out
+
+    def time_ratio(self) -> np.ndarray:
+        """``[S]`` time to complete / undisturbed time (inf: not completed)."""
+        if self.undisturbed_t is None:
+            return np.full(self.done_t.size, np.nan)
+        return np.where(np.isfinite(self.done_t), self.done_t / self.undisturbed_t, np.inf)
+
+
+def _num(v) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def fly(
+    sc: Scenario, slot_of_group: np.ndarray, n_slots: int, offsets: np.ndarray | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Flight:  # fmt: skip
+    """Fly a packed world (:func:`pack`) and measure every encounter (the module doc)."""
+    state, params = build(sc)
+    n, n_sw = state.n, len(sc.swarms)
+    member = ~params.scripted
+    slot = slot_of_group[state.swarm]
+    rc = params.collision_radius
+    steps = max(1, round(sc.simulation.duration / sc.simulation.dt))
+    min_within = np.full(n_slots, np.inf)
+    min_across = np.full(n_slots, np.inf)
+    codes: list[np.ndarray] = []
+    rep = np.array([int(np.argmax(state.swarm == s)) for s in range(n_sw)], dtype=np.int64)
+    last = params.waypoint_last[rep]
+    done_t = np.full(n_sw, np.inf)
+    scales, present, frames, frame_t = [], [], [], []
+
+    def observe(k):
+        if k % SCALE_EVERY == 0 or k == steps:
+            scales.append(swarm_scale(state.pos, state.swarm, params.n_swarms)[:n_sw])
+            near = knn(state.pos, state.swarm, DETECTION, 1, OTHER).count > 0
+            present.append(
+                np.bincount(state.swarm[near & member], minlength=params.n_swarms)[:n_sw] > 0
+            )
+        if k % FRAME_EVERY == 0 or k == steps:
+            frames.append(state.pos.astype(np.float32))
+            frame_t.append(state.t)
+
+    observe(0)
+    for k in range(1, steps + 1):
+        state = step(state, params)
+        # every step: the close pairs (exact separations below CLOSE_RADIUS, and collisions)
+        near = knn(state.pos, state.swarm, CLOSE_RADIUS, 2, ANY)
+        if (near.count[member] > 0).any():
+            j = np.where(near.idx >= 0, near.idx, 0)
+            same = (state.swarm[j] == state.swarm[:, None]) & (near.idx >= 0)
+            d_in = np.where(same, near.dist, np.inf).min(axis=1)
+            d_out = np.where(~same & (near.idx >= 0), near.dist, np.inf).min(axis=1)
+            np.minimum.at(min_within, slot[member], d_in[member])
+            np.minimum.at(min_across, slot[member], d_out[member])
+            hit = close_pairs((near,), rc, member)
+            if hit.size:
+                codes.append(hit)
+        if k % SEP_EVERY == 0:  # and the separations out to MEASURE_RADIUS
+            mates, threats = mates_and_threats(state.pos, state.swarm, MEASURE_RADIUS, 1)
+            np.minimum.at(min_within, slot[member], mates.dist[member, 0])
+            np.minimum.at(min_across, slot[member], threats.dist[member, 0])
+        newly = (state.waypoint[rep] > last) & ~np.isfinite(done_t)
+        done_t[newly] = state.t
+        observe(k)
+        if progress is not None and (k % 20 == 0 or k == steps):
+            progress(k, steps)
+    pairs = np.unique(np.concatenate(codes)) if codes else np.zeros(0, np.int64)
+    n_pairs = np.bincount(slot[pairs // n], minlength=n_slots)
+    scales, present = np.asarray(scales), np.asarray(present)
+    reformed = np.full(n_sw, np.nan)
+    for s in range(n_sw):
+        seen = np.flatnonzero(present[:, s])
+        if seen.size:
+            pre = scales[seen[0], s]
+            reformed[s] = float((scales[seen[-1] :, s] <= REFORM_FACTOR * pre).any())
+    swarm_ids = np.where(member, state.swarm, 0)
+    strand = stranded(state.pos[member], swarm_ids[member], n_sw, STRANDED_M)
+    flight = Flight(
+        sc.name.removesuffix("-world"), sc.swarms[0].mechanism, sc.swarms[0].safety,
+        n_pairs > 0, n_pairs, min_within, min_across, slot_of_group[:n_sw], done_t, strand,
+        reformed,
+    )  # fmt: skip
+    # the worst encounters as trajectories in their own frame: most pairs, then closest
+    order = np.lexsort((np.minimum(min_within, min_across), -n_pairs))[:KEEP_WORST]
+    pos = np.asarray(frames)
+    for m in order:
+        own = slot == m
+        off = np.zeros(3) if offsets is None else np.r_[offsets[m], 0.0]
+        flight.worst[int(m)] = (np.asarray(frame_t), pos[:, own] - off, state.swarm[own],
+                                member[own], pairs[slot[pairs // n] == m])  # fmt: skip
+    return flight
+
+
+def run(
+    family: str, n: int, mechanisms=MECHANISMS, safeties=SAFETY, seed: int = 0, dt: float = 0.05,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> list[Flight]:  # fmt: skip
+    """Generate ``n`` encounters of ``family`` and fly them under every mechanism and safety
+    setting (and once alone, for the undisturbed times); ``progress(done, total, label)``."""
+    units = generate(family, n, seed)
+    settings = [(m, s) for m in mechanisms for s in safeties]
+    total = len(settings) + 1
+    out = []
+
+    def report(i, label):
+        if progress is None:
+            return None
+        return lambda k, steps: progress(i * steps + k, total * steps, label)
+
+    sc, groups, offsets = pack(units, "none", "off", dt, alone=True)
+    alone = fly(sc, groups, groups.size, progress=report(0, f"{family}: undisturbed"))
+    for i, (mech, safety) in enumerate(settings, start=1):
+        sc, groups, offsets = pack(units, mech, safety, dt)
+        f = fly(sc, groups, len(units), offsets, report(i, f"{family}: {mech} / {safety}"))
+        f.family = family
+        f.undisturbed_t = alone.done_t
+        out.append(f)
+    return out
+
+
+def rows(flights: list[Flight]) -> list[dict]:
+    """The table: one row per (family, mechanism, safety)."""
+    out = []
+    for f in flights:
+        m = f.collided.size
+        k = int(f.collided.sum())
+        lo, hi = wilson_interval(k, m)
+        ratio = f.time_ratio()
+        known = np.isfinite(f.undisturbed_t) if f.undisturbed_t is not None else ratio == ratio
+        in_time = ratio[known] <= COMPLETION_FACTOR
+        done = np.isfinite(ratio[known])
+        met = np.isfinite(f.reformed)
+        sep = np.minimum(f.min_within, f.min_across)
+        out.append({
+            "family": f.family, "mechanism": f.mechanism, "safety": f.safety, "encounters": m,
+            "collided": k, "collision_rate": k / m if m else math.nan,
+            "rate_lo95": lo, "rate_hi95": hi,
+            "colliding_pairs": int(f.pairs.sum()),
+            "pairs_per_collided": float(f.pairs.sum() / k) if k else 0.0,
+            "min_sep_m": float(sep.min()),
+            "median_min_sep_m": float(np.median(sep)),
+            "min_sep_within_m": float(f.min_within.min()),
+            "min_sep_across_m": float(f.min_across.min()),
+            "swarms": int(known.sum()),
+            "completed_in_time": float(in_time.mean()) if in_time.size else math.nan,
+            "completed": float(done.mean()) if done.size else math.nan,
+            "median_time_ratio": float(np.median(ratio[known][done])) if done.any() else math.nan,
+            "stranded_members": int(f.stranded.sum()),
+            "encounters_stranding": int(np.bincount(f.swarm_slot, f.stranded > 0, m).astype(bool).sum()),
+            "reformed": float(f.reformed[met].mean()) if met.any() else math.nan,
+        })  # fmt: skip
+    return out
