@@ -227,19 +227,22 @@ def test_homing_at_the_target_is_inactive(impl):
 
 
 @pytest.mark.parametrize("impl", IMPLS)
-def test_dispersion_away_from_close_centroid(impl):
-    # close mates at 20 m east and 30 m north; a third at 200 m is beyond the 60 m interval
+def test_dispersion_away_from_close_mates_weighted_by_urgency(impl):
+    # all fly east (no relative motion): close mates at 20 m east and 30 m north; a third at 200 m
+    # is beyond the 60 m interval
     pos = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], [0.0, 30.0, 0.0], [200.0, 0.0, 0.0]]
     s = make_sense(pos, min_interval=60.0, collision_radius=5.0)
     out = run("dispersion", impl, s)
     assert out.active[0]
-    # centroid of the close mates (10, 15, 0): fly along (-10, -15, 0)
-    assert out.psi[0] == pytest.approx(math.atan2(-15.0, -10.0), abs=1e-12)
+    # urgencies (d_min - d) / (d - R_c): 40 / 15 east, 30 / 25 north; fly along minus their sum
+    a_east, a_north = 40.0 / 15.0, 30.0 / 25.0
+    assert out.psi[0] == pytest.approx(math.atan2(-a_north, -a_east), abs=1e-12)
     assert out.gamma[0] == pytest.approx(0.0, abs=1e-12)
-    # the seed's dispersion weight is constant: no situational gain
-    assert out.gain is None
+    # the situational gain is the length of the sum
+    assert out.gain[0] == pytest.approx(math.hypot(a_east, a_north), rel=1e-12)
     # UAV 3 has no mate within 60 m
     assert not out.active[3]
+    assert out.gain[3] == 1.0
 
 
 @pytest.mark.parametrize("impl", IMPLS)
@@ -257,6 +260,62 @@ def test_dispersion_inactive_beyond_min_interval(impl):
     assert not out.active.any()
     np.testing.assert_array_equal(out.psi, 0.2)
     np.testing.assert_array_equal(out.gamma, 0.05)
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_dispersion_counts_a_closing_mate_before_it_is_inside_the_interval(impl):
+    # head-on at 100 m, 10 m lateral offset, closing at 40 m/s: within tau = 60 / 20 = 3 s the pair
+    # passes at 10 m, so both turn away from the miss vector (each to its own right)
+    pos = [[0.0, 0.0, 0.0], [100.0, 10.0, 0.0]]
+    out = run("dispersion", impl, make_sense(pos, psi=[0.0, math.pi]))
+    assert out.active.all()
+    assert out.psi[0] == pytest.approx(-math.pi / 2, abs=1e-12)
+    assert out.psi[1] == pytest.approx(math.pi / 2, abs=1e-12)
+    assert out.gain == pytest.approx([(60.0 - 10.0) / (10.0 - 5.0)] * 2, rel=1e-12)
+    # the same mate flying parallel, or receding, is 100 m away: nothing to do
+    for psi1 in (0.0, 0.5):
+        out = run("dispersion", impl, make_sense(pos, psi=[0.0, psi1]))
+        assert not out.active.any()
+    # head-on at 200 m: the closest approach lies beyond tau (at 3 s the pair is still 80 m apart)
+    out = run(
+        "dispersion", impl, make_sense([[0.0, 0.0, 0.0], [200.0, 0.0, 0.0]], psi=[0, math.pi])
+    )
+    assert not out.active.any()
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_dispersion_head_on_flies_away_from_the_mate(impl):
+    # dead ahead, closing: the predicted miss is zero, so away from where the mate is now
+    pos = [[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]]
+    out = run("dispersion", impl, make_sense(pos, psi=[0.0, math.pi]))
+    assert out.active.all()
+    assert abs(out.psi[0]) == pytest.approx(math.pi, abs=1e-12)
+    assert out.psi[1] == pytest.approx(0.0, abs=1e-12)
+    assert (out.gain == 1e6).all()  # predicted inside the collision radius
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_dispersion_gain_grows_without_bound_toward_the_collision_radius(impl):
+    gains = []
+    for d in (50.0, 32.5, 10.0, 5.5, 5.01):
+        out = run("dispersion", impl, make_sense([[0.0, 0.0, 0.0], [d, 0.0, 0.0]]))
+        gains.append(out.gain[0])
+        assert out.gain[0] == pytest.approx((60.0 - d) / (d - 5.0), rel=1e-9)
+    assert np.all(np.diff(gains) > 0)
+    assert gains[1] == pytest.approx(1.0)  # half-way: the seed's constant weight
+    out = run("dispersion", impl, make_sense([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]]))
+    assert out.gain[0] == 1e6
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_dispersion_even_squeeze_does_not_throw_the_middle_member(impl):
+    # the middle member's pushes cancel: it keeps its heading; the outer two fly outwards
+    pos = [[-20.0, 0.0, 0.0], [0.0, 0.0, 0.0], [20.0, 0.0, 0.0]]
+    out = run("dispersion", impl, make_sense(pos, psi=0.3))
+    np.testing.assert_array_equal(out.active, [True, False, True])
+    assert out.psi[1] == 0.3
+    assert abs(out.psi[0]) == pytest.approx(math.pi, abs=1e-12)
+    assert out.psi[2] == pytest.approx(0.0, abs=1e-12)
 
 
 # --------------------------------------------------------------------------------------------------
