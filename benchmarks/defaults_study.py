@@ -1,7 +1,8 @@
 """How the default rule weights were chosen: collisions over many seeds, for variants of the defaults.
 
-Runs each built-in scenario over seeds 1..S for the defaults and a few variants (the seed's likely
-weights, a distance-growing dispersion weight, a stiffer heading gain) and prints, per variant, how many
+Runs each built-in scenario over seeds 1..S for the defaults and a few variants (the seed's
+dispersion rule as it was before issue 11, the seed's likely weights, a distance-growing dispersion
+weight, a stiffer heading gain) and prints, per variant, how many
 runs had any pair inside the collision radius, the worst and median minimum separation, and the mean
 turn rate. Not part of `make test`; takes a few minutes.
 
@@ -15,9 +16,12 @@ import time
 
 import numpy as np
 
+from size_study import seed_dispersion  # benchmarks/ is the script's folder
 from swarmguard import build, load_scenario, simulate
 from swarmguard.rules import RULES, Rule, RuleOutput
 from swarmguard.scenario import parse_scenario, schedule
+
+SEED_DISPERSION = Rule("dispersion", seed_dispersion, seed_dispersion, "seed eqs (20)-(23)")
 
 
 def growing_dispersion(base: Rule) -> Rule:
@@ -37,22 +41,26 @@ def growing_dispersion(base: Rule) -> Rule:
         out.gain[:] = gain
         return out
 
-    def reference(s):
-        o = base.reference(s)
-        return RuleOutput(o.psi, o.gamma, o.active, gain_of(s, o.active))
+    return Rule("dispersion", fn, fn, "variant")
 
-    return Rule("dispersion", fn, reference, "variant")
+
+def with_dispersion(rule: Rule) -> tuple[Rule, ...]:
+    return tuple(rule if r.name == "dispersion" else r for r in RULES)
 
 
 VARIANTS = {
     "defaults": ({}, RULES),
-    "seed-like weights (dispersion 3, d_min 30 m)": (
-        {"weights": {"dispersion": 3.0}, "distances": {"min_interval": 30.0}},
-        RULES,
-    ),
-    "growing dispersion weight": (
+    "seed's dispersion (centroid, constant weight; before issue 11)": (
         {},
-        tuple(growing_dispersion(r) if r.name == "dispersion" else r for r in RULES),
+        with_dispersion(SEED_DISPERSION),
+    ),
+    "seed-like weights (dispersion 3, d_min 30 m) on the seed's dispersion": (
+        {"weights": {"dispersion": 3.0}, "distances": {"min_interval": 30.0}},
+        with_dispersion(SEED_DISPERSION),
+    ),
+    "growing dispersion weight on the seed's dispersion": (
+        {},
+        with_dispersion(growing_dispersion(SEED_DISPERSION)),
     ),
     "k_psi = 2": ({"uav": {"k_psi": 2.0}}, RULES),
 }

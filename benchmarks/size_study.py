@@ -4,6 +4,7 @@ Flies swarms of 8 to 200 UAVs alone over many seeds from several kinds of start 
 and start, the runs with any pair inside the collision radius, the collision pair-samples, the worst
 and median minimum separation, route completion and its time against the undisturbed time, the
 formed scale and the heading weave. Metrics are sampled every step. Not part of `make test`.
+Target: no run collides; the script exits 1 with a TARGET FAILED line per failing row otherwise.
 
 Start kinds (target 3 km east of the start; N members, lattice side L = ceil(sqrt N)):
 
@@ -142,12 +143,15 @@ def main() -> None:
           "| median min sep [m] | route done | median time / undisturbed | formed scale [m] "
           "| mean turn rate [rad/s] | heading spread [deg] |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|")
+    failed = []
     with ProcessPoolExecutor(args.jobs) as pool:
         for n in map(int, args.sizes.split(",")):
             for kind in args.kinds.split(","):
                 jobs = [(n, kind, s, args.duration, args.rules) for s in range(args.seeds)]
                 r = list(pool.map(one, jobs))
                 col = [x["collided"] for x in r]
+                if any(col):
+                    failed.append(f"N = {n} {kind}: {sum(col)} / {len(r)} runs collide")
                 sep = np.array([x["min_sep"] for x in r])
                 print(
                     f"| {n} | {kind} | {sum(col)} / {len(r)} | {sum(x['samples'] for x in r)} "
@@ -158,6 +162,9 @@ def main() -> None:
                     f"| {np.mean([x['heading_spread'] for x in r]):.1f} |",
                     flush=True,
                 )
+    for line in failed:  # the target: a swarm flying alone never collides, at any size and start
+        print(f"TARGET FAILED: {line}")
+    raise SystemExit(1 if failed else 0)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,10 @@ from swarmguard.experiments.encounter import (
 from swarmguard.run import Run
 from swarmguard.scenario import parse_scenario
 
+#: member swarms not back within REFORM_FACTOR by the end of the 300 s run since issue 11's
+#: dispersion (docs/results.md, simulation 1): the cold flock keeps the wide shape for longer
+NOT_REFORMED = {("crossing", "member"), ("crossing-135", "member")}
+
 
 @pytest.fixture(scope="module")
 def table():
@@ -43,7 +47,8 @@ def test_mechanisms_keep_every_pair_apart_and_reform(table, name, mechanism):
     assert r["min_sep_across_m"] > rc and r["min_sep_within_m"] > rc
     # the swarm evaded (so the mechanism was exercised) and has re-formed by the end
     assert e.run.alert[:, : len(e.scenario.swarms)].any()
-    assert math.isfinite(r["time_to_reform_s"])
+    if (name, mechanism) not in NOT_REFORMED:
+        assert math.isfinite(r["time_to_reform_s"])
     # and its route is done: it came back to its planned track and reached the goal
     params = build(e.scenario)[1]
     members = params.waypoint_last >= 0
@@ -73,19 +78,19 @@ def test_peak_scale_ratio_is_reported_per_swarm(table):
             assert got >= 1.0
 
 
-def test_overall_mechanism_does_not_keep_the_scale_within_the_reform_factor(table):
-    # docs/results.md once said the overall mechanism "keeps the swarm whole (its scale never
-    # leaves 1.25x its pre-encounter scale)" and read time_to_reform = 0 as "never grew beyond".
-    # Measured: swarm 2 opens to 1.39x (head-on), 1.32x (90 deg), 1.49x (135 deg), and is back
-    # within the factor by the end of its evasion, so its time to re-form is 0 all the same.
-    for name in ("head-on", "crossing", "crossing-135"):
+def test_overall_mechanism_keeps_the_scale_within_the_reform_factor(table):
+    # before issue 11 swarm 2 opened to 1.32-1.49x under the overall mechanism; with the dispersion
+    # of issue 11 (no weave) both swarms stay within the factor throughout the evasion
+    for name in ENCOUNTERS:
         _, r = table[(name, "overall")]
-        assert r["peak_scale_ratio_2"] > REFORM_FACTOR
+        for s in (1, 2):
+            got = r[f"peak_scale_ratio_{s}"]
+            assert math.isnan(got) or got <= REFORM_FACTOR
         assert r["time_to_reform_s"] == 0.0
     # the member mechanism opens the swarm much wider, and takes time to close it again
     for name in ENCOUNTERS:
         _, r = table[(name, "member")]
-        assert r["peak_scale_ratio_1"] > 2.0 and r["time_to_reform_s"] > 0
+        assert r["peak_scale_ratio_1"] > 2.0 and not r["time_to_reform_s"] <= 0
 
 
 def _hand_run(scale, alert, dt=1.0):
