@@ -78,10 +78,11 @@ def _reach(e: GeneratedEncounter) -> float:
 
 def pack(
     units: list[GeneratedEncounter], mechanism: str, safety: str, dt: float = 0.05,
-    alone: bool = False,
+    alone: bool = False, duration: float | None = None,
 ) -> tuple[Scenario, np.ndarray, np.ndarray]:  # fmt: skip
     """One scenario holding every encounter of ``units`` in its own slot (or, with ``alone``,
-    every *swarm* of them in its own slot, intruders left out).
+    every *swarm* of them in its own slot, intruders left out). ``duration`` [s] cuts the run
+    short (default: the longest encounter's).
 
     Returns ``(scenario, slot_of_group [G], offsets [M, 2])``: the slot (encounter) of every group
     (swarms, then intruders), and each slot's offset [m].
@@ -114,7 +115,7 @@ def pack(
                 "waypoints": [shift(w) for w in it["waypoints"]],
             })  # fmt: skip
             slot_i.append(m)
-    duration = max(e.duration for e in units)
+    duration = max(e.duration for e in units) if duration is None else float(duration)
     raw = {
         "name": f"{units[0].family}-world",
         "simulation": {"duration": duration, "dt": dt, "planar": units[0].planar,
@@ -166,7 +167,9 @@ class Flight:
         """``[S]`` time to complete / undisturbed time (inf: not completed)."""
         if self.undisturbed_t is None:
             return np.full(self.done_t.size, np.nan)
-        return np.where(np.isfinite(self.done_t), self.done_t / self.undisturbed_t, np.inf)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = self.done_t / self.undisturbed_t
+        return np.where(np.isfinite(self.done_t), ratio, np.inf)
 
 
 def _num(v) -> float | None:

@@ -1,0 +1,125 @@
+"""The encounter generator and its experiment: determinism, valid scenarios, every family a real
+conflict without evasion, and the per-encounter measures against hand-built cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmguard.encounters import FAMILIES, GeneratedEncounter, generate
+from swarmguard.experiments import encounters as ge
+from swarmguard.metrics import stranded, wilson_interval
+from swarmguard.scenario import parse_scenario
+
+
+def test_same_seed_same_encounters():
+    for family in FAMILIES:
+        a, b = generate(family, 6, seed=4), generate(family, 6, seed=4)
+        assert a == b
+        assert generate(family, 3, seed=4, start=3) == a[3:]  # independent of n and start
+        assert generate(family, 6, seed=5) != a
+
+
+def test_every_encounter_is_a_valid_scenario():
+    for family in FAMILIES:
+        for e in generate(family, 10, seed=1):
+            sc = parse_scenario(e.scenario("member", "off"))
+            assert sc.simulation.planar == (family != "3d")
+            assert all(s.mechanism == "member" for s in sc.swarms)
+            if family == "alone":
+                assert len(sc.swarms) == 1 and not sc.intruders
+            else:
+                assert len(sc.swarms) + len(sc.intruders) >= 2
+
+
+def test_family_ranges():
+    conv = generate("converging", 30)
+    assert {len(e.swarms) for e in conv} <= {2, 3, 4, 5}
+    sizes = [s["count"] for e in generate("sizes", 40) for s in e.swarms]
+    assert min(sizes) >= 8 and max(sizes) <= 100 and max(sizes) > 60
+    intr = generate("intruders", 40)
+    assert {len(e.intruders) for e in intr} == {0, 1, 2, 3}
+    assert any(i["speed"] > 20 for e in intr for i in e.intruders)
+    speeds = generate("speeds", 30)
+    assert any(e.drawn["overtake"] for e in speeds) and not all(e.drawn["overtake"] for e in speeds)
+    three = generate("3d", 10)
+    assert all(len({round(w[2]) for s in e.swarms for w in s["waypoints"]}) > 1 for e in three)
+
+
+def test_every_family_is_a_real_conflict_without_evasion():
+    """With mechanism "none" and no filter most encounters collide (6 per family; the planar
+    families flown together in one world, the 3-D one in another; the first 110 s, by when
+    every conflict point is passed)."""
+    planar = [e for f in FAMILIES if f not in ("3d", "alone") for e in generate(f, 6, seed=11)]
+    for units in (planar, generate("3d", 6, seed=11)):
+        sc, groups, offsets = ge.pack(units, "none", "off", duration=110.0)
+        flight = ge.fly(sc, groups, len(units), offsets)
+        for family in dict.fromkeys(e.family for e in units):
+            hit = [c for e, c in zip(units, flight.collided, strict=True) if e.family == family]
+            assert np.mean(hit) > 0.5, (family, hit)
+
+
+def _hand(swarms, intruders=(), duration=40.0) -> GeneratedEncounter:
+    return GeneratedEncounter("hand", 0, list(swarms), list(intruders), True, duration)
+
+
+def _one(name, center, heading, waypoints, count=1, spread=0.0, speed=20.0):
+    return {
+        "name": name, "count": count, "spread": spread, "center": center, "heading_deg": heading,
+        "waypoints": waypoints, "uav": {"speed": speed},
+    }  # fmt: skip
+
+
+def test_measures_on_hand_built_encounters():
+    # 0: two lone UAVs head-on on one line: one colliding pair
+    crash = _hand([
+        _one("a", [0.0, 0.0, 100.0], 0.0, [[700.0, 0.0, 100.0]]),
+        _one("b", [400.0, 0.0, 100.0], 180.0, [[-300.0, 0.0, 100.0]]),
+    ])  # fmt: skip
+    # 1: a swarm of two flying parallel 3 km apart: both members stranded; its waypoint 5 km
+    # ahead cannot be reached in 40 s: the route is not completed
+    apart = _hand([_one("c", [0.0, 0.0, 100.0], 0.0, [[5000.0, 0.0, 100.0]], 2, 3000.0)])
+    # 2: a lone UAV that completes its route in about 10 s
+    easy = _hand([_one("d", [0.0, 0.0, 100.0], 0.0, [[300.0, 0.0, 100.0]])])
+    units = [crash, apart, easy]
+    sc, groups, offsets = ge.pack(units, "none", "off")
+    f = ge.fly(sc, groups, len(units), offsets)
+    assert f.collided.tolist() == [True, False, False]
+    assert f.pairs.tolist() == [1, 0, 0]
+    assert f.min_across[0] < 5.0 and np.isinf(f.min_across[1:]).all()
+    assert f.stranded.tolist() == [0, 0, 2, 0]  # per swarm: a, b, c, d
+    assert np.isinf(f.done_t[2]) and 8.0 < f.done_t[3] < 12.0
+    alone_sc, alone_groups, _ = ge.pack(units, "none", "off", alone=True)
+    f.undisturbed_t = ge.fly(alone_sc, alone_groups, alone_groups.size).done_t
+    ratio = f.time_ratio()
+    assert np.isinf(ratio[2]) and ratio[3] == pytest.approx(1.0, abs=0.01)
+    row = ge.rows([f])[0]
+    assert row["collided"] == 1 and row["colliding_pairs"] == 1
+    assert row["stranded_members"] == 2 and row["encounters_stranding"] == 1
+    # swarm c cannot complete alone either: no undisturbed time, so it is not counted
+    assert row["swarms"] == 3 and row["completed"] == 1.0
+    per = f.encounter_rows()
+    assert [r["completed"] for r in per] == [True, False, True]
+    assert [r["stranded"] for r in per] == [0, 2, 0]
+
+
+def test_stranded_counts_members_far_from_their_centroid():
+    pos = np.array([[0.0, 0, 0], [10, 0, 0], [2000, 0, 0], [0, 0, 0], [0, 100, 0]])
+    swarm = np.array([0, 0, 0, 1, 1])
+    # swarm 0's centroid is at x = 670: the member at 2 km and the two near 0 are over 500 m away
+    assert stranded(pos, swarm, 2, 500.0).tolist() == [3, 0]
+    assert stranded(pos, swarm, 2, 700.0).tolist() == [1, 0]
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "lo", "hi"),
+    [(0, 100, 0.0, 0.036994), (5, 100, 0.021544, 0.111750), (50, 100, 0.403832, 0.596168),
+     (10, 10, 0.722467, 1.0), (1, 1000, 0.000177, 0.005643)],
+)  # fmt: skip
+def test_wilson_interval_known_values(k, n, lo, hi):
+    a, b = wilson_interval(k, n)
+    assert a == pytest.approx(lo, abs=2e-6) and b == pytest.approx(hi, abs=2e-6)
+
+
+def test_wilson_interval_of_nothing_is_nan():
+    assert all(np.isnan(v) for v in wilson_interval(0, 0))
