@@ -191,3 +191,41 @@ def test_hji_progress_spans_successive_solves(capsys):
             progress(tau, 2.0)
     with _hji_progress(True, 2.0, "test") as progress:
         assert progress is None
+
+
+def test_run_mechanism_and_safety_leave_threat_swarms_alone(tmp_path):
+    sc = tmp_path / "threat.toml"
+    sc.write_text(
+        'name = "threat"\n[simulation]\nduration = 1.0\n'
+        "[[swarms]]\ncount = 4\nspread = 100.0\nwaypoints = [[1000.0, 0.0, 100.0]]\n"
+        '[[swarms]]\ncount = 1\nspread = 0.0\ncenter = [3000.0, 0.0, 100.0]\nmechanism = "overall"\n'
+    )
+    out = tmp_path / "out"
+    argv = ["run", str(sc), "--mechanism", "member", "--safety", "off", "--out", str(out)]
+    assert main([*argv, "--quiet", "--no-figures"]) == 0
+    written = load_scenario(out / "scenario.toml")
+    assert [s.mechanism for s in written.swarms] == ["member", "overall"]
+    assert [s.safety for s in written.swarms] == ["off", "off"]
+    helptext = subprocess.run(
+        [sys.executable, "-m", "swarmguard", "run", "--help"], capture_output=True, text=True
+    ).stdout
+    assert "--safety" in helptext and "one-member" in helptext
+
+
+def test_experiment_encounters_tiny_run_and_bad_input(tmp_path, capsys):
+    out = tmp_path / "enc"
+    argv = ["experiment", "encounters", "--family", "alone", "--n", "1", "--out", str(out)]
+    assert main([*argv, "--mechanisms", "none", "--safety", "off", "--quiet"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"encounters.csv", "encounters.md", "encounters.json", "encounters_rates.png",
+            "encounters_worst.png"} <= names  # fmt: skip
+    data = json.loads((out / "encounters.json").read_text())
+    assert data["rows"][0]["encounters"] == 1 and data["rows"][0]["family"] == "alone"
+    assert len(data["per_encounter"]) == 1
+    for bad in (["--family", "spirals"], ["--family", "alone", "--mechanisms", "evade"],
+                ["--family", "alone", "--safety", "on"]):  # fmt: skip
+        bad_out = tmp_path / "bad"
+        assert main(["experiment", "encounters", *bad, "--out", str(bad_out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "expected" in err
+        assert not bad_out.exists()

@@ -102,7 +102,9 @@ def test_planar_path_and_scripted_turn_still_work():
     assert not params.guided.any()
     run = simulate(state, params, 100)
     # 2 s at 6 deg/s, give or take the step the window edge falls in (t accumulates dt)
-    assert run.final.psi[-1] == pytest.approx(math.radians(12.0), abs=math.radians(6.0) * 0.05 * 1.5)
+    assert run.final.psi[-1] == pytest.approx(
+        math.radians(12.0), abs=math.radians(6.0) * 0.05 * 1.5
+    )
 
 
 @pytest.mark.parametrize(
