@@ -205,3 +205,65 @@ def test_compiled_and_reference_step_agree_in_an_encounter():
         np.testing.assert_array_equal(a.mode, b.mode)
         s = a
     assert (s.mode == 1).any()
+
+
+def test_compiled_evasion_matches_its_numpy_twin_on_random_pictures():
+    # the guard band and the closest-approach test (issue 11), kernel against its oracle
+    rng = np.random.default_rng(11)
+    n = 400
+    pos = np.c_[rng.uniform(0, 600, (n, 2)), rng.uniform(90, 110, n)]
+    s = sense(pos, rng.uniform(-np.pi, np.pi, n), rng.integers(0, 4, n))
+    a, b = EVASION.fn(s), EVASION.reference(s)
+    np.testing.assert_array_equal(a.active, b.active)
+    assert 50 < a.active.sum() < n
+    np.testing.assert_allclose(a.psi, b.psi, atol=1e-12)
+    np.testing.assert_allclose(a.gamma, b.gamma, atol=1e-12)
+    np.testing.assert_allclose(a.gain, b.gain, rtol=1e-12)
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_the_guard_band_keeps_evading_just_outside_the_cone(impl):
+    # a threat whose cone the current heading just clears is still evaded (the heading's band
+    # touches the cone), and the evasive heading's whole band is clear of it
+    from swarmguard.rules.evasion import STEP
+
+    rs = MISS_FACTOR * 5.0
+    # head-on 120 m ahead, offset so that the current heading passes at about 22 m: just clear
+    s = sense([[0.0, 0.0, 0.0], [120.0, rs + 2.0, 0.0]], [0.0, math.pi], [0, 1])
+    out = getattr(EVASION, impl)(s)
+    assert out.active[0]
+    # the new heading is clear of the band: at +-STEP it still passes outside R_s
+    for d in (-STEP, 0.0, STEP):
+        pc = out.psi[0] + d
+        r, w = (
+            np.array([120.0, rs + 2.0]),
+            np.array([-20.0 - 20 * math.cos(pc), -20 * math.sin(pc)]),
+        )
+        t = min(-(r @ w) / (w @ w), 20.0)
+        assert (r @ w) >= 0 or np.linalg.norm(r + w * t) >= rs
+
+
+def _lone_pair(angle_deg: float):
+    from swarmguard.scenario.load import parse_scenario
+
+    a, length = math.radians(angle_deg / 2), 3000.0
+    sw = []
+    for sgn, name in ((1, "a"), (-1, "b")):
+        sw.append({
+            "name": name, "count": 1, "center": [0.0, sgn * length * math.tan(a), 100.0],
+            "spread": 1.0, "heading_deg": -sgn * angle_deg / 2, "heading_spread_deg": 0.0,
+            "waypoints": [[2 * length, -sgn * length * math.tan(a), 100.0]],
+            "capture_radius": 150.0, "lookahead": 400.0, "mechanism": "member",
+        })  # fmt: skip
+    sim = {"duration": 150.0, "dt": 0.05, "seed": 1, "planar": True, "record_interval": 5.0}
+    return parse_scenario({"name": "lone", "simulation": sim, "swarms": sw}, "test")
+
+
+@pytest.mark.parametrize("angle", [2.0, 4.0])
+def test_shallow_convergence_stays_clear(angle):
+    # issue 11: two UAVs of different swarms converging at a shallow angle closed to 6 m (2 deg)
+    # and 11 m (4 deg): the conflict was seen only once t* < 20 s, and the heading chattered on
+    # the cone's boundary. Now they stay outside the miss distance R_s = 20 m.
+    state, params = build(_lone_pair(angle))
+    run = simulate(state, params, 3000, 100, 4)
+    assert run.summary()["min_separation_across_m"] > MISS_FACTOR * 5.0

@@ -238,3 +238,91 @@ def test_vertically_separated_pairs_are_free(tables, backend):
             np.testing.assert_array_equal(rates, cmd)
     with pytest.raises(ValueError, match="climb rates >= 0"):
         vertical_clearance(5.0, -1.0, 1.0, 2.0)
+
+
+def _filter_run(raw, tmp_path_factory, monkeypatch):
+    from swarmguard import build, simulate
+    from swarmguard.scenario import parse_scenario, schedule
+
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "safety-cache"))
+    sc = parse_scenario(raw, "test")
+    state, params = build(sc)
+    return simulate(state, params, *schedule(sc)), params
+
+
+def _swarm(name, x, speed, count=8, **extra):
+    return {
+        "name": name, "count": count, "center": [x, 0.0, 100.0], "spread": 250.0,
+        "heading_deg": 0.0, "heading_spread_deg": 5.0, "waypoints": [[6000.0, 0.0, 100.0]],
+        "capture_radius": 150.0, "lookahead": 400.0, "safety": "filter", "uav": {"speed": speed},
+        **extra,
+    }  # fmt: skip
+
+
+def test_overtaking_with_the_filter_does_not_collide(tmp_path_factory, monkeypatch):
+    # issue 11: a swarm at 28 m/s overtakes one at 15 m/s on the same track, no evasion rule. The
+    # one table (28 m/s against 28 m/s) matched neither swarm: 34 collision samples, 0.31 m.
+    sim = {"duration": 250.0, "dt": 0.05, "seed": 3, "record_interval": 5.0, "safety_grid": 21}
+    raw = {"name": "overtake", "simulation": sim,
+           "swarms": [_swarm("fast", -1500.0, 28.0), _swarm("slow", 0.0, 15.0)]}  # fmt: skip
+    run, params = _filter_run(raw, tmp_path_factory, monkeypatch)
+    assert len(params.safety_tables.tables) == 4
+    assert run.collisions.sum() == 0 and run.min_across.min() > 5.0
+
+
+def test_a_far_faster_intruder_does_not_make_mates_emergencies(tmp_path_factory, monkeypatch):
+    # issue 11: a 40 m/s intruder 10 km away, never sensed, set the one table for every pair: a
+    # quarter of the members were emergencies against their mates, pairs down to 0.49 m
+    sim = {"duration": 120.0, "dt": 0.05, "seed": 3, "record_interval": 5.0, "safety_grid": 21}
+    raw = {"name": "far", "simulation": sim,
+           "swarms": [_swarm("s", 0.0, 20.0, count=20, spread=300.0, mechanism="member")],
+           "intruders": [{"name": "fast", "start": [0.0, 10000.0, 100.0], "heading_deg": 90.0,
+                          "speed": 40.0}]}  # fmt: skip
+    run, _ = _filter_run(raw, tmp_path_factory, monkeypatch)
+    assert run.safety_counts[:, EMERGENCY].sum() == 0
+    assert run.collisions.sum() == 0 and np.nanmin(run.min_within) > 30.0
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_multi_table_filter_reads_each_pair_on_its_airframes(tables, backend):
+    # a TableSet of two airframes: pair (i, j) is read on table pair[a_i, a_j]; the kernel equals
+    # its NumPy twin, and each UAV's result equals a one-table filter of its pairs on that table
+    from swarmguard.safety import TableSet, filter_commands, filter_commands_reference
+
+    lenient = SafetyTables(tables.victory, np.abs(tables.conflict) + 1.0, tables.dynamics)
+    tset = TableSet((tables, lenient), np.array([[0, 1], [1, 1]]))
+    rng = np.random.default_rng(4)
+    n = 200
+    pos = np.c_[rng.uniform(0, 60, (n, 2)), np.zeros(n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    from swarmguard.neighbors import ANY, knn
+
+    nbr = knn(pos, 0, 20.0, 5, ANY).idx
+    airframe = (np.arange(n) % 2).astype(np.int64)
+    args = (pos, psi, nbr, np.full((n, 0), -1, np.int64), np.ones(n, bool), np.ones(n),
+            rng.uniform(-1, 1, n), np.full(n, np.inf), 0.05)  # fmt: skip
+    fn = filter_commands if backend == "compiled" else filter_commands_reference
+    r1, c1, _ = fn(tset, *args, airframe)
+    r2, c2, _ = filter_commands_reference(tset, *args, airframe)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(r1, r2, atol=1e-12)
+    # UAVs of airframe 0 against airframe-0 neighbours only: as the one-table filter
+    only0 = np.where((airframe[np.maximum(nbr, 0)] == 0) & (nbr >= 0), nbr, -1)
+    args0 = (pos, psi, only0, *args[3:])
+    r3, c3, _ = filter_commands(tset, *args0, airframe)
+    r4, c4, _ = filter_commands(tables, *args0)
+    a0 = airframe == 0
+    np.testing.assert_array_equal(c3[a0], c4[a0])
+    np.testing.assert_allclose(r3[a0], r4[a0], atol=1e-12)
+    assert (c1 > FREE).sum() > 20
+
+
+def test_maximin_rate_weighs_every_pair():
+    from swarmguard.safety import maximin_rate
+
+    # one pair: its best max-min control; a tie (b = 0) turns right
+    assert maximin_rate(np.array([-1.0]), np.array([0.5]), 1.0) == 1.0
+    assert maximin_rate(np.array([-1.0]), np.array([0.0]), 1.0) == -1.0
+    # two pairs pulling opposite ways: the crossing of their lines, not one pair's bang-bang
+    u = maximin_rate(np.array([-1.0, -1.0]), np.array([1.0, -3.0]), 1.0)
+    assert u == pytest.approx(0.0)  # the lines -1 + u and -1 - 3u cross at u = 0

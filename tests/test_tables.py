@@ -73,9 +73,11 @@ def test_warm_cache_solves_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(cache_mod, "victory_domain", no_solve)
     monkeypatch.setattr(cache_mod, "conflict", no_solve)
     _, warm = build(sc)
-    np.testing.assert_array_equal(warm.safety_tables.conflict, cold.safety_tables.conflict)
     np.testing.assert_array_equal(
-        warm.safety_tables.victory.values, cold.safety_tables.victory.values
+        warm.safety_tables.tables[0].conflict, cold.safety_tables.tables[0].conflict
+    )
+    np.testing.assert_array_equal(
+        warm.safety_tables.tables[0].victory.values, cold.safety_tables.tables[0].victory.values
     )
 
 
@@ -86,7 +88,9 @@ def test_corrupt_conflict_table_is_recomputed(tmp_path, monkeypatch):
     (c_file,) = tmp_path.glob("conflict-*.npz")
     c_file.write_bytes(c_file.read_bytes()[:100])  # truncated
     _, again = build(sc)
-    np.testing.assert_array_equal(again.safety_tables.conflict, first.safety_tables.conflict)
+    np.testing.assert_array_equal(
+        again.safety_tables.tables[0].conflict, first.safety_tables.tables[0].conflict
+    )
 
 
 def test_unwritable_cache_warns_and_goes_on(tmp_path, monkeypatch):
@@ -98,3 +102,60 @@ def test_unwritable_cache_warns_and_goes_on(tmp_path, monkeypatch):
         tables = pair_tables(spec)
     assert tables.conflict.shape == (15, 15, 15)
     assert math.isfinite(float(tables.victory.values.min()))
+
+
+def _two_speed_scenario(**extra):
+    raw = {
+        "name": "two-speeds",
+        "simulation": {"duration": 1.0, "planar": True, "safety_grid": 15},
+        "swarms": [
+            {"name": "fast", "count": 3, "center": [0.0, 0.0, 100.0], "spread": 100.0,
+             "waypoints": [[3000.0, 0.0, 100.0]], "safety": "filter", "uav": {"speed": 28.0}},
+            {"name": "slow", "count": 3, "center": [500.0, 0.0, 100.0], "spread": 100.0,
+             "waypoints": [[3000.0, 0.0, 100.0]], "safety": "filter", "uav": {"speed": 15.0}},
+        ],
+        **extra,
+    }  # fmt: skip
+    from swarmguard.scenario.load import parse_scenario
+
+    return parse_scenario(raw, "test")
+
+
+def test_every_sensed_pair_has_the_table_of_its_two_airframes(tmp_path, monkeypatch):
+    # issue 11: one table for a single speed pair matched neither swarm of an overtaking encounter
+    from swarmguard.scenario.world import airframes, table_specs
+
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
+    sc = _two_speed_scenario(
+        intruders=[{"name": "far", "start": [0.0, 10000.0, 100.0], "heading_deg": 90.0,
+                    "speed": 40.0}]
+    )  # fmt: skip
+    labels, index = airframes(sc)
+    assert [lab[0] for lab in labels] == [15.0, 28.0, 40.0]
+    np.testing.assert_array_equal(index, [1, 1, 1, 0, 0, 0, 2])
+    specs, _ = table_specs(sc)
+    assert sorted(specs) == [
+        (0, 0),
+        (0, 1),
+        (0, 2),
+        (1, 0),
+        (1, 1),
+        (1, 2),
+    ]  # intruders never filter
+    for (a, b), spec in specs.items():
+        assert (spec.va, spec.vb) == (labels[a][0], labels[b][0])
+    _, params = build(sc)
+    tset = params.safety_tables
+    np.testing.assert_array_equal(params.safety_airframe, index)
+    assert (tset.pair[2] == -1).all() and len(tset.tables) == 6
+    for (a, b), spec in specs.items():
+        assert tset.table(a, b).dynamics.va == spec.va and tset.table(a, b).dynamics.vb == spec.vb
+
+
+def test_the_box_holds_the_unavoidable_set_of_a_faster_other(tmp_path, monkeypatch):
+    # a faster other reaches further behind and to the side than the first-guess box: the box is
+    # grown until V > 0 on every face, so no pair that can be caught is freed as "off the table"
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
+    tab = pair_tables(TableSpec(va=15.0, ua=0.5, vb=28.0, ub=0.667, radius=5.0, n=21))
+    v = tab.victory.values
+    assert min(v[0].min(), v[-1].min(), v[:, 0].min(), v[:, -1].min()) > 0.0

@@ -51,7 +51,10 @@ class FlightParams:
         scripted: ``[N]`` bool, a non-cooperative intruder that obeys no rule.
         scripted_rate: its commanded turn rate [rad/s] inside ``scripted_window`` ``[N, 2]`` [s].
         safety_on: ``[N]`` bool, the decision layer filters this UAV's turn command.
-        safety_tables: the layer's ``safety.SafetyTables`` (None when no swarm filters).
+        safety_tables: the layer's ``safety.TableSet`` (or one ``safety.SafetyTables`` for every
+            pair; None when no swarm filters).
+        safety_airframe: ``[N]`` int64, each UAV's airframe index in ``safety_tables`` (None: 0
+            for every UAV).
         guided: ``[N]`` bool, an intruder that follows its waypoints (``intruders.guided_rates``);
             None: none does.
     """
@@ -89,6 +92,7 @@ class FlightParams:
     scripted_window: np.ndarray
     safety_on: np.ndarray
     safety_tables: object = None
+    safety_airframe: np.ndarray | None = None
     guided: np.ndarray | None = None
 
     @property

@@ -282,7 +282,7 @@ def step(
         # the decision layer filters the rule command on every sensed pair, mates and threats
         filtered, safety_class, off_table = (filter_commands_reference if ref else filter_commands)(
             params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
-            params.k_psi, dpsi, params.psi_rate_max, params.dt,
+            params.k_psi, dpsi, params.psi_rate_max, params.dt, params.safety_airframe,
         )  # fmt: skip
         override = (
             filtered if override is None else np.where(np.isnan(override), filtered, override)

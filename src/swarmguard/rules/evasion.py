@@ -48,7 +48,7 @@ from .._jit import jit, kernel, prange
 from ..kinematics import _wrap, wrap_angle
 from .base import Rule, RuleOutput, Sense
 
-__all__ = ["EVASION", "GAIN_MAX", "HORIZON", "MISS_FACTOR", "STEP"]
+__all__ = ["EVASION", "GAIN_MAX", "GUARD", "HORIZON", "MISS_FACTOR", "STEP"]
 
 #: gain once the threat is inside the collision radius
 GAIN_MAX = 1e6
@@ -59,62 +59,102 @@ HORIZON = 20.0
 #: candidate heading step [rad], and how many candidates each way (up to 180 degrees)
 STEP = math.radians(5.0)
 _N_CAND = 36
+#: guard band [candidate steps] each side of a heading: evasion stays on while a heading within
+#: GUARD steps of the current one is in conflict, and flies a heading whose band is clear
+GUARD = 1
 
 
 @jit(inline="always")
-def _miss(rx, ry, rz, wx, wy, wz):
-    """Time of closest approach t* and miss distance of a straight relative motion."""
+def _closest(rx, ry, rz, wx, wy, wz):
+    """Closest approach within the horizon of a straight relative motion r + w t: its distance
+    over t in [0, HORIZON], and whether the pair is closing now (r·w < 0)."""
+    rw = rx * wx + ry * wy + rz * wz
+    if rw >= 0.0:
+        return math.sqrt(rx * rx + ry * ry + rz * rz), False
     w2 = wx * wx + wy * wy + wz * wz
-    if w2 <= 1e-12:
-        return math.inf, math.sqrt(rx * rx + ry * ry + rz * rz)
-    t = -(rx * wx + ry * wy + rz * wz) / w2
+    t = min(-rw / w2, HORIZON)
     mx, my, mz = rx + wx * t, ry + wy * t, rz + wz * t
-    return t, math.sqrt(mx * mx + my * my + mz * mz)
+    return math.sqrt(mx * mx + my * my + mz * mz), True
+
+
+@jit(inline="always")
+def _pair_miss(pos, speed, vel, i, j, ux, uy, uz):
+    """:func:`_closest` of threat j for UAV i flying the unit direction u, and r = p_j − p_i."""
+    rx, ry, rz = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+    wx = speed[j] * vel[j, 0] - speed[i] * ux
+    wy = speed[j] * vel[j, 1] - speed[i] * uy
+    wz = speed[j] * vel[j, 2] - speed[i] * uz
+    miss, closing = _closest(rx, ry, rz, wx, wy, wz)
+    return miss, closing, rx, ry, rz
 
 
 @kernel
 def _kernel(
-    pos, psi, gamma, speed, vel, tidx, tdist, d_e, rc, gmax, out_psi, out_gamma, out_active, out_gain
+    pos, psi, gamma, speed, vel, tidx, tdist, d_e, rc, gmax, worst, out_psi, out_gamma,
+    out_active, out_gain,
 ):  # fmt: skip
+    # worst [N, 2 _N_CAND + 1]: scratch, the smallest miss of each candidate (inf: conflict-free),
+    # candidates by deviation index d = -_N_CAND .. _N_CAND at column d + _N_CAND
     k = tidx.shape[1]
+    n_c = 2 * _N_CAND + 1
     for i in prange(pos.shape[0]):
         out_psi[i], out_gamma[i], out_active[i], out_gain[i] = psi[i], gamma[i], False, 1.0
         if tidx[i, 0] < 0 or tdist[i, 0] >= d_e[i]:
             continue
         rs = MISS_FACTOR * rc[i]
         cg = math.cos(gamma[i])
-        best_psi, best_miss, found = psi[i], -1.0, False
         near_d, near_elev = math.inf, 0.0
-        for m in range(2 * _N_CAND + 1):
-            # candidates in order of |deviation|: 0, -step, +step, -2 step, ... (right turn first)
-            half = (m + 1) // 2
-            dev = 0.0 if m == 0 else (-half * STEP if m % 2 == 1 else half * STEP)
-            pc = psi[i] + dev
+        for col in range(n_c):
+            pc = psi[i] + (col - _N_CAND) * STEP
             ux, uy, uz = cg * math.cos(pc), cg * math.sin(pc), math.sin(gamma[i])
-            worst = math.inf
+            w_min = math.inf
             for q in range(k):
                 j = tidx[i, q]
                 if j < 0 or tdist[i, q] >= d_e[i]:
                     break  # rows are sorted by distance
-                rx, ry, rz = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
-                wx = speed[j] * vel[j, 0] - speed[i] * ux
-                wy = speed[j] * vel[j, 1] - speed[i] * uy
-                wz = speed[j] * vel[j, 2] - speed[i] * uz
-                t, miss = _miss(rx, ry, rz, wx, wy, wz)
-                if t > 0.0 and t < HORIZON and miss < rs:
-                    worst = min(worst, miss)
-                    if m == 0 and tdist[i, q] < near_d:
+                miss, closing, rx, ry, rz = _pair_miss(pos, speed, vel, i, j, ux, uy, uz)
+                if closing and miss < rs:
+                    w_min = min(w_min, miss)
+                    if col == _N_CAND and tdist[i, q] < near_d:
                         near_d = tdist[i, q]
                         near_elev = math.atan2(rz, math.hypot(rx, ry))
-            if m == 0 and worst == math.inf:
-                break  # the current heading is conflict-free: nothing to evade
-            if worst == math.inf:
-                best_psi, found = pc, True
-                break
-            if worst > best_miss:
-                best_psi, best_miss = pc, worst
+            worst[i, col] = w_min
+        # the nearest threat in conflict with a heading of the guard band around the current one
         if near_d == math.inf:
-            continue
+            for g in range(1, GUARD + 1):
+                for col in (_N_CAND - g, _N_CAND + g):
+                    if worst[i, col] < math.inf:
+                        near_d, near_elev = _nearest_conflict(
+                            pos, psi[i] + (col - _N_CAND) * STEP, gamma[i], speed, vel, tidx,
+                            tdist, d_e[i], rs, i,
+                        )  # fmt: skip
+                        break
+                if near_d < math.inf:
+                    break
+        if near_d == math.inf:
+            continue  # every heading of the guard band is conflict-free: nothing to evade
+        # candidates in order of |deviation|: 0, -step, +step, -2 step, ... (right turn first);
+        # the first that is clear (itself and its guard band conflict-free), else the first
+        # conflict-free, else the one with the largest smallest miss
+        best_psi, best_miss, found = psi[i], -1.0, False
+        for m in range(n_c):
+            half = (m + 1) // 2
+            d = 0 if m == 0 else (-half if m % 2 == 1 else half)
+            col = d + _N_CAND
+            pc = psi[i] + d * STEP
+            if worst[i, col] == math.inf:
+                ok = True
+                for g in range(-GUARD, GUARD + 1):
+                    c2 = col + g
+                    if 0 <= c2 < n_c and worst[i, c2] < math.inf:
+                        ok = False
+                if ok:
+                    best_psi, found = pc, True
+                    break
+                if not found:
+                    best_psi, found = pc, True
+            elif not found and worst[i, col] > best_miss:
+                best_psi, best_miss = pc, worst[i, col]
         out_psi[i] = _wrap(best_psi)
         out_gamma[i] = -gmax[i] * math.sin(near_elev)
         out_active[i] = True
@@ -123,6 +163,21 @@ def _kernel(
         out_gain[i] = GAIN_MAX if gap * GAIN_MAX <= span else span / gap
         if not found:
             out_gain[i] = max(out_gain[i], 1.0)
+
+
+@jit(inline="always")
+def _nearest_conflict(pos, pc, gam, speed, vel, tidx, tdist, d_e, rs, i):
+    """Distance and elevation of the nearest threat in conflict with heading ``pc``."""
+    cg = math.cos(gam)
+    ux, uy, uz = cg * math.cos(pc), cg * math.sin(pc), math.sin(gam)
+    for q in range(tidx.shape[1]):
+        j = tidx[i, q]
+        if j < 0 or tdist[i, q] >= d_e:
+            break
+        miss, closing, rx, ry, rz = _pair_miss(pos, speed, vel, i, j, ux, uy, uz)
+        if closing and miss < rs:
+            return tdist[i, q], math.atan2(rz, math.hypot(rx, ry))
+    return math.inf, 0.0
 
 
 @jit
@@ -147,9 +202,10 @@ def evasion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
     n = s.pos.shape[0]
     if out is None:
         out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_), np.ones(n))
+    worst = np.empty((n, 2 * _N_CAND + 1))
     _kernel(
         s.pos, s.psi, s.gamma, s.speed, s.vel, s.threats.idx, s.threats.dist, s.evasion_distance,
-        s.collision_radius, s.gamma_max, out.psi, out.gamma, out.active, out.gain,
+        s.collision_radius, s.gamma_max, worst, out.psi, out.gamma, out.active, out.gain,
     )  # fmt: skip
     if s.common.any():
         n_swarms = int(s.swarm.max()) + 1
@@ -158,14 +214,13 @@ def evasion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
 
 
 def evasion_reference(s: Sense) -> RuleOutput:
-    """NumPy oracle of :func:`evasion` (vectorised over UAVs and candidates)."""
+    """NumPy oracle of :func:`evasion` (vectorised over UAVs, candidates and threats)."""
     n = s.pos.shape[0]
     idx, dist = s.threats.idx, s.threats.dist
     valid = (idx >= 0) & (dist < s.evasion_distance[:, None])  # [N, k]
-    m = np.arange(2 * _N_CAND + 1)
-    half = (m + 1) // 2
-    dev = np.where(m == 0, 0.0, np.where(m % 2 == 1, -half * STEP, half * STEP))  # [C]
-    pc = s.psi[:, None] + dev[None, :]  # [N, C]
+    valid &= np.cumprod(valid, axis=1).astype(bool)  # rows are sorted: stop at the first gap
+    dev = np.arange(-_N_CAND, _N_CAND + 1)  # [C], columns by deviation
+    pc = s.psi[:, None] + dev[None, :] * STEP  # [N, C]
     cg = np.cos(s.gamma)[:, None]
     u = np.stack(
         [cg * np.cos(pc), cg * np.sin(pc), np.broadcast_to(np.sin(s.gamma)[:, None], pc.shape)], -1
@@ -175,24 +230,46 @@ def evasion_reference(s: Sense) -> RuleOutput:
     vj = s.speed[j, None] * s.vel[j]  # [N, k, 3]
     w = vj[:, None, :, :] - (s.speed[:, None, None, None] * u[:, :, None, :])  # [N, C, k, 3]
     rr = np.broadcast_to(r[:, None], w.shape)
+    rw = (rr * w).sum(-1)
     w2 = (w * w).sum(-1)
+    closing = rw < 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(w2 > 1e-12, -(rr * w).sum(-1) / w2, np.inf)
-    tt = np.where(np.isfinite(t), t, 0.0)
-    miss = np.linalg.norm(rr + w * tt[..., None], axis=-1)
+        t = np.where(closing, np.minimum(-rw / np.where(closing, w2, 1.0), HORIZON), 0.0)
+    miss = np.linalg.norm(rr + w * t[..., None], axis=-1)
     rs = (MISS_FACTOR * s.collision_radius)[:, None, None]
-    conflict = valid[:, None, :] & (t > 0) & (t < HORIZON) & (miss < rs)  # [N, C, k]
+    conflict = valid[:, None, :] & closing & (miss < rs)  # [N, C, k]
     worst = np.where(conflict, miss, np.inf).min(axis=2)  # [N, C]
-    active = conflict[:, 0, :].any(axis=1)
     free = np.isinf(worst)
-    first_free = np.where(free.any(axis=1), free.argmax(axis=1), -1)
-    # when no candidate is free: the largest worst-miss, earliest candidate on ties
-    best_any = np.argmax(np.where(free, -np.inf, worst), axis=1)
-    choice = np.where(first_free >= 0, first_free, best_any)
-    psi_e = wrap_angle(pc[np.arange(n), choice])
-    near_q = np.argmax(conflict[:, 0, :], axis=1)  # rows are sorted: first conflict is nearest
-    near_d = np.where(active, dist[np.arange(n), near_q], np.inf)
-    rn = r[np.arange(n), near_q]
+    band = np.ones_like(free)
+    for g in range(-GUARD, GUARD + 1):  # clear: the candidate and its guard band conflict-free
+        shifted = np.ones_like(free)
+        lo, hi = max(0, -g), min(free.shape[1], free.shape[1] - g)
+        shifted[:, lo:hi] = free[:, lo + g : hi + g]
+        band &= shifted
+    # the nearest conflicting threat: of the current heading, else of the guard band's headings
+    rows = np.arange(n)
+    look = [_N_CAND] + [c for g in range(1, GUARD + 1) for c in (_N_CAND - g, _N_CAND + g)]
+    near_d, near_q = np.full(n, np.inf), np.zeros(n, np.int64)
+    for col in look:
+        hit = conflict[:, col, :].any(axis=1) & np.isinf(near_d)
+        q = np.argmax(conflict[:, col, :], axis=1)  # rows are sorted: first conflict is nearest
+        near_d = np.where(hit, dist[rows, q], near_d)
+        near_q = np.where(hit, q, near_q)
+    active = np.isfinite(near_d)
+    half = (np.arange(2 * _N_CAND + 1) + 1) // 2
+    order = np.where(
+        np.arange(half.size) == 0, 0, np.where(np.arange(half.size) % 2 == 1, -half, half)
+    )
+    order = order + _N_CAND  # columns in order of |deviation|, right turn first
+    clear_o, free_o, worst_o = band[:, order], free[:, order], worst[:, order]
+    first_clear = np.where(clear_o.any(axis=1), clear_o.argmax(axis=1), -1)
+    first_free = np.where(free_o.any(axis=1), free_o.argmax(axis=1), -1)
+    best_any = np.argmax(np.where(free_o, -np.inf, worst_o), axis=1)
+    choice = np.where(
+        first_clear >= 0, first_clear, np.where(first_free >= 0, first_free, best_any)
+    )
+    psi_e = wrap_angle(pc[rows, order[choice]])
+    rn = r[rows, near_q]
     elev = np.arctan2(rn[:, 2], np.hypot(rn[:, 0], rn[:, 1]))
     gap = near_d - s.collision_radius
     span = s.evasion_distance - near_d

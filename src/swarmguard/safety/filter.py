@@ -14,8 +14,14 @@ Each pair is then classified (seed §3.3, §4.2) on two value tables over that s
   is kept if it lies in the safe interval of turn rates, and projected onto it otherwise (a
   least-restrictive filter). With several neighbours, their intervals are intersected; if the
   intersection is empty, the UAV acts on the most critical pair (the smallest V).
-- **emergency**: inside the unavoidable set (``V < 0``). The UAV takes the best max–min control
-  against its most critical pair.
+- **emergency**: inside the unavoidable set (``V < 0``). The UAV takes the turn rate that
+  maximises the worst of its pairs' predicted values (:func:`maximin_rate`); for one pair this is
+  the best max–min control u* of that pair.
+
+Each pair is read on the tables of its own two airframes: a :class:`TableSet` holds one
+:class:`SafetyTables` per (airframe of the UAV, airframe of the other) present in the run, and
+each UAV carries its airframe's index. A mate is filtered on the table of its own airframe, an
+intruder on the table for that intruder.
 
 This module is pure array code over ``[N, k]`` pairs: one call classifies and filters the swarm.
 """
@@ -30,7 +36,7 @@ import numpy as np
 
 from .._jit import jit, kernel, prange
 from ..kinematics import wrap_angle
-from ..reach.domain import Domain, safe_interval
+from ..reach.domain import Domain
 from ..reach.interpolate import gradient, interpolate
 from ..reach.systems.air3d import Air3D
 
@@ -39,10 +45,12 @@ __all__ = [
     "EMERGENCY",
     "FREE",
     "SafetyTables",
+    "TableSet",
     "filter_commands",
     "filter_commands_reference",
     "filter_rates",
     "filter_rates_air3d",
+    "maximin_rate",
     "relative_states",
     "vertical_clearance",
 ]
@@ -117,19 +125,181 @@ def relative_states(pos: np.ndarray, psi: np.ndarray, nbr: np.ndarray) -> np.nda
     return np.where((nbr >= 0)[..., None], out, np.nan)
 
 
+@dataclass(frozen=True, eq=False)
+class TableSet:
+    """The decision layer's tables for a run: one :class:`SafetyTables` per pair of airframes.
+
+    Attributes:
+        tables: the distinct pair tables (all on grids of the same shape).
+        pair: ``[C, C]`` int64, ``pair[a, b]`` is the index in ``tables`` of the table for a UAV of
+            airframe ``a`` against one of airframe ``b``; -1 where airframe ``a`` never filters.
+        airframes: ``C`` labels (for reports), e.g. ``(speed, turn-rate bound)``.
+    """
+
+    tables: tuple[SafetyTables, ...]
+    pair: np.ndarray
+    airframes: tuple = ()
+
+    def __post_init__(self):
+        pair = np.ascontiguousarray(self.pair, dtype=np.int64)
+        if pair.ndim != 2 or pair.shape[0] != pair.shape[1]:
+            raise ValueError(f"expected pair shaped [C, C], got {pair.shape}")
+        if not self.tables or pair.max() >= len(self.tables) or pair.min() < -1:
+            raise ValueError(f"expected pair indices in [-1, {len(self.tables)}), got {pair}")
+        shapes = {t.victory.values.shape for t in self.tables}
+        if len(shapes) != 1:
+            raise ValueError(f"expected tables on grids of one shape, got {sorted(shapes)}")
+        object.__setattr__(self, "pair", pair)
+
+    @classmethod
+    def of(cls, tables) -> TableSet:
+        """``tables`` as a set: a :class:`SafetyTables` becomes the one table for every pair."""
+        if isinstance(tables, TableSet):
+            return tables
+        return cls((tables,), np.zeros((1, 1), np.int64))
+
+    def table(self, a: int, b: int) -> SafetyTables:
+        """The table for a UAV of airframe ``a`` against one of airframe ``b``."""
+        t = int(self.pair[a, b])
+        if t < 0:
+            raise KeyError(f"airframe {a} does not filter")
+        return self.tables[t]
+
+    @cached_property
+    def kernel_terms(self) -> tuple:
+        """The stacked tables as the compiled filter reads them (built once)."""
+        ts = self.tables
+        return (
+            self.pair,
+            np.ascontiguousarray([t.victory.grid.lo for t in ts], dtype=float),
+            np.ascontiguousarray([t.victory.grid.spacing for t in ts], dtype=float),
+            np.ascontiguousarray(np.stack([t.victory.values for t in ts])),
+            np.ascontiguousarray(np.stack([t.conflict for t in ts])),
+            *(np.ascontiguousarray(np.stack([t.gradients[a] for t in ts])) for a in range(3)),
+            np.array([float(t.dynamics.va) for t in ts]),
+            np.array([float(t.dynamics.vb) for t in ts]),
+            np.array([float(t.dynamics.u_max[0]) for t in ts]),
+            np.array([float(t.dynamics.d_max[0]) for t in ts]),
+            np.array([float(t.vertical_clearance) for t in ts]),
+        )
+
+
+#: two candidate turn rates whose worst predicted values differ by less than this [m] are a tie
+TIE = 1e-9
+
+
+def maximin_rate(a: np.ndarray, b: np.ndarray, umax: float) -> float:
+    """The turn rate u in ``[−umax, umax]`` that maximises ``min_p (a_p + b_p u)``.
+
+    The pairs' first-order predicted values ``V_p + dt (a_p + b_p u)`` are lines in u; their lower
+    envelope is concave, so its maximum lies at ``±umax`` or where a rising line crosses a falling
+    one. Candidates are taken in the order −umax, +umax, then the crossings; a later candidate wins
+    only if it is better by more than :data:`TIE`. So a symmetric pair (``b = 0``, e.g. exactly
+    head-on) turns right, as the evasion rule and the rules of the air do, and a single pair gets
+    its best max–min control ``umax·sign(b)``.
+    """
+    best_u, best_f = -umax, _envelope(a, b, -umax)
+    f = _envelope(a, b, umax)
+    if f > best_f + TIE:
+        best_u, best_f = umax, f
+    for p in range(a.shape[0]):
+        if b[p] <= 0.0:
+            continue
+        for q in range(a.shape[0]):
+            if b[q] >= 0.0:
+                continue
+            u = (a[q] - a[p]) / (b[p] - b[q])
+            if -umax < u < umax:
+                f = _envelope(a, b, u)
+                if f > best_f + TIE:
+                    best_u, best_f = u, f
+    return float(best_u)
+
+
+def _envelope(a, b, u):
+    f = math.inf
+    for p in range(a.shape[0]):
+        f = min(f, a[p] + b[p] * u)
+    return f
+
+
+def _pair_terms(tset: TableSet, pos, psi, nbr, airframe, dt):
+    """Per pair (flattened ``[N·k]``): class (-1 no pair or vertically cleared, -2 off table),
+    V, and the lines ``A + B u`` of the predicted value (NumPy, any control-affine tables)."""
+    n, k = nbr.shape
+    m = n * k
+    cls = np.full(m, -1, np.int64)
+    val, big_a, big_b = np.zeros(m), np.zeros(m), np.zeros(m)
+    if m == 0:
+        return cls, val, big_a, big_b
+    x = relative_states(pos, psi, nbr).reshape(-1, 3)
+    flat = nbr.reshape(-1)
+    j = np.maximum(flat, 0)
+    i = np.repeat(np.arange(n), k)
+    t_of = np.where(flat >= 0, tset.pair[airframe[i], airframe[j]], -1)
+    dz = np.abs(pos[j, 2] - pos[i, 2])
+    for t in np.unique(t_of[t_of >= 0]):
+        tab = tset.tables[int(t)]
+        g = tab.victory.grid
+        sel = (t_of == t) & np.isfinite(x).all(axis=1) & (dz < tab.vertical_clearance)
+        on_box = (
+            (x[:, 0] >= g.lo[0]) & (x[:, 0] <= g.hi[0]) & (x[:, 1] >= g.lo[1])
+            & (x[:, 1] <= g.hi[1])
+        )  # fmt: skip
+        cls[sel & ~on_box] = -2
+        inside = np.flatnonzero(sel & on_box)
+        if inside.size == 0:
+            continue
+        pts = x[inside]  # all on the table: the tables are never read off their box
+        c_val = interpolate(g, tab.conflict, pts, outside="raise")
+        v_val = interpolate(g, tab.victory.values, pts, outside="raise")
+        grad = interpolate(g, np.stack(tab.gradients, -1), pts, outside="raise")
+        dyn = tab.dynamics
+        f = dyn.open_loop(pts)
+        gu = dyn.control_jacobian(pts)[..., 0]
+        gd = dyn.disturbance_jacobian(pts)
+        a = (grad * f).sum(-1) - (np.abs(np.einsum("md,mdw->mw", grad, gd)) * dyn.d_max).sum(-1)
+        b = (grad * gu).sum(-1)
+        if dt > 0:
+            a, b = v_val + dt * a, dt * b
+        cls[inside] = np.where(v_val < 0, EMERGENCY, np.where(c_val < 0, CONFLICT, FREE))
+        val[inside], big_a[inside], big_b[inside] = v_val, a, b
+    return cls, val, big_a, big_b
+
+
+def _airframes(tset: TableSet, n: int, airframe) -> np.ndarray:
+    if airframe is None:
+        if tset.pair.shape[0] != 1:
+            raise ValueError("a TableSet of several airframes needs each UAV's airframe index")
+        return np.zeros(n, np.int64)
+    airframe = np.asarray(airframe, dtype=np.int64)
+    if airframe.shape != (n,) or (n and (airframe.min() < 0 or airframe.max() >= len(tset.pair))):
+        raise ValueError(f"expected {n} airframe indices in [0, {len(tset.pair)}), got {airframe}")
+    return airframe
+
+
 def filter_rates(
-    tables: SafetyTables,
+    tables,
     pos: np.ndarray,
     psi: np.ndarray,
     nbr: np.ndarray,
     command: np.ndarray,
     dt: float,
     return_off_table: bool = False,
+    airframe: np.ndarray | None = None,
 ):
     """Filter the commanded heading rates ``[N]`` [rad/s] on the pairs in ``nbr`` ``[N, k]``.
 
-    Pairs whose relative state lies outside the tables' grid are free (too far to matter), and so
-    are pairs whose altitudes differ by ``tables.vertical_clearance`` or more.
+    ``tables`` is a :class:`SafetyTables` (one table for every pair) or a :class:`TableSet`, with
+    ``airframe`` ``[N]`` each UAV's airframe index: pair (i, j) is read on the table for
+    (airframe[i], airframe[j]). Pairs whose relative state lies outside their table's grid are
+    free (too far to matter), and so are pairs whose altitudes differ by the table's
+    ``vertical_clearance`` or more.
+
+    Per UAV, the lines ``A_p + B_p u`` (the first-order value of each conflict or emergency pair
+    after one step of turn rate u) are intersected: with conflict pairs only and a non-empty
+    intersection, the command is projected onto it; otherwise (an emergency pair, or no common
+    safe rate) the UAV flies :func:`maximin_rate`.
 
     Returns:
         ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair);
@@ -137,145 +307,158 @@ def filter_rates(
         only because their relative state lay off the tables' box (vertically cleared pairs are
         not counted).
     """
+    tset = TableSet.of(tables)
     n, k = nbr.shape
+    airframe = _airframes(tset, n, airframe)
     rates = command.astype(float).copy()
     cls = np.zeros(n, dtype=np.int8)
     off = np.zeros(n, dtype=np.int64)
-    done = (rates, cls, off) if return_off_table else (rates, cls)
-    if n == 0 or k == 0:
-        return done
-    x = relative_states(pos, psi, nbr).reshape(-1, 3)
-    g = tables.victory.grid
-    dz = np.abs(pos[np.maximum(nbr, 0), 2] - pos[:, None, 2]).reshape(-1)
-    pair = np.isfinite(x).all(axis=1) & (dz < tables.vertical_clearance)
-    on_box = (
-        (x[:, 0] >= g.lo[0]) & (x[:, 0] <= g.hi[0]) & (x[:, 1] >= g.lo[1]) & (x[:, 1] <= g.hi[1])
-    )
-    inside = pair & on_box
-    off += np.bincount(np.flatnonzero(pair & ~on_box) // k, minlength=n)
-    if not inside.any():
-        return done
-    pts = x[inside]  # all on the table: the tables are never read off their box
-    c_val = interpolate(g, tables.conflict, pts, outside="raise")
-    lo, hi, empty, u_star, v_val = safe_interval(
-        tables.victory, tables.dynamics, pts, dt, outside="raise"
-    )
-    pair_cls = np.where(v_val < 0, EMERGENCY, np.where(c_val < 0, CONFLICT, FREE))
-    owner = np.flatnonzero(inside) // k
-    umax = float(tables.dynamics.u_max[0])
-    # per UAV: intersection of the conflict pairs' intervals, and the most critical pair
-    lo_u = np.full(n, -umax)
-    hi_u = np.full(n, umax)
-    act = pair_cls >= CONFLICT
-    np.maximum.at(lo_u, owner[act], lo[act])
-    np.minimum.at(hi_u, owner[act], hi[act])
-    crit_v = np.full(n, np.inf)
-    np.minimum.at(crit_v, owner[act], v_val[act])
-    np.maximum.at(cls, owner, pair_cls.astype(np.int8))
-    is_crit = act & (v_val == crit_v[owner])
-    crit_u = np.zeros(n)
-    crit_u[owner[is_crit]] = u_star[is_crit]
-    any_empty = np.zeros(n, dtype=bool)
-    np.logical_or.at(any_empty, owner[act], empty[act])
-    conflict_uav = cls == CONFLICT
-    feasible = conflict_uav & (lo_u <= hi_u) & ~any_empty
-    rates = np.where(feasible, np.clip(rates, lo_u, hi_u), rates)
-    fallback = (conflict_uav & ~feasible) | (cls == EMERGENCY)
-    rates = np.where(fallback, crit_u, rates)
+    if n and k:
+        pair_cls, _, big_a, big_b = _pair_terms(tset, pos, psi, nbr, airframe, dt)
+        pair_cls, big_a, big_b = pair_cls.reshape(n, k), big_a.reshape(n, k), big_b.reshape(n, k)
+        off = (pair_cls == -2).sum(axis=1).astype(np.int64)
+        act = pair_cls >= CONFLICT
+        cls = np.where(act, pair_cls, 0).max(axis=1).astype(np.int8)
+        for i in np.flatnonzero(cls > FREE):  # the oracle may loop over the UAVs that act
+            tab = tset.tables[int(tset.pair[airframe[i], airframe[i]])]
+            umax = float(tab.dynamics.u_max[0])
+            a, b = big_a[i, act[i]], big_b[i, act[i]]
+            lo, hi = _intersection(a, b, umax)
+            if cls[i] == CONFLICT and lo <= hi:
+                rates[i] = min(max(rates[i], lo), hi)
+            else:
+                rates[i] = maximin_rate(a, b, umax)
     return (rates, cls, off) if return_off_table else (rates, cls)
 
 
+def _intersection(a, b, umax):
+    """``[lo, hi]`` of u in ``[−umax, umax]`` with every ``a_p + b_p u ≥ 0`` (lo > hi: empty)."""
+    lo, hi = -umax, umax
+    for p in range(a.shape[0]):
+        if b[p] > 0.0:
+            lo = max(lo, -a[p] / b[p])
+        elif b[p] < 0.0:
+            hi = min(hi, -a[p] / b[p])
+        elif a[p] < 0.0:
+            return umax, -umax
+    return lo, hi
+
+
+_envelope_jit = jit(inline="always")(_envelope)
+_intersection_jit = jit(inline="always")(_intersection)
+
+
+@jit
+def _maximin_kernel(a, b, m, umax):
+    best_u, best_f = -umax, _envelope_jit(a[:m], b[:m], -umax)
+    f = _envelope_jit(a[:m], b[:m], umax)
+    if f > best_f + TIE:
+        best_u, best_f = umax, f
+    for p in range(m):
+        if b[p] <= 0.0:
+            continue
+        for q in range(m):
+            if b[q] >= 0.0:
+                continue
+            u = (a[q] - a[p]) / (b[p] - b[q])
+            if -umax < u < umax:
+                f = _envelope_jit(a[:m], b[:m], u)
+                if f > best_f + TIE:
+                    best_u, best_f = u, f
+    return best_u
+
+
 @jit(inline="always")
-def _trilinear(t, ix, iy, ip, fx, fy, fp, n_p):
+def _trilinear(t, ti, ix, iy, ip, fx, fy, fp, n_p):
     ip1 = (ip + 1) % n_p
-    c00 = t[ix, iy, ip] * (1 - fp) + t[ix, iy, ip1] * fp
-    c01 = t[ix, iy + 1, ip] * (1 - fp) + t[ix, iy + 1, ip1] * fp
-    c10 = t[ix + 1, iy, ip] * (1 - fp) + t[ix + 1, iy, ip1] * fp
-    c11 = t[ix + 1, iy + 1, ip] * (1 - fp) + t[ix + 1, iy + 1, ip1] * fp
+    c00 = t[ti, ix, iy, ip] * (1 - fp) + t[ti, ix, iy, ip1] * fp
+    c01 = t[ti, ix, iy + 1, ip] * (1 - fp) + t[ti, ix, iy + 1, ip1] * fp
+    c10 = t[ti, ix + 1, iy, ip] * (1 - fp) + t[ti, ix + 1, iy, ip1] * fp
+    c11 = t[ti, ix + 1, iy + 1, ip] * (1 - fp) + t[ti, ix + 1, iy + 1, ip1] * fp
     return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
 
 
 @kernel
 def _air3d_filter(
-    pos, psi, nbr_a, nbr_b, on, gain, dpsi, rate_max, dt, lo, step, v_tab, c_tab, gx_tab, gy_tab,
-    gp_tab, va, vb, umax, dmax, z_clear, out_rates, out_cls, out_off,
+    pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
+    gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, line_a, line_b, out_rates, out_cls,
+    out_off,
 ):  # fmt: skip
-    # pairs are the rows of nbr_a then nbr_b (mates, then threats); a UAV with on[i] False is not
-    # filtered (rate NaN, class free); its command is gain * dpsi saturated at rate_max.
-    # out_off[i] counts its pairs that are free only because they lie off the table
-    n_x, n_y, n_p = v_tab.shape
+    # pairs are the rows of nbr_a then nbr_b (mates, then threats); pair (i, j) is read on table
+    # pair[airframe[i], airframe[j]]. A UAV with on[i] False is not filtered (rate NaN, class
+    # free); its command is gain * dpsi saturated at rate_max. out_off[i] counts its pairs that
+    # are free only because they lie off the table. line_a, line_b [N, ka + kb]: scratch.
+    n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
     two_pi = 2.0 * math.pi
     ka, kb = nbr_a.shape[1], nbr_b.shape[1]
     for i in prange(pos.shape[0]):
         if not on[i]:
             out_rates[i], out_cls[i], out_off[i] = math.nan, 0, 0
             continue
-        lo_u, hi_u, crit_v, crit_u, cls, any_empty = -umax, umax, math.inf, 0.0, 0, False
-        off = 0
+        cls, m, off = 0, 0, 0
+        u_i = 0.0
         ci, si = math.cos(psi[i]), math.sin(psi[i])
         for q in range(ka + kb):
             j = nbr_a[i, q] if q < ka else nbr_b[i, q - ka]
-            if j < 0 or abs(pos[j, 2] - pos[i, 2]) >= z_clear:
-                continue  # no pair, or vertically separated
+            if j < 0:
+                continue
+            t = pair[airframe[i], airframe[j]]
+            if t < 0 or abs(pos[j, 2] - pos[i, 2]) >= z_clear[t]:
+                continue  # not filtered, or vertically separated
             dx, dy = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1]
             xr, yr = ci * dx + si * dy, -si * dx + ci * dy
             pr = (psi[j] - psi[i]) % two_pi
-            sx, sy = (xr - lo[0]) / step[0], (yr - lo[1]) / step[1]
+            sx, sy = (xr - lo[t, 0]) / step[t, 0], (yr - lo[t, 1]) / step[t, 1]
             if not (0.0 <= sx <= n_x - 1 and 0.0 <= sy <= n_y - 1):
                 off += 1
                 continue  # off the table: too far to matter (free, counted)
             ix, iy = min(int(sx), n_x - 2), min(int(sy), n_y - 2)
-            sp = ((pr - lo[2]) / step[2]) % n_p
+            sp = ((pr - lo[t, 2]) / step[t, 2]) % n_p
             ip = min(int(sp), n_p - 1)
             fx, fy, fp = sx - ix, sy - iy, sp - ip
-            v = _trilinear(v_tab, ix, iy, ip, fx, fy, fp, n_p)
-            c = _trilinear(c_tab, ix, iy, ip, fx, fy, fp, n_p)
+            v = _trilinear(v_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+            c = _trilinear(c_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             if c >= 0.0 and v >= 0.0:
                 continue  # free pair
-            gx = _trilinear(gx_tab, ix, iy, ip, fx, fy, fp, n_p)
-            gy = _trilinear(gy_tab, ix, iy, ip, fx, fy, fp, n_p)
-            gp = _trilinear(gp_tab, ix, iy, ip, fx, fy, fp, n_p)
+            gx = _trilinear(gx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+            gy = _trilinear(gy_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+            gp = _trilinear(gp_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval)
-            a = gx * (-va + vb * math.cos(pr)) + gy * vb * math.sin(pr) - abs(gp) * dmax
+            a = gx * (-va[t] + vb[t] * math.cos(pr)) + gy * vb[t] * math.sin(pr) - abs(gp) * dmax[t]
             b = gx * yr - gy * xr - gp
             if dt > 0.0:
                 a, b = v + dt * a, dt * b
-            lo_p, hi_p = -umax, umax
-            if b > 0.0:
-                lo_p = -a / b
-            elif b < 0.0:
-                hi_p = -a / b
-            empty = v < 0.0 or lo_p > umax or hi_p < -umax or lo_p > hi_p or (b == 0.0 and a < 0.0)
-            lo_u = max(lo_u, min(max(lo_p, -umax), umax))
-            hi_u = min(hi_u, min(max(hi_p, -umax), umax))
-            any_empty = any_empty or empty
+            line_a[i, m], line_b[i, m] = a, b
+            m += 1
+            u_i = umax[t]
             cls = max(cls, EMERGENCY if v < 0.0 else CONFLICT)
-            if v < crit_v:
-                crit_v, crit_u = v, (umax if b >= 0.0 else -umax)
         out_cls[i] = cls
         out_off[i] = off
         rate = min(max(gain[i] * dpsi[i], -rate_max[i]), rate_max[i])
-        if cls == CONFLICT and lo_u <= hi_u and not any_empty:
-            rate = min(max(rate, lo_u), hi_u)
-        elif cls >= CONFLICT:
-            rate = crit_u
+        if cls > 0:
+            lo_u, hi_u = _intersection_jit(line_a[i, :m], line_b[i, :m], u_i)
+            if cls == CONFLICT and lo_u <= hi_u:
+                rate = min(max(rate, lo_u), hi_u)
+            else:
+                rate = _maximin_kernel(line_a[i], line_b[i], m, u_i)
         out_rates[i] = rate
 
 
-def filter_rates_air3d(tables: SafetyTables, pos, psi, nbr, command, dt, return_off_table=False):
+def filter_rates_air3d(tables, pos, psi, nbr, command, dt, return_off_table=False, airframe=None):
     """Compiled :func:`filter_rates` for air3D tables (the same classification and projection)."""
     n = pos.shape[0]
     out = filter_commands(
         tables, pos, psi, nbr, np.full((n, 0), -1, np.int64), np.ones(n, np.bool_),
-        np.ones(n), command, np.full(n, np.inf), dt,
+        np.ones(n), command, np.full(n, np.inf), dt, airframe,
     )  # fmt: skip
     return out if return_off_table else out[:2]
 
 
-def filter_commands(tables: SafetyTables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt):
+def filter_commands(tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None):
     """The decision layer as one compiled call, for the simulator: UAV i's command
     ``clip(gain·dpsi, ±rate_max)`` [rad/s] is filtered on its pairs ``mates`` ``[N, k]`` and
-    ``threats`` ``[N, k']`` if ``on[i]``.
+    ``threats`` ``[N, k']`` if ``on[i]``, each pair on the table of its two airframes
+    (``airframe`` ``[N]``, see :func:`filter_rates`).
 
     Returns:
         ``(rates [N], class [N], off_table [N])``: the filtered rates (NaN where ``on`` is False:
@@ -283,20 +466,26 @@ def filter_commands(tables: SafetyTables, pos, psi, mates, threats, on, gain, dp
         they lay off the tables' box (int64, 0 where ``on`` is False).
         :func:`filter_commands_reference` is its NumPy oracle.
     """
+    tset = TableSet.of(tables)
     n = pos.shape[0]
+    airframe = _airframes(tset, n, airframe)
     rates, cls, off = np.empty(n), np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64)
+    width = max(1, mates.shape[1] + threats.shape[1])
+    line_a, line_b = np.empty((n, width)), np.empty((n, width))
     _air3d_filter(
-        pos, psi, mates, threats, on, gain, dpsi, rate_max, float(dt), *tables.kernel_terms,
-        rates, cls, off,
+        pos, psi, mates, threats, on, airframe, gain, dpsi, rate_max, float(dt),
+        *tset.kernel_terms, line_a, line_b, rates, cls, off,
     )  # fmt: skip
     return rates, cls, off
 
 
 def filter_commands_reference(
-    tables: SafetyTables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt
+    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None
 ):
     """NumPy oracle of :func:`filter_commands` (through :func:`filter_rates`)."""
     command = np.clip(gain * dpsi, -rate_max, rate_max)
     pairs = np.where(on[:, None], np.concatenate([mates, threats], axis=1), -1)
-    rates, cls, off = filter_rates(tables, pos, psi, pairs, command, dt, return_off_table=True)
+    rates, cls, off = filter_rates(
+        tables, pos, psi, pairs, command, dt, return_off_table=True, airframe=airframe
+    )
     return np.where(on, rates, np.nan), cls, off

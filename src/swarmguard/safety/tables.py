@@ -3,13 +3,15 @@
 :class:`TableSpec` names the pair of airframes a table is for (plain numbers: this module knows
 nothing of scenario files); :func:`pair_tables` sizes the grid, inflates the collision radius, and
 loads or computes the victory domain V and the no-manoeuvre conflict table C through
-``reach.cache``. Both tables are cached: a warm cache solves nothing.
+``reach.cache``. Both tables are cached: a warm cache solves nothing. :func:`table_set` gathers
+the tables of every (UAV airframe, other airframe) pair of a run into one
+:class:`~swarmguard.safety.filter.TableSet`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +19,9 @@ import numpy as np
 from ..reach.cache import cached_conflict, cached_domain
 from ..reach.grid import Grid
 from ..reach.systems.air3d import Air3D
-from .filter import SafetyTables, vertical_clearance
+from .filter import SafetyTables, TableSet, vertical_clearance
 
-__all__ = ["TableSpec", "pair_tables", "table_grid", "table_radius"]
+__all__ = ["TableSpec", "pair_tables", "table_grid", "table_radius", "table_set"]
 
 
 @dataclass(frozen=True)
@@ -27,13 +29,16 @@ class TableSpec:
     """The pair game a table set is solved for (SI units).
 
     Attributes:
-        va, ua: the filtering UAV's speed [m/s] and turn-rate bound [rad/s] (the slowest-turning
-            filtering airframe: the worst case for the UAV).
-        vb, ub: the other UAV's speed and turn-rate bound (the fastest, most agile of the run).
+        va, ua: the filtering UAV's speed [m/s] and turn-rate bound [rad/s].
+        vb, ub: the other UAV's speed and turn-rate bound.
         radius: the collision radius R [m], before inflation.
         n: grid points per axis; preset: the solver's accuracy preset.
         margin: the radius inflation asked for [m]; the tables use at least one cell's diagonal.
-        climb: the largest vertical speed V sin γmax of the run [m/s]; None for planar runs.
+        climb: the filtering UAV's largest vertical speed V sin γmax [m/s]; None for planar runs.
+        climb_b: the other's (None: the same as ``climb``).
+        box_scale: how much the box's reach ahead, behind and to the side is grown from
+            :func:`_box`'s first guess (set by :func:`pair_tables` until the unavoidable set lies
+            inside the box).
     """
 
     va: float
@@ -45,6 +50,8 @@ class TableSpec:
     preset: str = "medium"
     margin: float = 2.0
     climb: float | None = None
+    climb_b: float | None = None
+    box_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     @property
     def horizon(self) -> float:
@@ -55,14 +62,18 @@ class TableSpec:
 def _box(spec: TableSpec) -> tuple[float, float, float]:
     """How far the box reaches ahead, behind and to the side of the collision disc [m].
 
-    The box holds the unavoidable set with room to spare: for near-equal airframes it reaches about
-    2.4 turn radii ahead, 0.8 to the side and 0.1 behind (docs/model.md §10); beyond the box a pair
-    is free. It is capped by how far the pair can close within the horizon.
+    The first guess holds the unavoidable set with room to spare for near-equal airframes: the set
+    reaches about 2.4 turn radii ahead, 0.8 to the side and 0.1 behind (docs/model.md §10). A
+    faster other reaches further behind and to the side; :func:`pair_tables` then grows the faces
+    the set touches (``spec.box_scale``). Every reach is capped by how far the pair can close
+    within the horizon, ``(va + vb) T``: no state beyond it can be caught in time.
     """
     reach_len = (spec.va + spec.vb) * spec.horizon
     rho = max(spec.va / max(spec.ua, 1e-6), spec.vb / max(spec.ub, 1e-6))  # larger turn radius
-    ahead, behind = min(reach_len, 3.5 * rho), min(0.25 * reach_len, 0.75 * rho)
-    return ahead, behind, min(0.6 * reach_len, 1.5 * rho)
+    sa, sb, ss = spec.box_scale
+    ahead = min(reach_len, 3.5 * rho * sa)
+    behind = min(reach_len, min(0.25 * reach_len, 0.75 * rho) * sb)
+    return ahead, behind, min(reach_len, min(0.6 * reach_len, 1.5 * rho) * ss)
 
 
 def table_grid(spec: TableSpec, r: float) -> Grid:
@@ -103,11 +114,37 @@ def table_radius(spec: TableSpec) -> float:
     raise RuntimeError(f"table radius did not settle for {spec}")  # unreachable for n >= 11
 
 
+#: how much a face of the box grows when the unavoidable set touches it, and at most how often
+GROW, MAX_GROW = 1.6, 8
+
+
 def pair_tables(spec: TableSpec, cache_dir: Path | None = None, progress=None) -> SafetyTables:
     """The decision layer's tables for ``spec``, from the cache (computed and stored if missing).
 
-    ``progress(tau, horizon)`` is called by the solver while a table is computed.
+    The box must hold the unavoidable set: a pair off the box is free, so a box that cut the set
+    would free pairs that can already be caught. After each solve, every face of the box (ahead,
+    behind, the sides) on which V ≤ 0 somewhere is grown by :data:`GROW` (up to the cap of
+    :func:`_box`) and the tables are solved again; each attempt is cached, so a warm cache only
+    loads them. ``progress(tau, horizon)`` is called by the solver while a table is computed.
     """
+    for _ in range(MAX_GROW):
+        tables = _solve(spec, cache_dir, progress)
+        v = tables.victory.values
+        touch = (v[-1].min() <= 0.0, v[0].min() <= 0.0, min(v[:, 0].min(), v[:, -1].min()) <= 0.0)
+        caps = _box(spec), _box(replace(spec, box_scale=tuple(GROW * x for x in spec.box_scale)))
+        grow = [t and b > a for t, a, b in zip(touch, *caps, strict=True)]
+        if not any(grow):
+            return tables
+        spec = replace(
+            spec,
+            box_scale=tuple(
+                x * (GROW if g else 1.0) for x, g in zip(spec.box_scale, grow, strict=True)
+            ),
+        )
+    return tables
+
+
+def _solve(spec: TableSpec, cache_dir: Path | None, progress) -> SafetyTables:
     r = table_radius(spec)
     grid = table_grid(spec, r)
     dyn = Air3D(va=spec.va, vb=spec.vb, u_bound=spec.ua, d_bound=max(spec.ub, 1e-9))
@@ -117,5 +154,25 @@ def pair_tables(spec: TableSpec, cache_dir: Path | None = None, progress=None) -
                                  progress=progress)  # fmt: skip
     clear = math.inf  # planar: every pair shares one altitude
     if spec.climb is not None:
-        clear = vertical_clearance(r, spec.climb, spec.climb, dom.horizon)
+        other = spec.climb if spec.climb_b is None else spec.climb_b
+        clear = vertical_clearance(r, spec.climb, other, dom.horizon)
     return SafetyTables(dom, table_c, dyn, vertical_clearance=clear)
+
+
+def table_set(
+    specs: dict[tuple[int, int], TableSpec],
+    n_airframes: int,
+    labels: tuple = (),
+    cache_dir: Path | None = None,
+    progress=None,
+) -> TableSet:
+    """The tables of every pair of airframes in ``specs`` (``(a, b)`` → the spec for a UAV of
+    airframe ``a`` against one of airframe ``b``), each distinct spec solved or loaded once. A
+    filtering airframe needs a spec against every airframe of the run; pairs without a spec are
+    not filtered (-1 in ``TableSet.pair``)."""
+    pair = np.full((n_airframes, n_airframes), -1, np.int64)
+    distinct: dict[TableSpec, int] = {}
+    for (a, b), spec in sorted(specs.items()):
+        pair[a, b] = distinct.setdefault(spec, len(distinct))
+    tables = tuple(pair_tables(s, cache_dir, progress) for s in distinct)
+    return TableSet(tables, pair, tuple(labels))

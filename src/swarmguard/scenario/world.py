@@ -16,12 +16,12 @@ from ..mechanisms import MECHANISMS
 from ..params import FlightParams
 from ..rules import RULE_NAMES
 from ..rules.following import draw_partners
-from ..safety.tables import TableSpec, pair_tables
+from ..safety.tables import TableSpec, table_set
 from ..state import SwarmState
 from .load import lattice_side
 from .schema import DistancesConfig, Scenario, SwarmConfig
 
-__all__ = ["airframe_turn_rate", "build", "schedule", "table_spec"]
+__all__ = ["airframe_turn_rate", "airframes", "build", "schedule", "table_spec", "table_specs"]
 
 
 def _initial_positions(s: SwarmConfig, dim: int, rng: np.random.Generator) -> np.ndarray:
@@ -159,11 +159,9 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         scripted=np.concatenate(scripted),
         scripted_rate=scripted_rate,
         scripted_window=scripted_window,
-        safety_on=np.concatenate(
-            [np.full(s.count, s.safety == "filter") for s in sc.swarms]
-            + [np.zeros(len(sc.intruders), bool)]
-        ),
+        safety_on=_safety_on(sc),
         safety_tables=_tables(sc),
+        safety_airframe=airframes(sc)[1],
         guided=np.concatenate(guided),
         **arr,
     )
@@ -184,41 +182,82 @@ def airframe_turn_rate(u) -> float:
     return psi_rate_limit(u.speed, u.max_roll_deg, u.load_factor_yaw, u.min_turn_radius)
 
 
-def table_spec(sc: Scenario) -> TableSpec | None:
-    """The pair game the decision layer's tables are solved for (None if no swarm filters).
+def airframes(sc: Scenario) -> tuple[list[tuple[float, float, float | None]], np.ndarray]:
+    """The distinct airframes of a scenario and each UAV's index among them (``[N]`` int64).
 
-    One table serves every filtering swarm: the UAV is the slowest-turning filtering airframe, the
-    other the fastest and most agile UAV of the scenario (the worst case). The collision radius is
-    inflated by ``simulation.safety_margin``, and by at least one grid cell's diagonal
-    (``safety.tables.table_radius``). Off the plane, pairs at least
-    :func:`~swarmguard.safety.vertical_clearance` apart in altitude are free; intruders fly level,
-    and the climbing UAV is the steepest of the scenario.
+    An airframe is ``(speed [m/s], turn-rate bound [rad/s], climb [m/s] or None when planar)``;
+    ``climb`` is the largest vertical speed V sin γmax. Swarm members have their airframe's bound
+    (seed eq. 7). An intruder obeys no rule and the swarm cannot know its script, so it is taken
+    to turn at least as hard as the most agile swarm airframe of the scenario, or its own bound if
+    that is larger (a conservative cover); it climbs only if it follows 3-D waypoints.
     """
-    filtering = [s for s in sc.swarms if s.safety == "filter"]
-    if not filtering:
-        return None
+    planar = sc.simulation.planar
+    agile = max(airframe_turn_rate(s.uav) for s in sc.swarms)
+    keys: list[tuple[float, float, float | None]] = []
+    for s in sc.swarms:
+        climb = None if planar else s.uav.speed * math.sin(math.radians(s.uav.max_path_angle_deg))
+        keys += [(float(s.uav.speed), float(airframe_turn_rate(s.uav)), climb)] * s.count
+    for it in sc.intruders:
+        climb = None
+        if not planar:
+            path = bool(getattr(it, "waypoints", None))
+            angle = getattr(it, "max_path_angle_deg", 0.0) if path else 0.0
+            climb = it.speed * math.sin(math.radians(angle))
+        turn = max(agile, abs(math.radians(it.turn_rate_deg_s)))
+        keys.append((float(it.speed), float(turn), climb))
+    labels = sorted(set(keys), key=lambda k: (k[0], k[1], -1.0 if k[2] is None else k[2]))
+    index = {k: a for a, k in enumerate(labels)}
+    return labels, np.array([index[k] for k in keys], dtype=np.int64)
+
+
+def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
+    """The pair games the decision layer's tables are solved for: ``(a, b)`` → the spec for a UAV
+    of airframe ``a`` (one that filters) against one of airframe ``b`` (any airframe present),
+    with the airframes of :func:`airframes`. Empty if no swarm filters.
+
+    Every sensed pair (i, j) is filtered on the table of (airframe of i, airframe of j): mates on
+    their own airframe's table, a faster intruder on its own. The collision radius is the largest
+    of the scenario, inflated by ``simulation.safety_margin`` and by at least one grid cell's
+    diagonal (``safety.tables.table_radius``). Off the plane, pairs at least
+    :func:`~swarmguard.safety.vertical_clearance` apart in altitude (from both airframes' climb)
+    are free.
+    """
+    labels, index = airframes(sc)
     sim = sc.simulation
-    climb = None
-    if not sim.planar:
-        climb = max(
-            s.uav.speed * math.sin(math.radians(s.uav.max_path_angle_deg)) for s in sc.swarms
-        )
-    return TableSpec(
-        va=max(s.uav.speed for s in filtering),
-        ua=min(airframe_turn_rate(s.uav) for s in filtering),
-        vb=max([s.uav.speed for s in sc.swarms] + [i.speed for i in sc.intruders]),
-        ub=max(
-            [airframe_turn_rate(s.uav) for s in sc.swarms]
-            + [abs(math.radians(i.turn_rate_deg_s)) for i in sc.intruders]
-        ),
-        radius=max(s.distances.collision_radius for s in sc.swarms),
-        n=sim.safety_grid,
-        preset=sim.safety_preset,
-        margin=sim.safety_margin,
-        climb=climb,
+    radius = max(
+        [s.distances.collision_radius for s in sc.swarms]
+        + [i.collision_radius for i in sc.intruders]
+    )
+    filtering = {int(a) for a, on in zip(index, _safety_on(sc), strict=True) if on}
+    specs = {}
+    for a in sorted(filtering):
+        va, ua, ca = labels[a]
+        for b, (vb, ub, cb) in enumerate(labels):
+            specs[(a, b)] = TableSpec(
+                va=va, ua=ua, vb=vb, ub=ub, radius=radius, n=sim.safety_grid,
+                preset=sim.safety_preset, margin=sim.safety_margin, climb=ca,
+                climb_b=None if cb == ca else cb,
+            )  # fmt: skip
+    return specs, labels
+
+
+def table_spec(sc: Scenario) -> TableSpec | None:
+    """The first of :func:`table_specs` (the first filtering airframe against itself: its mates'
+    table), or None if no swarm filters."""
+    specs, _ = table_specs(sc)
+    if not specs:
+        return None
+    a = min(a for a, _ in specs)
+    return specs[(a, a)]
+
+
+def _safety_on(sc: Scenario) -> np.ndarray:
+    return np.concatenate(
+        [np.full(s.count, s.safety == "filter") for s in sc.swarms]
+        + [np.zeros(len(sc.intruders), bool)]
     )
 
 
 def _tables(sc: Scenario):
-    spec = table_spec(sc)
-    return None if spec is None else pair_tables(spec)
+    specs, labels = table_specs(sc)
+    return table_set(specs, len(labels), tuple(labels)) if specs else None
