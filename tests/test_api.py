@@ -83,7 +83,22 @@ def test_a_good_state_passes_and_the_route_done_index_is_allowed(built):
         step(done.evolve(waypoint=done.waypoint + (params.waypoint_last >= 0)), params)
 
 
-def test_a_state_made_by_step_is_not_checked_again(built, monkeypatch):
+def test_a_state_changed_in_place_after_step_is_still_checked():
+    # step's output is a record of plain arrays: a caller may write into them before the next
+    # step; an out-of-range id must still be refused, not reach a compiled kernel (segfault)
+    state, params = sg.build(sg.load_scenario("two-swarms", {"simulation.duration": 1.0}))
+    s1 = step(state, params)
+    s1.swarm[0] = 10**6
+    with pytest.raises(ValueError, match=r"state\.swarm"):
+        step(s1, params)
+    state, params = sg.build(sg.load_scenario("two-swarms", {"simulation.duration": 1.0}))
+    s2 = step(state, params)
+    s2.pos[0, 0] = np.nan
+    with pytest.raises(ValueError, match=r"state\.pos"):
+        step(s2, params)
+
+
+def test_simulate_checks_once(built, monkeypatch):
     import importlib
 
     sim = importlib.import_module("swarmguard.simulate")  # the module, not the function
@@ -91,15 +106,6 @@ def test_a_state_made_by_step_is_not_checked_again(built, monkeypatch):
     calls = []
     real = sim.check_inputs
     monkeypatch.setattr(sim, "check_inputs", lambda s, p: (calls.append(1), real(s, p)))
-    s1 = step(state, params)
-    s2 = step(s1, params)
-    assert len(calls) == 1
-    # any change through evolve, or other params, is checked again
-    step(s2.evolve(t=s2.t), params)
-    step(s2, params.evolve())
-    assert len(calls) == 3
-    # and simulate checks once, whatever the number of steps
-    calls.clear()
     simulate(state, params, 20)
     assert len(calls) == 1
 

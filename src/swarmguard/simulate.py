@@ -204,10 +204,22 @@ def step(
             the route target to the commanded rates. It is the rules' counterpart of an MPC
             controller's cycle time (``controller.command``), which starts from the same inputs.
     """
+    check_inputs(state, params)  # every call: a caller may have changed the arrays in place
+    return _step(state, params, rules, backend, controller, clock)
+
+
+def _step(
+    state: SwarmState,
+    params: FlightParams,
+    rules: Sequence[Rule],
+    backend: str,
+    controller=None,
+    clock: list | None = None,
+) -> SwarmState:
+    """:func:`step` without the input check (``simulate`` checks once, then feeds back step's own
+    output)."""
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
-    if state._checked is not params:  # a state step made with these params is already checked
-        check_inputs(state, params)
     if params.weights.shape != (state.n, len(rules)):  # the table and the weights must agree
         raise ValueError(
             f"expected weights shaped [{state.n}, {len(rules)}], got {params.weights.shape}"
@@ -319,7 +331,6 @@ def step(
         knn_truncated=truncated,
         off_table=off_table,
     )
-    object.__setattr__(new, "_checked", params)  # made by step from checked inputs
     return new
 
 
@@ -350,10 +361,7 @@ def simulate(
         raise ValueError(
             f"expected n_steps >= 0 and intervals >= 1, got {n_steps}, {record_every}, {metrics_every}"
         )
-    if state._checked is not params:
-        check_inputs(state, params)
-        state = state.evolve()  # a copy, marked checked (the caller's record is left alone)
-        object.__setattr__(state, "_checked", params)
+    check_inputs(state, params)  # once: the loop below feeds step's own output back
     n_swarms = int(state.swarm.max()) + 1 if state.n else 0
     member = ~np.asarray(params.scripted, dtype=bool)  # scripted intruders are not members
     n_member_swarms = int(state.swarm[member].max()) + 1 if member.any() else 0
@@ -400,10 +408,10 @@ def simulate(
     decisions = [] if time_steps else None
     for k in range(1, n_steps + 1):
         if clock is None:
-            new = step(state, params, rules, backend, controller)
+            new = _step(state, params, rules, backend, controller)
         else:
             t0 = time.perf_counter()
-            new = step(state, params, rules, backend, controller, decisions)
+            new = _step(state, params, rules, backend, controller, decisions)
             clock.append(time.perf_counter() - t0)
         dpsi = np.abs(wrap_angle(new.psi - state.psi))
         heading += dpsi

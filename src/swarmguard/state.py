@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -54,10 +54,6 @@ class SwarmState:
     safety: np.ndarray | None = None
     knn_truncated: np.ndarray | None = None
     off_table: np.ndarray | None = None
-    #: the FlightParams this state was produced by (or checked against) in ``simulate.step``: a
-    #: state that comes out of ``step`` is not checked again with the same params. Not an init
-    #: field, so ``evolve`` (any change) drops it and the next step checks the new state.
-    _checked: object = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n(self) -> int:
