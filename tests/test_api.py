@@ -116,3 +116,11 @@ def test_swarm_id_beyond_n_swarms_never_reaches_a_kernel(built):
     bad = _arr(state, "swarm", 0, 10**6)
     with pytest.raises(ValueError, match=r"state\.swarm: expected ids in \[0, 2\)"):
         step(bad, params)
+
+
+def test_simulate_refuses_a_run_too_long_to_hold(built):
+    from swarmguard.budget import BudgetError
+
+    state, params = built
+    with pytest.raises(BudgetError, match="of memory"):
+        simulate(state, params, 10**12)

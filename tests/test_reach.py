@@ -222,3 +222,19 @@ def test_safe_interval_off_the_table_is_refused_unless_asked():
     assert np.isnan(value).all()
     *_, clamped = safe_interval(dom, Air3D(), far, 0.05, outside="clamp")
     assert np.isfinite(clamped).all()
+
+
+def test_a_grid_or_dynamics_that_is_not_finite_raises_instead_of_hanging():
+    import pytest
+
+    from swarmguard.reach import collision_region
+
+    with pytest.raises(ValueError, match="finite bounds"):
+        Grid.from_bounds(
+            [-1e308, -1e308, 0], [1e308, 1e308, 6.28], (11, 11, 11), (False, False, True)
+        )
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (11, 11, 11), (False, False, True))
+    with pytest.raises(ValueError, match="finite dynamics"):
+        backward_reachable_tube(g, Air3D(va=np.inf), collision_region(g, 5.0), 1.0)
+    with pytest.raises(ValueError, match="finite horizon"):
+        backward_reachable_tube(g, Air3D(), collision_region(g, 5.0), np.inf)

@@ -268,3 +268,43 @@ def test_a_local_folder_named_like_a_builtin_does_not_hide_it(tmp_path, monkeypa
     monkeypatch.chdir(tmp_path)
     (tmp_path / "crossing").mkdir()  # e.g. a results folder
     assert load_scenario("crossing").name == "crossing"
+
+
+@pytest.mark.parametrize(
+    "table, key",
+    [
+        ("spread = 1e200", "swarms[0].spread"),
+        ("center = [1e308, 0.0, 100.0]", "swarms[0].center[0]"),
+        ("uav.speed = 1e308", "swarms[0].uav.speed"),
+        ("weights.cohesion = 1e300", "swarms[0].weights.cohesion"),
+        ("heading_deg = 1e300", "swarms[0].heading_deg"),
+    ],
+)
+def test_values_beyond_the_world_are_refused(tmp_path, table, key):
+    # before issue 10's review these gave a cKDTree traceback, or inf scales with exit 0
+    f = tmp_path / "big.toml"
+    f.write_text(f"[[swarms]]\ncount = 3\n{table}\n")
+    with pytest.raises(ScenarioError, match=re.escape(key)):
+        load_scenario(f)
+
+
+def test_intervals_longer_than_the_run_do_not_overflow():
+    sc = load_scenario(
+        "single-swarm",
+        {
+            "simulation.duration": 2.0,
+            "simulation.record_interval": 1e308,
+            "simulation.metrics_interval": 1e308,
+            "simulation.follow_redraw": 1e308,
+        },
+    )
+    n_steps, record_every, metrics_every = schedule(sc)
+    assert record_every > n_steps and metrics_every > n_steps
+    _, params = build(sc)
+    assert params.follow_redraw_steps > n_steps
+
+
+def test_overrides_must_be_a_mapping_and_zero_d_arrays_are_scalars():
+    with pytest.raises(ScenarioError, match="a dict of dotted keys"):
+        load_scenario("single-swarm", [("simulation.dt", 0.1)])
+    assert load_scenario("single-swarm", {"simulation.seed": np.array(3)}).simulation.seed == 3

@@ -272,3 +272,20 @@ def flights_cost(
     cost.add("results", total * 4096.0, 0.0, key, n_uav if value is None else value)
     cost.seconds = float(total) * steps * (STEP_SECONDS + UAV_STEP_SECONDS * n_uav)
     return cost
+
+
+def simulate_cost(
+    n_uav: int, n_groups: int, n_steps: int, record_every: int, metrics_every: int
+) -> Cost:
+    """What ``simulate.simulate`` will hold in memory for a run of ``n_steps`` steps: the recorded
+    frames and the metric samples (the Python API's counterpart of :func:`run_cost`)."""
+    frames = n_steps / record_every + 2
+    samples = n_steps / metrics_every + 2
+    cost = Cost()
+    cost.add("state", float(n_uav) * UAV_BYTES, 0.0, "n_uav", n_uav)
+    cost.add("frames", frames * n_uav * FRAME_BYTES, 0.0, "n_steps / record_every", n_steps)
+    cost.add(
+        "metrics", samples * (n_groups * SAMPLE_BYTES + SAMPLE_FIXED), 0.0,
+        "n_steps / metrics_every", n_steps,
+    )  # fmt: skip
+    return cost

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import budget as _budget
 from . import metrics as _metrics
 from ._jit import jit
 from .intruders import (
@@ -362,6 +363,11 @@ def simulate(
             f"expected n_steps >= 0 and intervals >= 1, got {n_steps}, {record_every}, {metrics_every}"
         )
     check_inputs(state, params)  # once: the loop below feeds step's own output back
+    n_groups = int(state.swarm.max()) + 1 if state.n else 0
+    _budget.check(
+        _budget.simulate_cost(state.n, n_groups, n_steps, record_every, metrics_every),
+        "simulate",
+    )  # before anything is recorded: a run too long to hold is refused, not started
     n_swarms = int(state.swarm.max()) + 1 if state.n else 0
     member = ~np.asarray(params.scripted, dtype=bool)  # scripted intruders are not members
     n_member_swarms = int(state.swarm[member].max()) + 1 if member.any() else 0

@@ -34,6 +34,10 @@ class Grid:
             raise ValueError(
                 f"expected lo, hi, shape, periodic of one length, got {lo}, {hi}, {shape}"
             )
+        with np.errstate(over="ignore", invalid="ignore"):
+            finite = np.isfinite(lo).all() and np.isfinite(hi).all() and np.isfinite(hi - lo).all()
+        if not finite:
+            raise ValueError(f"expected finite bounds with a finite extent, got {lo}, {hi}")
         if (hi <= lo).any() or min(shape) < 3:
             raise ValueError(f"expected hi > lo and >= 3 points per axis, got {lo}, {hi}, {shape}")
         return cls(lo, hi, shape, periodic)

@@ -80,13 +80,26 @@ def backward_reachable_tube(
         settings = PRESETS[settings]
     if target.shape != grid.shape:
         raise ValueError(f"expected target shaped {grid.shape}, got {target.shape}")
-    if not horizon > 0:
-        raise ValueError(f"expected horizon > 0, got {horizon}")
+    if not (horizon > 0 and np.isfinite(horizon)):
+        raise ValueError(f"expected a finite horizon > 0, got {horizon}")
+    if not (np.isfinite(grid.lo).all() and np.isfinite(grid.spacing).all()):
+        raise ValueError(f"expected a grid of finite bounds and spacing, got {grid.lo}, {grid.hi}")
+    if not np.isfinite(target).all():
+        raise ValueError("expected a finite target function (check the radius and the grid)")
     times = np.array([horizon]) if times is None else np.asarray(times, dtype=float)
     x = grid.states
     alpha = dynamics.partial_max(x)
     rate = float((alpha / grid.spacing).sum(-1).max())
+    if not np.isfinite(rate):
+        raise ValueError(
+            f"expected finite dynamics on the grid (the CFL rate is {rate}); check the speeds, "
+            "bounds and the grid's size"
+        )
     dt_max = settings.cfl / max(rate, 1e-12)
+    if horizon / dt_max > 1e8:  # a solve that would never end in practice
+        raise ValueError(
+            f"expected at most 1e8 solver steps, the horizon {horizon} s needs {horizon / dt_max:.3g}"
+        )
     step = INTEGRATORS[settings.integrator]
     terms = dynamics.on_grid_terms(x)
     alpha_flat = np.ascontiguousarray(alpha.reshape(-1, grid.ndim))

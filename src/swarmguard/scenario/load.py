@@ -257,7 +257,7 @@ def _plain(value: Any) -> Any:
     if isinstance(value, np.floating):
         return float(value)
     if isinstance(value, np.ndarray):
-        return [_plain(v) for v in value.tolist()]
+        return _plain(value.item()) if value.ndim == 0 else [_plain(v) for v in value.tolist()]
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     if isinstance(value, dict):
@@ -352,6 +352,12 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
         raise ScenarioError(
             "toml", source, "TOML nested less deeply (the parser overflowed)"
         ) from None
+    if overrides is not None and not isinstance(overrides, dict):
+        raise ScenarioError(
+            "overrides",
+            type(overrides).__name__,
+            "a dict of dotted keys, e.g. {'simulation.seed': 3}",
+        )
     for key, value in (overrides or {}).items():
         apply_override(raw, key, _plain(value))
     return parse_scenario(raw, source)

@@ -37,8 +37,16 @@ class ScenarioError(ValueError):
         super().__init__(f"{where}{key}: expected {expected}, got {value!r}")
 
 
+#: the world's size: a coordinate or length beyond this [m] is a mistake (10,000 km), a speed
+#: beyond MAX_SPEED [m/s] too; weights beyond MAX_WEIGHT would swamp every other rule's to round-off
+MAX_LENGTH = 1.0e7
+MAX_SPEED = 1.0e4
+MAX_WEIGHT = 1.0e6
+MAX_ANGLE_DEG = 3600.0
+#: a coordinate [m]
+Coord = Annotated[float, Field(ge=-MAX_LENGTH, le=MAX_LENGTH)]
 #: a point [x, y, z] in m
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec3 = Annotated[list[Coord], Field(min_length=3, max_length=3)]
 
 
 class _Model(BaseModel):
@@ -48,13 +56,13 @@ class _Model(BaseModel):
 class UAVConfig(_Model):
     """Airframe of one swarm's UAVs (seed 2.2). Units: m/s, 1/s, degrees, g, m."""
 
-    speed: float = Field(20.0, gt=0)
+    speed: float = Field(20.0, gt=0, le=MAX_SPEED)
     k_psi: float = Field(1.0, gt=0)
     k_gamma: float = Field(1.0, gt=0)
     max_roll_deg: float = Field(60.0, gt=0, lt=90)
     load_factor_yaw: float = Field(3.0, gt=0)
     load_factor_pitch: float = Field(2.5, gt=1)
-    min_turn_radius: float = Field(30.0, gt=0)
+    min_turn_radius: float = Field(30.0, gt=0, le=MAX_LENGTH)
     max_path_angle_deg: float = Field(30.0, ge=0, lt=90)
 
 
@@ -65,45 +73,45 @@ class DistancesConfig(_Model):
     min_interval <= expanded_interval < detection.
     """
 
-    detection: float = Field(500.0, gt=0)
-    extended: float = Field(300.0, gt=0)
-    evasion: float = Field(150.0, gt=0)
-    min_interval: float = Field(60.0, gt=0)
-    expanded_interval: float = Field(120.0, gt=0)
-    collision_radius: float = Field(5.0, gt=0)
+    detection: float = Field(500.0, gt=0, le=MAX_LENGTH)
+    extended: float = Field(300.0, gt=0, le=MAX_LENGTH)
+    evasion: float = Field(150.0, gt=0, le=MAX_LENGTH)
+    min_interval: float = Field(60.0, gt=0, le=MAX_LENGTH)
+    expanded_interval: float = Field(120.0, gt=0, le=MAX_LENGTH)
+    collision_radius: float = Field(5.0, gt=0, le=MAX_LENGTH)
 
 
 class WeightsConfig(_Model):
     """Normal-flight rule weights (seed eqs 8–9), >= 0. One field per rule of ``rules.RULES``."""
 
-    cohesion: float = Field(0.5, ge=0)
-    following: float = Field(0.25, ge=0)
-    homing: float = Field(1.0, ge=0)
-    dispersion: float = Field(10.0, ge=0)
-    alliance: float = Field(1.0, ge=0)
-    evasion: float = Field(0.0, ge=0)
+    cohesion: float = Field(0.5, ge=0, le=MAX_WEIGHT)
+    following: float = Field(0.25, ge=0, le=MAX_WEIGHT)
+    homing: float = Field(1.0, ge=0, le=MAX_WEIGHT)
+    dispersion: float = Field(10.0, ge=0, le=MAX_WEIGHT)
+    alliance: float = Field(1.0, ge=0, le=MAX_WEIGHT)
+    evasion: float = Field(0.0, ge=0, le=MAX_WEIGHT)
 
 
 class OverallWeightsConfig(WeightsConfig):
     """Weights while the overall mechanism evades (§3.1): a large cohesion weight."""
 
-    cohesion: float = Field(2.0, ge=0)
-    following: float = Field(0.0, ge=0)
-    homing: float = Field(0.5, ge=0)
-    dispersion: float = Field(10.0, ge=0)
-    alliance: float = Field(2.0, ge=0)
-    evasion: float = Field(20.0, ge=0)
+    cohesion: float = Field(2.0, ge=0, le=MAX_WEIGHT)
+    following: float = Field(0.0, ge=0, le=MAX_WEIGHT)
+    homing: float = Field(0.5, ge=0, le=MAX_WEIGHT)
+    dispersion: float = Field(10.0, ge=0, le=MAX_WEIGHT)
+    alliance: float = Field(2.0, ge=0, le=MAX_WEIGHT)
+    evasion: float = Field(20.0, ge=0, le=MAX_WEIGHT)
 
 
 class MemberWeightsConfig(WeightsConfig):
     """Weights while the member mechanism evades (§3.2): cohesion reduced."""
 
-    cohesion: float = Field(0.1, ge=0)
-    following: float = Field(0.0, ge=0)
-    homing: float = Field(1.0, ge=0)
-    dispersion: float = Field(10.0, ge=0)
-    alliance: float = Field(0.5, ge=0)
-    evasion: float = Field(20.0, ge=0)
+    cohesion: float = Field(0.1, ge=0, le=MAX_WEIGHT)
+    following: float = Field(0.0, ge=0, le=MAX_WEIGHT)
+    homing: float = Field(1.0, ge=0, le=MAX_WEIGHT)
+    dispersion: float = Field(10.0, ge=0, le=MAX_WEIGHT)
+    alliance: float = Field(0.5, ge=0, le=MAX_WEIGHT)
+    evasion: float = Field(20.0, ge=0, le=MAX_WEIGHT)
 
 
 class SwarmConfig(_Model):
@@ -112,12 +120,12 @@ class SwarmConfig(_Model):
     name: str = "swarm"
     count: int = Field(10, ge=1)
     center: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 100.0])
-    spread: float = Field(200.0, ge=0)
-    heading_deg: float = 0.0
+    spread: float = Field(200.0, ge=0, le=MAX_LENGTH)
+    heading_deg: float = Field(0.0, ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)
     heading_spread_deg: float = Field(0.0, ge=0, le=180)
     waypoints: list[Vec3] = Field(default_factory=list)
-    capture_radius: float = Field(100.0, gt=0)
-    lookahead: float = Field(0.0, ge=0)
+    capture_radius: float = Field(100.0, gt=0, le=MAX_LENGTH)
+    lookahead: float = Field(0.0, ge=0, le=MAX_LENGTH)
     mechanism: Literal["none", "overall", "member"] = "none"
     safety: Literal["off", "filter"] = "off"
     uav: UAVConfig = UAVConfig()
@@ -141,16 +149,16 @@ class IntruderConfig(_Model):
 
     name: str = "intruder"
     start: Vec3
-    heading_deg: float = 0.0
-    speed: float = Field(20.0, gt=0)
-    turn_rate_deg_s: float = 0.0
+    heading_deg: float = Field(0.0, ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)
+    speed: float = Field(20.0, gt=0, le=MAX_SPEED)
+    turn_rate_deg_s: float = Field(0.0, ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)
     turn_start: float = Field(0.0, ge=0)
     turn_end: float | None = Field(None, ge=0)
-    collision_radius: float = Field(5.0, gt=0)
+    collision_radius: float = Field(5.0, gt=0, le=MAX_LENGTH)
     waypoints: list[Vec3] = Field(default_factory=list)
     climb_rate_deg_s: float = Field(5.0, gt=0)
     max_path_angle_deg: float = Field(20.0, ge=0, lt=90)
-    capture_radius: float | None = Field(None, gt=0)
+    capture_radius: float | None = Field(None, gt=0, le=MAX_LENGTH)
 
     @property
     def capture(self) -> float:
@@ -173,7 +181,7 @@ class SimulationConfig(_Model):
     max_neighbors: int = Field(12, ge=1, le=256)
     safety_grid: int = Field(41, ge=11, le=201)
     safety_preset: Literal["low", "medium", "high"] = "medium"
-    safety_margin: float = Field(2.0, ge=0)
+    safety_margin: float = Field(2.0, ge=0, le=MAX_LENGTH)
     follow_redraw: float = Field(5.0, gt=0)
 
 

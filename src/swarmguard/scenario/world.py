@@ -144,7 +144,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         dt=float(sim.dt),
         planar=bool(sim.planar),
         max_neighbors=int(sim.max_neighbors),
-        follow_redraw_steps=max(1, round(sim.follow_redraw / sim.dt)),
+        follow_redraw_steps=_steps_of(sim.follow_redraw, sim),
         seed=int(sim.seed),
         n_swarms=len(sc.swarms) + len(sc.intruders),
         rule_names=RULE_NAMES,
@@ -168,12 +168,19 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
     return state, params
 
 
+def _steps_of(interval: float, sim) -> int:
+    """An interval [s] in whole steps, at least 1; one longer than the run counts as the run's
+    length plus one (it never comes round), so 1e308 does not overflow."""
+    cap = sim.duration / sim.dt + 1.0
+    return max(1, round(min(interval / sim.dt, cap)))
+
+
 def schedule(sc: Scenario) -> tuple[int, int, int]:
     """``(n_steps, record_every, metrics_every)`` in steps, from the scenario's times."""
     sim = sc.simulation
-    n_steps = max(1, round(sim.duration / sim.dt))
-    record_every = max(1, round(sim.record_interval / sim.dt))
-    metrics_every = max(1, round((sim.metrics_interval or sim.dt) / sim.dt))
+    n_steps = max(1, round(sim.duration / sim.dt))  # finite: load's budget checks it
+    record_every = _steps_of(sim.record_interval, sim)
+    metrics_every = _steps_of(sim.metrics_interval or sim.dt, sim)
     return n_steps, record_every, metrics_every
 
 
