@@ -51,7 +51,7 @@ def fly(raw: dict):
 
 @pytest.mark.parametrize("controller", ["mpc-central", "mpc-distributed"])
 def test_mpc_flies_the_encounter_safely_within_the_limits(controller):
-    _, params, _, run = fly(small(controller))
+    _, params, _, run = fly(_aimed(small(controller)))
     s = run.summary()
     assert s["collision_pair_samples"] == 0
     assert s["min_separation_across_m"] > 10.0  # the intruder was avoided
@@ -63,9 +63,23 @@ def test_mpc_flies_the_encounter_safely_within_the_limits(controller):
     assert c["solver_failures"] <= c["solves"] // 10
     # it kept flying east, on its route
     assert run.final.pos[members, 0].min() > 250.0
-    # the rules without an evasion mechanism let the intruder through: a real conflict
-    _, _, _, rules = fly(small("rules"))
-    assert rules.summary()["min_separation_across_m"] < 10.0
+    # the encounter is a real conflict: without an evasion mechanism the rules ignore the
+    # intruder, so the members fly the same paths with or without it; aimed at where a member
+    # will be, the intruder passes inside the collision radius of the rules' swarm
+    _, _, _, rules = fly(_aimed(small("rules")))
+    assert rules.summary()["min_separation_across_m"] < 5.0
+
+
+def _aimed(raw: dict) -> dict:
+    """``raw`` with its intruder aimed, head-on, at where a member of the rules' swarm (flying
+    without the intruder) is half-way through the run."""
+    alone = {**raw, "controller": "rules", "intruders": []}
+    _, _, _, run = fly(alone)
+    k = len(run.frames_t) // 2
+    target, t = run.frames_pos[k, 0], run.frames_t[k]
+    speed = 20.0  # the intruder's default speed, flying west (heading 180 deg)
+    start = [float(target[0] + speed * t), float(target[1]), float(target[2])]
+    return {**raw, "intruders": [{"start": start, "heading_deg": 180.0}]}
 
 
 @pytest.mark.parametrize("controller", ["mpc-central", "mpc-distributed"])

@@ -36,8 +36,9 @@ def test_summary_is_over_members_not_intruders(intruder_run):
     assert s["mean_track_cost_rad_s_per_swarm"] == [pytest.approx(s["mean_track_cost_rad_s"])]
     for key in ("heading_change_rad", "turn_rate_rad_s", "path_length_m", "path_angle_change_rad"):
         assert len(s[f"mean_{key}_per_swarm"]) == 1
-    # the per-group entries the CLI zips with the group names keep one value per group
-    assert len(s["min_separation_within_m"]) == len(s["final_scale_m"]) == len(sc.group_names)
+    # the per-swarm entries are the member swarms' only (no 0.0 scale for the intruder)
+    assert len(s["min_separation_within_m"]) == len(s["final_scale_m"]) == len(sc.swarms)
+    assert len(s["max_scale_m"]) == s["n_member_swarms"] == len(sc.swarms)
 
 
 def test_per_swarm_lists_split_the_members():

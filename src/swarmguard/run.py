@@ -127,6 +127,7 @@ class Run:
         extra = {} if self.controller is None else {"controller": self.controller}
         mw = self.min_within.min(axis=0) if self.min_within.size else np.full(self.n_swarms, np.inf)
         m = self.member
+        ns = int(self.n_member_swarms)
         duration = max(self.duration, 1e-12)
 
         def mean(a: np.ndarray) -> float | None:
@@ -136,14 +137,17 @@ class Run:
             "duration_s": round(float(self.final.t), 9) if self.final is not None else 0.0,
             "n_uav": int(self.swarm.size),
             "n_swarms": int(self.n_swarms),
-            "min_separation_within_m": [_finite(v) for v in mw],
+            # per swarm: the member swarms only (an intruder is a one-UAV group after them)
+            "min_separation_within_m": [_finite(v) for v in mw[:ns]],
             "min_separation_across_m": _finite(self.min_across.min())
             if self.min_across.size
             else None,
             "collision_pair_samples": int(self.collisions.sum()),
             "max_collision_pairs": int(self.collisions.max()) if self.collisions.size else 0,
-            "final_scale_m": [float(v) for v in self.scale[-1]] if self.scale.size else [],
-            "max_scale_m": [float(v) for v in self.scale.max(axis=0)] if self.scale.size else [],
+            "final_scale_m": [float(v) for v in self.scale[-1, :ns]] if self.scale.size else [],
+            "max_scale_m": (
+                [float(v) for v in self.scale.max(axis=0)[:ns]] if self.scale.size else []
+            ),
             "n_members": int(m.sum()),
             "n_member_swarms": int(self.n_member_swarms),
             "mean_heading_change_rad": mean(self.heading_change),
