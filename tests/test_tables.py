@@ -98,10 +98,15 @@ def test_unwritable_cache_warns_and_goes_on(tmp_path, monkeypatch):
     blocked.write_text("x")
     monkeypatch.setenv("SWARMGUARD_CACHE", str(blocked / "cache"))
     spec = table_spec(_filter_scenario())
-    with pytest.warns(CacheWarning, match="cannot be written"):
+    with pytest.warns(CacheWarning, match="cannot be written") as caught:
         tables = pair_tables(spec)
     assert tables.conflict.shape == (15, 15, 15)
     assert math.isfinite(float(tables.victory.values.min()))
+    # one warning for the folder, not one per table written
+    assert len([w for w in caught if issubclass(w.category, CacheWarning)]) == 1
+    with pytest.warns(CacheWarning) as caught:
+        build(_filter_scenario())
+    assert len([w for w in caught if issubclass(w.category, CacheWarning)]) == 1
 
 
 def _two_speed_scenario(**extra):

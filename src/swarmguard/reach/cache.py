@@ -31,6 +31,7 @@ __all__ = [
     "cached_domain",
     "default_cache_dir",
     "describe",
+    "writable",
 ]
 
 #: bump when the solver's output for the same parameters changes
@@ -126,6 +127,27 @@ def _write(folder: Path, path: Path, values: np.ndarray, meta: dict) -> bool:
     return True
 
 
+def writable(cache_dir: Path | None = None) -> bool:
+    """Whether tables can be stored in ``cache_dir`` (default :func:`default_cache_dir`); warns
+    once with a :class:`CacheWarning` when they cannot. Callers that load several tables ask
+    once and pass ``store=False`` on, so a read-only cache gives one warning, not one per table."""
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".probe-", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        warnings.warn(
+            f"cache folder {folder} cannot be written ({exc.strerror or exc}); "
+            "going on without caching (set SWARMGUARD_CACHE to a writable folder)",
+            CacheWarning,
+            stacklevel=2,
+        )
+        return False
+    return True
+
+
 def _path(kind: str, desc: dict, cache_dir: Path | None) -> tuple[Path, Path]:
     key = hashlib.sha256(json.dumps({"kind": kind, **desc}, sort_keys=True).encode()).hexdigest()
     if kind == "domain":  # the victory tables keep the key they had before C was cached too
@@ -143,10 +165,12 @@ def cached_domain(
     grow_until_converged: bool = False,
     cache_dir: Path | None = None,
     progress=None,
+    store: bool = True,
 ) -> tuple[Domain, bool]:
     """The victory domain from the cache, computed and stored if missing or bad.
 
     ``progress(tau, horizon)`` is called after every solver step when the table is computed.
+    ``store=False`` computes a missing table without writing it (see :func:`writable`).
 
     Returns:
         ``(domain, hit)``: ``hit`` is True when the table came from disk.
@@ -175,7 +199,8 @@ def cached_domain(
         "converged": dom.converged,
         "volumes": list(dom.volumes),
     }
-    _write(folder, path, dom.values, meta)
+    if store:
+        _write(folder, path, dom.values, meta)
     return dom, False
 
 
@@ -187,6 +212,7 @@ def cached_conflict(
     settings: SolverSettings | str = "high",
     cache_dir: Path | None = None,
     progress=None,
+    store: bool = True,
 ) -> tuple[np.ndarray, bool]:
     """The no-manoeuvre conflict table C (:func:`~.domain.conflict`) from the cache, computed and
     stored if missing or bad; keyed like :func:`cached_domain` and checked the same way.
@@ -200,5 +226,6 @@ def cached_conflict(
     if found is not None:
         return found[0], True
     values = conflict(grid, dynamics, radius, horizon, settings, progress=progress)
-    _write(folder, path, values, {"description": desc})
+    if store:
+        _write(folder, path, values, {"description": desc})
     return values, False

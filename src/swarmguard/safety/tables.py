@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..reach.cache import cached_conflict, cached_domain
+from ..reach.cache import cached_conflict, cached_domain, writable
 from ..reach.grid import Grid
 from ..reach.systems.air3d import Air3D
 from .filter import SafetyTables, TableSet, vertical_clearance
@@ -118,7 +118,9 @@ def table_radius(spec: TableSpec) -> float:
 GROW, MAX_GROW = 1.6, 8
 
 
-def pair_tables(spec: TableSpec, cache_dir: Path | None = None, progress=None) -> SafetyTables:
+def pair_tables(
+    spec: TableSpec, cache_dir: Path | None = None, progress=None, store: bool | None = None
+) -> SafetyTables:
     """The decision layer's tables for ``spec``, from the cache (computed and stored if missing).
 
     The box must hold the unavoidable set: a pair off the box is free, so a box that cut the set
@@ -127,8 +129,10 @@ def pair_tables(spec: TableSpec, cache_dir: Path | None = None, progress=None) -
     :func:`_box`) and the tables are solved again; each attempt is cached, so a warm cache only
     loads them. ``progress(tau, horizon)`` is called by the solver while a table is computed.
     """
+    if store is None:
+        store = writable(cache_dir)
     for _ in range(MAX_GROW):
-        tables = _solve(spec, cache_dir, progress)
+        tables = _solve(spec, cache_dir, progress, store)
         v = tables.victory.values
         touch = (v[-1].min() <= 0.0, v[0].min() <= 0.0, min(v[:, 0].min(), v[:, -1].min()) <= 0.0)
         caps = _box(spec), _box(replace(spec, box_scale=tuple(GROW * x for x in spec.box_scale)))
@@ -144,14 +148,14 @@ def pair_tables(spec: TableSpec, cache_dir: Path | None = None, progress=None) -
     return tables
 
 
-def _solve(spec: TableSpec, cache_dir: Path | None, progress) -> SafetyTables:
+def _solve(spec: TableSpec, cache_dir: Path | None, progress, store: bool) -> SafetyTables:
     r = table_radius(spec)
     grid = table_grid(spec, r)
     dyn = Air3D(va=spec.va, vb=spec.vb, u_bound=spec.ua, d_bound=max(spec.ub, 1e-9))
     dom, _ = cached_domain(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,
-                           progress=progress)  # fmt: skip
+                           progress=progress, store=store)  # fmt: skip
     table_c, _ = cached_conflict(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,
-                                 progress=progress)  # fmt: skip
+                                 progress=progress, store=store)  # fmt: skip
     clear = math.inf  # planar: every pair shares one altitude
     if spec.climb is not None:
         other = spec.climb if spec.climb_b is None else spec.climb_b
@@ -174,5 +178,6 @@ def table_set(
     distinct: dict[TableSpec, int] = {}
     for (a, b), spec in sorted(specs.items()):
         pair[a, b] = distinct.setdefault(spec, len(distinct))
-    tables = tuple(pair_tables(s, cache_dir, progress) for s in distinct)
+    store = writable(cache_dir)  # asked once: one warning for a cache that cannot be written
+    tables = tuple(pair_tables(s, cache_dir, progress, store) for s in distinct)
     return TableSet(tables, pair, tuple(labels))
