@@ -13,7 +13,7 @@ from scipy.optimize import linear_sum_assignment
 
 from swarmguard import stability as st
 from swarmguard.cli import main
-from swarmguard.scenario import load_scenario
+from swarmguard.scenario import load_scenario, parse_scenario
 from swarmguard.stability.dynamics import _size
 from swarmguard.stability.numeric import _steps
 
@@ -41,28 +41,49 @@ def test_pair_closed_form_agrees_with_simulator_jacobian(planar):
     for speed, k_psi, w in itertools.product((10.0, 20.0, 40.0), (0.2, 0.5), PAIR_WEIGHTS):
         k_gamma = 0.7 * k_psi  # the two gains need not be equal
         args = (speed, k_psi, k_gamma, w.get("cohesion", 0), w.get("following", 0),
-                w.get("alliance", 0), w.get("dispersion", 0))  # fmt: skip
+                w.get("alliance", 0))  # fmt: skip
         disp = w.get("dispersion", 0) > 0
-        r = st.pair_analysis(*args, min_interval=1e9).distance  # the ring it predicts
-        d_min = 2.0 * r if disp else 0.5 * r
+        r0 = st.pair_analysis(*args).distance  # the ring without dispersion
+        d_min = 2.0 * r0 if disp else 0.5 * r0
         c = st.case(
-            2, speed, k_psi, k_gamma, w, min_interval=d_min, detection=10 * r, planar=planar,
+            2, speed, k_psi, k_gamma, w, min_interval=d_min, detection=20 * r0, planar=planar,
             min_turn_radius=1.0, uav={"max_roll_deg": 85.0, "load_factor_yaw": 20.0},
         )  # fmt: skip
         pa = c.pair()
         assert pa.valid, pa.conditions
-        assert pa.dispersion_active == disp
+        assert pa.dispersion_active == disp == pa.piecewise
+        assert (0 < pa.urgency < 1) if disp else pa.urgency == 0  # g(r*), r0 < r* < d_min
         res = st.stability(c)
         assert res.verdict == "stable"
+        assert res.piecewise == disp  # the look-ahead's corner, exactly where dispersion acts
         assert res.symmetry == ("translation x", "translation y", *(() if planar else ("translation z",)), "rotation")  # fmt: skip  # noqa: E501
         assert np.max(res.symmetry_residual) < 1e-6
-        err, _ = _match(pa.eigenvalues, res.eigenvalues)
-        rel = err / np.abs(pa.eigenvalues)
-        worst = max(worst, float(rel.max()))
+        sides = [(pa.eigenvalues, res.eigenvalues)]
+        if disp:  # the closing side too: its own spectrum, not the same as the opening one
+            sides.append((pa.eigenvalues_closing, res.eigenvalues_closing))
+            assert np.abs(pa.closing - pa.horizontal).max() > 1e-3
+        for closed, numeric in sides:
+            err, _ = _match(closed, numeric)
+            worst = max(worst, float((err / np.abs(closed)).max()))
         # the equilibrium the solver found is the closed-form ring
-        assert _size(c, res.equilibrium.x) == pytest.approx(r / 2, rel=1e-6)
+        assert _size(c, res.equilibrium.x) == pytest.approx(pa.distance / 2, rel=1e-6)
         assert res.equilibrium.omega == pytest.approx(pa.omega, rel=1e-6)
     assert worst < 1e-4
+
+
+def test_pair_with_dispersion_decays_at_the_piecewise_linear_rate():
+    # the two linear pieces (opening, closing) flown exactly from the closed forms give the rate
+    # the simulator flies; neither piece's own eigenvalues does
+    w = {"cohesion": 1.0, "dispersion": 0.3, "alliance": 0.4}
+    r0 = st.pair_analysis(10.0, 0.2, 0.14, 1.0, 0.0, 0.4).distance
+    c = st.case(2, 10.0, 0.2, 0.14, w, min_interval=2 * r0, detection=20 * r0)
+    pa, res = c.pair(), st.stability(c)
+    assert res.piecewise and res.verdict == "stable"
+    assert pa.decay_rate == pytest.approx(res.decay_rate, rel=0.02)
+    assert -res.flown_rate == res.decay_rate
+    opening, closing = -pa.horizontal.real.max(), -pa.closing.real.max()
+    assert closing < pa.decay_rate < opening
+    assert abs(pa.decay_rate - opening) > 0.05 * opening
 
 
 def test_seed_claim_of_real_eigenvalues_needs_strong_dispersion():
@@ -159,22 +180,42 @@ def _dispersed_ring(n: int, d: float) -> st.StabilityCase:
 def test_weight_set_called_unstable_diverges_in_simulation():
     c = _dispersed_ring(6, 0.3)
     res = st.stability(c)
-    assert res.verdict == "unstable" and not res.kinks
+    # every neighbour pair disperses: a corner at each (the look-ahead), and both sides grow
+    assert res.verdict == "unstable" and not res.kinks and len(res.switches) == 6
+    assert res.eigenvalues.real.max() > 0.05 and res.eigenvalues_closing.real.max() > 0.05
     rate, _, dev = st.simulated_decay(
         c, res.equilibrium, amplitude=1e-10, duration=200.0, start=0.5
     )
     assert dev[-1] > 1e4 * dev[0]  # it leaves the equilibrium
-    assert rate == pytest.approx(-res.decay_rate, rel=0.10)  # at the rate the analysis gives
+    assert rate == pytest.approx(-res.decay_rate, rel=0.10)  # the analysis' shorter flight
+    lo, hi = sorted([res.eigenvalues.real.max(), res.eigenvalues_closing.real.max()])
+    assert 0.9 * lo < rate < 1.1 * hi  # between the two pieces' growth
 
 
-def test_defaults_have_no_smooth_equilibrium():
-    # the defaults' dispersion (10) outweighs cohesion + following (0.75): the pair sits on the
-    # dispersion switch and weaves (docs/model.md "known behaviour"); the verdict says so
-    c = st.case_from_scenario(load_scenario("single-swarm"), count=2)
+def test_defaults_have_a_stable_piecewise_linear_ring():
+    # the defaults' dispersion (10) now pushes by its urgency (d_min - r)/(r - R_c): the pair has
+    # a ring just inside d_min (D = d g(r*) = 0.29 < c = 0.75), no longer the switch at d_min.
+    # The look-ahead leaves a corner there (closing / opening); both pieces decay, and so does
+    # the flown perturbation, at the rate of the two pieces together
+    sc = load_scenario("single-swarm")
+    c = st.case_from_scenario(sc, count=2)
     assert any("homing" in n for n in c.notes)
-    res = st.stability(c)
-    assert res.verdict == "non-smooth"
-    assert "d_min = 60" in res.notes[-1]
+    pa, res = c.pair(), st.stability(c)
+    assert pa.valid and pa.piecewise
+    assert res.verdict == "stable" and res.piecewise and not res.kinks and not res.saturated
+    assert pa.distance == pytest.approx(58.4327, abs=1e-4)  # inside d_min = 60 m
+    assert 2 * _size(c, res.equilibrium.x) == pytest.approx(pa.distance, rel=1e-6)
+    assert abs(res.equilibrium.omega) == pytest.approx(abs(pa.omega), rel=1e-6)
+    for closed, numeric in ((pa.eigenvalues, res.eigenvalues),
+                            (pa.eigenvalues_closing, res.eigenvalues_closing)):  # fmt: skip
+        assert np.all(numeric.real < 0)  # every non-symmetry mode decays, on both sides
+        err, _ = _match(closed, numeric)
+        assert np.all(err < 1e-4 * np.abs(closed))
+    # flown: the discrete step shifts the rate by O(|mu|^2 dt) (|mu| = 2 1/s); at dt = 0.01 s
+    raw = sc.model_dump(exclude={"defaults"})
+    raw["simulation"].update(dt=0.01, record_interval=0.01)
+    fine = st.case_from_scenario(parse_scenario(raw, sc.name), count=2)
+    assert st.stability(fine).decay_rate == pytest.approx(pa.decay_rate, rel=0.10)
 
 
 def test_cli_writes_table_verdict_and_figure(tmp_path, capsys):

@@ -81,7 +81,7 @@ class StabilityCase:
             self.speed, self.k_psi, self.k_gamma, self.weight("cohesion"),
             self.weight("following"), self.weight("alliance"), self.weight("dispersion"),
             float(p.min_interval[0]), float(p.detection[0]), float(p.psi_rate_max[0]),
-            self.planar,
+            self.planar, float(p.collision_radius[0]),
         )  # fmt: skip
 
     def pack(self, state: SwarmState) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import linalg, optimize, signal
 
-from ..kinematics import wrap_angle
+from ..kinematics import unit_velocity, wrap_angle
 from ..simulate import step
 from .dynamics import StabilityCase, _positions, _size, comoving_field, vector_field
 
@@ -27,6 +27,8 @@ __all__ = [
     "fit_rate",
     "guess",
     "jacobian",
+    "lookahead_switches",
+    "one_sided_jacobians",
     "simulated_decay",
     "stability",
     "symmetry_basis",
@@ -34,6 +36,9 @@ __all__ = [
 
 #: verdicts, from the reduced eigenvalues (or why there are none)
 VERDICTS = ("stable", "marginal", "unstable", "non-smooth", "no equilibrium")
+
+#: a flown rate [1/s] within this of 0 is "marginal" (piecewise-linear equilibria, docs §4.3)
+FLOWN_TOL = 1e-3
 
 
 # --------------------------------------------------------------------------------------------
@@ -200,6 +205,70 @@ def symmetry_basis(c: StabilityCase, x: np.ndarray) -> tuple[np.ndarray, tuple]:
     return np.stack(cols, axis=1), tuple(names)
 
 
+def lookahead_switches(c: StabilityCase, x: np.ndarray, rel: float = 1e-9) -> list:
+    """The pairs (i, j) at which the dispersion look-ahead switches at ``x``: both within d_min
+    (dispersion acts between them) and r.w = 0 to ``rel`` (the clip of t_c at 0, rules/
+    dispersion.py). At any rigid relative equilibrium every pair has r.w = 0 (the relative
+    velocity of a rigid rotation is across the line of sight), so every dispersing pair is one.
+    """
+    if c.weight("dispersion") <= 0:
+        return []
+    s = c.unpack(x)
+    v = s.speed[:, None] * unit_velocity(s.psi, s.gamma)
+    dmin = float(c.params.min_interval[0])
+    out = []
+    for i in range(c.n):
+        for j in range(i + 1, c.n):
+            r, w = s.pos[j] - s.pos[i], v[j] - v[i]
+            nr, nw = np.linalg.norm(r), np.linalg.norm(w)
+            if nr < dmin and nw > 0 and abs(r @ w) <= rel * nr * nw:
+                out.append((i, j))
+    return out
+
+
+def _closing_sum(c: StabilityCase, x: np.ndarray, pairs: list) -> float:
+    s = c.unpack(x)
+    v = s.speed[:, None] * unit_velocity(s.psi, s.gamma)
+    return float(sum((s.pos[j] - s.pos[i]) @ (v[j] - v[i]) for i, j in pairs))
+
+
+def one_sided_jacobians(
+    c: StabilityCase, x: np.ndarray, omega: float, pairs: list, rel_step: float = 1e-5
+) -> tuple[np.ndarray, np.ndarray]:
+    """The co-moving Jacobians on the two sides of the look-ahead switch at ``x``.
+
+    S(x) = sum over ``pairs`` of r.w (the pairs' closing speed times distance): S > 0 opening
+    (t_c = 0), S < 0 closing (t_c > 0). Each side's Jacobian is the central-difference one taken
+    about a point moved off ``x`` along grad S (by a few steps, so the whole stencil is on that
+    side), extrapolated back to ``x`` (Richardson, from two such offsets). Returns
+    ``(J_open, J_close)``. With one pair (two members) the switch is one plane and these are the
+    two linear pieces of the field; with more pairs they are the pieces the breathing mode (all
+    pairs opening, all closing) flies through.
+    """
+    h = _steps(c, x, rel_step)
+    grad = np.empty(c.dim)
+    for j in range(c.dim):
+        e = np.zeros(c.dim)
+        e[j] = h[j]
+        grad[j] = (_closing_sum(c, x + e, pairs) - _closing_sum(c, x - e, pairs)) / (2 * h[j])
+    gy = h * grad  # in units of the steps
+    unit = gy / np.linalg.norm(gy)
+    kappa = 2.0 * np.max(np.abs(gy)) / np.linalg.norm(gy)
+    out = []
+    for side in (1.0, -1.0):
+        js = []
+        for m in (1.0, 2.0):
+            js.append(jacobian(c, x + side * m * kappa * unit * h, omega, rel_step)[0])
+        out.append(2.0 * js[0] - js[1])
+    return out[0], out[1]
+
+
+def _reduced(jac: np.ndarray, s: np.ndarray) -> np.ndarray:
+    q = linalg.null_space(s.T)
+    mu = np.linalg.eigvals(q.T @ jac @ q)
+    return mu[np.lexsort((-mu.imag, -mu.real))]
+
+
 @dataclass(frozen=True)
 class StabilityResult:
     """What :func:`analyse` found.
@@ -216,7 +285,12 @@ class StabilityResult:
         kinks: state components at which the field is not differentiable (see :func:`jacobian`).
         saturated: members whose turn rate sits at its limit at the equilibrium.
         margins: distance from the nearest switching surfaces: {"dispersion (d_min)": m, ...}.
-        jacobian: the full ``[dim, dim]`` co-moving Jacobian.
+        jacobian: the full ``[dim, dim]`` co-moving Jacobian (central differences; at a corner,
+            the mean of the two sides).
+        switches: the pairs at which the dispersion look-ahead switches (see :attr:`piecewise`).
+        eigenvalues_closing: the reduced eigenvalues of the closing side (piecewise only).
+        flown_rate: the exponential rate of a small perturbation flown by the simulator [1/s]
+            (piecewise only; positive grows).
     """
 
     equilibrium: Equilibrium
@@ -231,6 +305,16 @@ class StabilityResult:
     margins: dict = field(default_factory=dict)
     jacobian: np.ndarray | None = None
     notes: tuple = ()
+    switches: tuple = ()
+    eigenvalues_closing: np.ndarray | None = None
+    flown_rate: float = math.nan
+
+    @property
+    def piecewise(self) -> bool:
+        """The field has a corner at the equilibrium (the dispersion look-ahead, docs §4.3):
+        ``eigenvalues`` are the opening side's, ``eigenvalues_closing`` the closing side's, and
+        the verdict and decay rate come from flight (``flown_rate``)."""
+        return bool(self.switches)
 
     def rows(self) -> list[dict]:
         """The eigenvalue table: one row per mode, symmetry modes first."""
@@ -238,8 +322,13 @@ class StabilityResult:
             {"mode": name, "real": 0.0, "imag": 0.0, "kind": f"symmetry (|Js| = {r:.1e})"}
             for name, r in zip(self.symmetry, self.symmetry_residual, strict=True)
         ]
+        tag = " open" if self.piecewise else ""
         for i, (mu, kind) in enumerate(zip(self.eigenvalues, self.kinds, strict=True)):
-            out.append({"mode": f"{i + 1}", "real": mu.real, "imag": mu.imag, "kind": kind})
+            out.append({"mode": f"{i + 1}{tag}", "real": mu.real, "imag": mu.imag, "kind": kind})
+        if self.piecewise:
+            for i, mu in enumerate(self.eigenvalues_closing):
+                out.append({"mode": f"{i + 1} close", "real": mu.real, "imag": mu.imag,
+                            "kind": "closing side"})  # fmt: skip
         if not self.equilibrium.converged:
             out = [{"mode": "-", "real": math.nan, "imag": math.nan, "kind": self.verdict}]
         return out
@@ -306,9 +395,37 @@ def analyse(
     verdict = "unstable" if lead > zero else "marginal" if lead >= -zero else "stable"
     names_k = [*("xyz"[: (2 if c.planar else 3)]), "psi", *([] if c.planar else ["gamma"])]
     kinks = tuple(f"{names_k[j // c.n]}[{j % c.n}]" for j in np.flatnonzero(kink))
+    switches, closing, flown = (), None, math.nan
     if kinks:
         verdict = "non-smooth"
         notes.append("the field is not differentiable at the equilibrium: " + ", ".join(kinks))
+    elif switches := tuple(lookahead_switches(c, eq.x)):
+        # a corner: the look-ahead of dispersion is on (closing) on one side of r.w = 0 and off
+        # (opening) on the other; each side is linear, the whole is not (docs/stability.md §4.3)
+        j_open, j_close = one_sided_jacobians(c, eq.x, eq.omega, list(switches), rel_step)
+        mu, closing = _reduced(j_open, s), _reduced(j_close, s)
+        zero = tol * max(1.0, float(np.max(np.abs(mu))))
+        kinds = tuple(
+            "neutral" if abs(m) <= zero else "centre" if abs(m.real) <= zero
+            else "growing" if m.real > 0 else "decaying"
+            for m in mu
+        )  # fmt: skip
+        sides = max(float(mu.real.max()), float(closing.real.max()))
+        duration = float(np.clip(8.0 / max(abs(sides), 1e-9), 30.0, 300.0))
+        flown = simulated_decay(c, eq, amplitude=1e-8, duration=duration)[0]
+        lead = flown
+        verdict = (
+            "unstable" if flown > FLOWN_TOL else "marginal" if flown >= -FLOWN_TOL else "stable"
+        )
+        pairs = ", ".join(f"{i}-{j}" for i, j in switches[:6]) + (
+            " ..." if len(switches) > 6 else ""
+        )
+        notes.append(
+            f"piecewise linear at the equilibrium: the dispersion look-ahead switches on r.w = 0 "
+            f"for pairs {pairs}; eigenvalues of the opening side (t_c = 0) and the closing side; "
+            f"verdict and slowest decay rate from a 1e-8 perturbation flown {duration:.0f} s "
+            f"(rate {flown:+.4g} 1/s)"
+        )
     rates = vector_field(c, eq.x)[(2 if c.planar else 3) * c.n :][: c.n]
     sat = tuple(
         int(i) for i in np.flatnonzero(np.abs(rates) >= c.params.psi_rate_max * (1 - 1e-12))
@@ -320,8 +437,9 @@ def analyse(
     if sat:
         notes.append(f"turn rate saturated for members {list(sat)} (|psi'| = psi_rate_max)")
     return StabilityResult(
-        eq, mu, kinds, names, sres, verdict, -lead, kinks, sat, _margins(c, eq.x), jac, tuple(notes)
-    )
+        eq, mu, kinds, names, sres, verdict, -lead, kinks, sat, _margins(c, eq.x), jac,
+        tuple(notes), switches, closing, flown,
+    )  # fmt: skip
 
 
 def stability(c: StabilityCase, clockwise: bool = True, settle: float = 0.0) -> StabilityResult:
