@@ -106,3 +106,39 @@ def test_only_plots_import_matplotlib():
             assert not any(n.split(".")[0] == "matplotlib" for n in names), (
                 f"{path.relative_to(ROOT)}:{node.lineno} imports matplotlib (figures live in plots/)"
             )
+
+
+RULE_FILES = ("alliance", "cohesion", "dispersion", "evasion", "following", "homing")
+
+
+@pytest.mark.parametrize("name", RULE_FILES)
+def test_no_rule_imports_another_rule_or_the_simulator(name):
+    path = ROOT / "rules" / f"{name}.py"
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+            assert node.module.split(".")[0] not in RULE_FILES, (
+                f"rules/{name}.py:{node.lineno} imports rules/{node.module}.py: rules are "
+                "composed by the rule table, not by each other"
+            )
+    deps = {dep for _, dep in _imports(path)}
+    assert not deps & {"simulate", "mechanisms", "safety", "scenario"}, (name, deps)
+
+
+def test_nothing_below_the_cli_prints():
+    for path in _modules():
+        if _owner(path) in {"cli", "__main__"}:
+            continue
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            is_print = isinstance(node, ast.Call) and getattr(node.func, "id", None) == "print"
+            is_std = (
+                isinstance(node, ast.Attribute)
+                and node.attr in {"stdout", "stderr"}
+                and getattr(node.value, "id", None) == "sys"
+            )
+            if is_print or is_std:
+                raise AssertionError(
+                    f"{path.relative_to(ROOT)}:{node.lineno} prints: only cli.py prints "
+                    "(report through return values, callbacks or warnings)"
+                )
