@@ -23,8 +23,9 @@ from swarmguard.run import Run
 from swarmguard.scenario import parse_scenario
 
 #: member swarms not back within REFORM_FACTOR by the end of the 300 s run since issue 11's
-#: dispersion (docs/results.md, simulation 1): the cold flock keeps the wide shape for longer
-NOT_REFORMED = {("crossing", "member"), ("crossing-135", "member")}
+#: dispersion (docs/results.md, simulation 1): the cold flock keeps the wide shape for longer.
+#: The doc's verdict is checked against the table by test_results_md_table_is_what_the_experiment_gives
+NOT_REFORMED = {("crossing", "member")}
 
 
 @pytest.fixture(scope="module")
