@@ -123,3 +123,19 @@ def test_wilson_interval_known_values(k, n, lo, hi):
 
 def test_wilson_interval_of_nothing_is_nan():
     assert all(np.isnan(v) for v in wilson_interval(0, 0))
+
+
+def test_stranded_is_relative_to_the_undisturbed_spread():
+    # a swarm whose formed spread is 600 m (a swarm of 100) has edge members 600 m from its
+    # centroid; they are not stranded. One at 1,000 m is (> 500 m and > 1.5 x 600 m)
+    def flight(dist, scale):
+        dist, swarm = np.asarray(dist, float), np.zeros(len(dist), np.int64)
+        f = ge.Flight("hand", "none", "off", *([np.zeros(1)] * 6), np.zeros(1), np.zeros(1))
+        f.end_dist, f.end_swarm, f.final_scale = dist, swarm, np.array([scale])
+        return f
+
+    alone = flight([100.0, 600.0], 600.0)
+    assert ge.stranded_against(flight([100.0, 600.0, 850.0], 850.0), alone).tolist() == [0]
+    assert ge.stranded_against(flight([100.0, 600.0, 1000.0], 1000.0), alone).tolist() == [1]
+    small = flight([50.0, 80.0], 80.0)  # a tight swarm: the 500 m floor applies
+    assert ge.stranded_against(flight([50.0, 450.0, 520.0], 520.0), small).tolist() == [1]

@@ -105,9 +105,14 @@ def close_pairs(pictures, collision_radius: np.ndarray, counted: np.ndarray) -> 
     return np.unique(np.concatenate(codes)) if codes else np.zeros(0, np.int64)
 
 
+def centroid_distances(pos: Positions, swarm: Ids, n_swarms: int) -> np.ndarray:
+    """``[N]`` distance [m] of each member from its swarm's centroid."""
+    return np.linalg.norm(pos - swarm_centroids(pos, swarm, n_swarms)[swarm], axis=1)
+
+
 def stranded(pos: Positions, swarm: Ids, n_swarms: int, distance: float) -> np.ndarray:
     """``[S]`` members of each swarm farther than ``distance`` [m] from their swarm's centroid."""
-    d = np.linalg.norm(pos - swarm_centroids(pos, swarm, n_swarms)[swarm], axis=1)
+    d = centroid_distances(pos, swarm, n_swarms)
     return np.bincount(swarm[d > distance], minlength=n_swarms)
 
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..encounters import DETECTION, GeneratedEncounter, generate
-from ..metrics import close_pairs, stranded, swarm_scale, wilson_interval
+from ..metrics import centroid_distances, close_pairs, stranded, swarm_scale, wilson_interval
 from ..neighbors import ANY, OTHER, knn, mates_and_threats
 from ..scenario import Scenario, build, parse_scenario
 from ..simulate import step
@@ -50,8 +50,11 @@ __all__ = [
 
 MECHANISMS = ("overall", "member", "none")
 SAFETY = ("off", "filter")
-#: a member farther than this from its swarm's centroid at the end is stranded [m]
+#: a member is stranded when, at the end, it is farther from its swarm's centroid than both
+#: STRANDED_M [m] and STRANDED_FACTOR times the largest member distance of the same swarm flown
+#: alone (a formed swarm of 100 spans about 600 m: its edge members are not stranded)
 STRANDED_M = 500.0
+STRANDED_FACTOR = 1.5
 #: a route counts as completed in time within this factor of the undisturbed time
 COMPLETION_FACTOR = 1.5
 #: separations are measured within this distance [m] (beyond it: "more than this") every
@@ -143,6 +146,11 @@ class Flight:
     stranded: np.ndarray
     reformed: np.ndarray
     undisturbed_t: np.ndarray | None = None
+    #: per member at the end: distance to its swarm's centroid [m] and its swarm; per swarm the
+    #: largest such distance (the final scale)
+    end_dist: np.ndarray | None = None
+    end_swarm: np.ndarray | None = None
+    final_scale: np.ndarray | None = None
     worst: dict = field(default_factory=dict)
 
     def encounter_rows(self) -> list[dict]:
@@ -240,11 +248,14 @@ def fly(
             pre = scales[seen[0], s]
             reformed[s] = float((scales[seen[-1] :, s] <= REFORM_FACTOR * pre).any())
     swarm_ids = np.where(member, state.swarm, 0)
-    strand = stranded(state.pos[member], swarm_ids[member], n_sw, STRANDED_M)
+    end_swarm = swarm_ids[member]
+    end_dist = centroid_distances(state.pos[member], end_swarm, n_sw)
+    strand = stranded(state.pos[member], end_swarm, n_sw, STRANDED_M)
     flight = Flight(
         sc.name.removesuffix("-world"), sc.swarms[0].mechanism, sc.swarms[0].safety,
         n_pairs > 0, n_pairs, min_within, min_across, slot_of_group[:n_sw], done_t, strand,
-        reformed,
+        reformed, end_dist=end_dist, end_swarm=end_swarm,
+        final_scale=_max_by(end_dist, end_swarm, n_sw),
     )  # fmt: skip
     # the worst encounters as trajectories in their own frame: most pairs, then closest
     order = np.lexsort((np.minimum(min_within, min_across), -n_pairs))[:KEEP_WORST]
@@ -255,6 +266,21 @@ def fly(
         flight.worst[int(m)] = (np.asarray(frame_t), pos[:, own] - off, state.swarm[own],
                                 member[own], pairs[slot[pairs // n] == m])  # fmt: skip
     return flight
+
+
+def stranded_against(flight: Flight, alone: Flight) -> np.ndarray:
+    """``[S]`` members of each swarm of ``flight`` stranded at the end: farther from their swarm's
+    centroid than both ``STRANDED_M`` and ``STRANDED_FACTOR`` times that swarm's final scale in
+    the undisturbed flight ``alone`` (the same swarms, flown alone)."""
+    limit = np.maximum(STRANDED_M, STRANDED_FACTOR * alone.final_scale)
+    far = flight.end_dist > limit[flight.end_swarm]
+    return np.bincount(flight.end_swarm[far], minlength=limit.size)
+
+
+def _max_by(values: np.ndarray, group: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(n)
+    np.maximum.at(out, group, values)
+    return out
 
 
 def run(
@@ -280,6 +306,7 @@ def run(
         f = fly(sc, groups, len(units), offsets, report(i, f"{family}: {mech} / {safety}"))
         f.family = family
         f.undisturbed_t = alone.done_t
+        f.stranded = stranded_against(f, alone)
         out.append(f)
     return out
 
