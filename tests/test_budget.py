@@ -3,6 +3,8 @@ and exit 2 before anything is allocated."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -102,4 +104,67 @@ def test_memory_errors_end_in_one_line(tmp_path, monkeypatch, capsys):
     out = tmp_path / "r"
     assert main(["run", "single-swarm", "--duration", "1", "--out", str(out)]) == 2
     assert "out of memory" in _one_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _status(argv) -> int:
+    """main's exit status, whether it returns it or argparse exits."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["experiment", "runtime", "--sizes", "inf"], "--sizes"),
+        (["experiment", "runtime", "--sizes", "nan"], "--sizes"),
+        (["experiment", "runtime", "--sizes", "2.5"], "--sizes"),
+        (["experiment", "runtime", "--sizes", ""], "--sizes"),
+        (["experiment", "runtime", "--rule-sizes", "1e400"], "--rule-sizes"),
+        (["experiment", "campaign", "--altitude-gap", "inf", "--n", "1"], "--altitude-gap"),
+        (["experiment", "campaign", "--altitude-gap", "nan", "--n", "1"], "--altitude-gap"),
+        (["experiment", "campaign", "--altitude-gap", "1e308", "--n", "1"], "--altitude-gap"),
+        (["experiment", "campaign", "--duration", "inf"], "--duration"),
+        (["run", "single-swarm", "--duration", "nan"], "--duration"),
+        (["domain", "--dt", "1e308"], "--dt"),
+        (["domain", "--dt", "inf"], "--dt"),
+        (["domain", "--dt", "3.0", "--horizon", "2.0"], "--dt"),
+        (["domain", "--horizon", "inf"], "--horizon"),
+        (["domain", "--speed-a", "1e308"], "--speed-a"),
+        (["domain", "--speed-b", "2e4"], "--speed-b"),
+        (["domain", "--turn-a", "1e300"], "--turn-a"),
+        (["domain", "--radius", "1e-300"], "--radius"),
+        (["domain", "--radius", "1e308"], "--radius"),
+        (["domain", "--headings", "0,inf"], "--headings"),
+        (["stability", "--sweep", "cohesion=0:1e308:3"], "--sweep"),
+        (["stability", "--sweep", "speed=1:1e9:3"], "--sweep"),
+    ],
+)
+def test_non_finite_and_out_of_bounds_options_are_one_line_naming_the_option(
+    tmp_path, capsys, argv, named
+):
+    # each option's own bounds come first: the message names it (not a derived size's option)
+    out = tmp_path / "out"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an overflow warning is a failure too
+        assert _status([*argv, "--out", str(out)]) == 2
+    line = _one_line(capsys)
+    assert named in line and "Traceback" not in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_domain_with_a_huge_radius_is_refused_at_once(tmp_path):
+    # it ran forever on a NaN grid; now it is refused before solving
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "swarmguard", "domain", "--out", str(tmp_path / "d"),
+         "--radius", "1e308"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2 and "--radius" in done.stderr
+    assert done.stderr.count("\n") == 1
     assert list(tmp_path.iterdir()) == []

@@ -116,7 +116,10 @@ def test_run_with_an_intruder(tmp_path, capsys):
     assert main(["run", "intruder", "--duration", "3", "--out", str(out)]) == 0
     traj = pq.read_table(out / "trajectories.parquet")
     assert "intruder" in set(traj.column("swarm_name").to_pylist())
-    assert "min separation in intruder" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    # the intruder is not a swarm: no per-swarm lines for it
+    assert "in intruder" not in printed and "of intruder" not in printed
+    assert "min separation in" in printed and "final scale of" in printed
 
 
 def test_run_with_a_mechanism(tmp_path):
@@ -167,9 +170,9 @@ def test_filter_run_builds_its_tables_with_progress_first(tmp_path, monkeypatch)
     calls = []
     real = tables.pair_tables
 
-    def spy(spec, cache_dir=None, progress=None):
-        calls.append(progress)
-        return real(spec, cache_dir, progress)
+    def spy(spec, cache_dir=None, progress=None, store=None):
+        calls.append((spec, progress))
+        return real(spec, cache_dir, progress, store)
 
     monkeypatch.setattr(tables, "pair_tables", spy)
     sc = tmp_path / "f.toml"
@@ -179,7 +182,11 @@ def test_filter_run_builds_its_tables_with_progress_first(tmp_path, monkeypatch)
     )
     out = tmp_path / "r"
     assert main(["run", str(sc), "--out", str(out), "--duration", "1", "--no-figures"]) == 0
-    assert len(calls) == 1 and callable(calls[0])  # before build(), which found them cached
+    # every pair's tables first with progress; build() then only loads them from the cache
+    first = {}
+    for spec, progress in calls:
+        first.setdefault(spec, progress)
+    assert first and all(callable(p) for p in first.values())
     assert any((tmp_path / "cache").iterdir())
 
 
@@ -229,3 +236,80 @@ def test_experiment_encounters_tiny_run_and_bad_input(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "expected" in err
         assert not bad_out.exists()
+
+
+def _summary(**changes) -> dict:
+    base = {
+        "n_uav": 13, "duration_s": 3.0, "min_separation_within_m": [20.0],
+        "min_separation_across_m": 50.0, "collision_pair_samples": 0, "final_scale_m": [30.0],
+        "mean_heading_change_rad": 0.1, "wall_time_s": 0.5, "n_member_swarms": 1,
+        "knn_truncated_max": 0, "knn_truncated_samples": 0, "off_table_pair_samples": 0,
+    }  # fmt: skip
+    return {**base, **changes}
+
+
+@pytest.mark.parametrize("final", [[30.0], [30.0, 0.0]])  # members only, or every group (older)
+def test_summary_lists_member_swarms_only_and_truncations_when_not_zero(final):
+    from swarmguard.cli import _summary_table
+
+    text = _summary_table(_summary(final_scale_m=final), ["swarm", "intruder"])
+    assert "final scale of swarm" in text and "min separation in swarm" in text
+    assert "intruder" not in text
+    assert "k neighbours" not in text and "off the safety tables" not in text
+    text = _summary_table(
+        _summary(knn_truncated_max=4, knn_truncated_samples=7, off_table_pair_samples=2),
+        ["swarm", "intruder"],
+    )
+    lines = text.splitlines()
+    assert any("k neighbours" in x and x.endswith(" 4") for x in lines)
+    assert any("k-NN truncation" in x and x.endswith(" 7") for x in lines)
+    assert any("off the safety tables" in x and x.endswith(" 2") for x in lines)
+
+
+def test_domain_budget_uses_the_solvers_rate_on_the_experiments_grid(monkeypatch, tmp_path):
+    import numpy as np
+
+    from swarmguard import budget
+    from swarmguard.experiments import domain as dm
+    from swarmguard.reach import Air3D
+
+    dyn = Air3D(va=7.0, vb=3.0, u_bound=0.5, d_bound=1.5)
+    g = dm.domain_grid(4.0, 21)
+    solver = float((dyn.partial_max(g.states) / g.spacing).sum(-1).max())  # as reach.solver has it
+    rate = dm.solver_rate(dyn, 4.0, 21)
+    assert 0.97 * solver <= rate <= 1.1 * solver  # an estimate, from above but for the sampling
+    seen = {}
+    real = budget.domain_cost
+
+    def spy(n, key="--grid", horizon=None, rate=0.0):
+        seen["rate"] = rate
+        raise budget.BudgetError("--grid", n, "stop here")
+
+    monkeypatch.setattr(budget, "domain_cost", spy)
+    argv = ["domain", "--speed-a", "7", "--speed-b", "3", "--turn-a", "0.5", "--turn-b", "1.5",
+            "--radius", "4", "--grid", "21", "--out", str(tmp_path / "d")]  # fmt: skip
+    assert main(argv) == 2
+    assert seen["rate"] == rate
+    assert real is not spy and np.isfinite(seen["rate"])
+
+
+def test_domain_takes_both_solved_tables_from_the_cache(monkeypatch, tmp_path):
+    import swarmguard.reach.cache as cache
+    from swarmguard.experiments import domain as dm
+
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path / "cache"))
+    first = dm.compute(5.0, 5.0, 1.0, 1.0, 5.0, 1.0, 15, "low")
+    assert not first.cache_hit
+    assert [p.name.split("-")[0] for p in sorted((tmp_path / "cache").iterdir())] == [
+        "conflict", "domain",
+    ]  # fmt: skip
+
+    def no_solve(*args, **kwargs):
+        raise AssertionError("solved again despite the cache")
+
+    monkeypatch.setattr(cache, "conflict", no_solve)
+    monkeypatch.setattr(cache, "victory_domain", no_solve)
+    again = dm.compute(5.0, 5.0, 1.0, 1.0, 5.0, 1.0, 15, "low")
+    assert again.cache_hit
+    for name, values in first.values.items():
+        assert (again.values[name] == values).all(), name

@@ -172,9 +172,45 @@ def test_a_second_run_on_a_locked_folder_fails_clearly(tmp_path, capsys):
         )  # fmt: skip
         assert done.returncode == 2
         assert done.stderr.count("\n") == 1 and "another swarmguard" in done.stderr
-        assert f"pid {os.getpid()}" in done.stderr
+        assert f"held by pid {os.getpid()}" in done.stderr
     assert (out / MARKER).read_text() == stamp  # the first run's folder was not replaced
     assert not (tmp_path / ".run.lock").exists()
+
+
+_HOLDER = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_CREAT | os.O_RDWR, 0o644)
+fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+os.write(fd, f"{os.getpid()}\\n".encode())
+print("holding", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_lock_held_by_another_process_makes_the_run_fail_clearly(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out), *RUN]) == 0
+    stamp, inode = (out / MARKER).read_text(), out.stat().st_ino
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, str(tmp_path / ".run.lock")], stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "holding"
+        assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 2
+        line = _one_line_error(capsys)
+        assert "another swarmguard" in line and f"held by pid {holder.pid}" in line
+        assert (out / MARKER).read_text() == stamp and out.stat().st_ino == inode
+        assert (tmp_path / ".run.lock").exists()  # the holder's, left alone
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()
+    # the kernel dropped the dead holder's flock: its lock file is taken over
+    assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 0
+    assert f"stale lock {tmp_path / '.run.lock'} (pid {holder.pid}" in capsys.readouterr().err
+    assert out.stat().st_ino != inode  # replaced by the new run
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["run"]
 
 
 def test_a_stale_lock_is_taken_over(tmp_path, capsys):
@@ -183,6 +219,35 @@ def test_a_stale_lock_is_taken_over(tmp_path, capsys):
     assert main(["run", "--out", str(out), *RUN]) == 0
     assert "stale lock" in capsys.readouterr().err
     assert (out / MARKER).is_file() and not (tmp_path / ".run.lock").exists()
+    # a live pid in a lock file nobody holds does not block either (flock, not the pid, decides)
+    (tmp_path / ".run.lock").write_text(f"{os.getppid()}\n")
+    assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 0
+    assert not (tmp_path / ".run.lock").exists()
+
+
+def test_a_lock_unlinked_while_waiting_is_not_shared(tmp_path):
+    # the path no longer names the inode flocked: _acquire retries on the new file
+    lock, out = tmp_path / ".x.lock", tmp_path / "x"
+    first = sio._acquire(lock, out, [])
+    lock.unlink()  # as a releasing holder does, between a rival's open and its flock
+    second = sio._acquire(lock, out, [])
+    try:
+        assert sio._same_file(second, lock) and not sio._same_file(first, lock)
+    finally:
+        sio._release(lock, second)
+        os.close(first)
+
+
+def test_io_prints_nothing_and_returns_its_notes(tmp_path, capsys):
+    out = tmp_path / "run"
+    (tmp_path / ".run.lock").write_text(f"{_dead_pid()}\n")
+    (tmp_path / f".run.new-{_dead_pid()}-0a1b2c3d").mkdir()
+    notes: list[str] = []
+    with sio.reserve(out, notes=notes):
+        pass
+    assert capsys.readouterr() == ("", "")
+    assert any("stale lock" in n for n in notes) and any("half-written" in n for n in notes)
+    assert list(tmp_path.iterdir()) == []
 
 
 # --- interrupted runs -----------------------------------------------------------------------------
@@ -331,7 +396,62 @@ def test_a_run_folder_of_an_older_swarmguard_may_be_overwritten(tmp_path, capsys
     assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 2
     assert "not a swarmguard run folder" in _one_line_error(capsys)
     assert (out / "notes.txt").read_text() == "mine"
+    # with the figures and the CSV of an older run, too
+    (out / "notes.txt").unlink()
+    for name in ("trajectories.csv", "trajectories.png", "min_distance.png", "swarm_scale.png"):
+        (out / name).write_text("old")
+    assert main(["run", "--out", str(out), "--overwrite", *RUN]) == 0
+    assert (out / MARKER).is_file() and not (out / "min_distance.png").exists()
+
+
+def _plan(folder: Path) -> dict[str, str]:
+    folder.mkdir()
+    files = {"plan.md": "a\n", "plan.csv": "1\n", "plan.json": "{}\n"}
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    return files
+
+
+def test_a_users_folder_that_looks_like_a_table_or_a_run_is_not_overwritten(tmp_path, capsys):
+    # STEM.csv/.md/.json is what an experiment writes, but without the marker it is the user's
+    notes = tmp_path / "notes"
+    files = _plan(notes)
+    assert main(["run", "single-swarm", "--out", str(notes), "--overwrite", *RUN]) == 2
+    line = _one_line_error(capsys)
+    assert "not a swarmguard run folder" in line and "delete it yourself if it is yours" in line
+    _survive(notes, files)
+    assert sorted(p.name for p in notes.iterdir()) == sorted(files)
+    with pytest.raises(OutputError, match="delete it yourself"):
+        sio.write_rows(notes, "plan", [{"a": 1}], overwrite=True)
+    _survive(notes, files)
+    # metrics.json + scenario.toml + any PNG is not an older run folder either
+    holiday = tmp_path / "holiday"
+    holiday.mkdir()
+    mine = {"holiday.png": "beach", "metrics.json": "{}", "scenario.toml": "x = 1"}
+    for name, text in mine.items():
+        (holiday / name).write_text(text)
+    assert main(["run", "single-swarm", "--out", str(holiday), "--overwrite", *RUN]) == 2
+    assert "delete it yourself if it is yours" in _one_line_error(capsys)
+    _survive(holiday, mine)
+    assert sorted(p.name for p in holiday.iterdir()) == sorted(mine)
+
+
+def test_an_experiment_folder_without_the_marker_is_never_overwritten(tmp_path, capsys):
     rows = sio.write_rows(tmp_path / "rows", "t", [{"a": 1}])
-    (rows / MARKER).unlink()  # an older swarmguard's table folder
-    sio.write_rows(rows, "t", [{"a": 2}], overwrite=True)
-    assert (rows / MARKER).is_file()
+    (rows / MARKER).unlink()  # as an older swarmguard wrote it, or as a user made it
+    with pytest.raises(OutputError, match="delete it yourself if it is yours"):
+        sio.write_rows(rows, "t", [{"a": 2}], overwrite=True)
+    assert "| 1 |" in (rows / "t.md").read_text()
+
+
+def test_out_errors_of_the_file_system_and_empty_or_root_paths_are_one_line(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "single-swarm", "--out", "a" * 300, *RUN]) == 2
+    assert os.strerror(errno.ENAMETOOLONG) in _one_line_error(capsys)
+    assert main(["run", "single-swarm", "--out", "", *RUN]) == 2
+    assert _one_line_error(capsys) == "swarmguard: error: --out '': expected a folder path"
+    assert main(["run", "single-swarm", "--out", "/", "--overwrite", *RUN]) == 2
+    assert "--out /: is the filesystem root" in _one_line_error(capsys)
+    assert list(tmp_path.iterdir()) == []

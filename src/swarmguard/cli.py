@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import sys
 from pathlib import Path
 
@@ -22,21 +23,35 @@ __all__ = ["main"]
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse exits 2 too; keep its wording, add ours
-        self.exit(2, f"swarmguard: error: {message}\n(see: {self.prog} --help)\n")
+    def error(self, message: str):  # argparse exits 2 too; keep its wording, add ours, one line
+        self.exit(2, f"swarmguard: error: {message} (see: {self.prog} --help)\n")
 
 
-def _positive(kind):
+def _number(kind, strict: bool = True):
+    """An argparse type: a finite ``kind`` (never inf or NaN) > 0 (``strict``) or >= 0."""
+    word = "an integer" if kind is int else "a number"
+
     def parse(text: str):
         try:
             v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
-        if not v > 0:
-            raise argparse.ArgumentTypeError(f"expected a value > 0, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {word}, got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if not (v > 0 if strict else v >= 0):
+            raise argparse.ArgumentTypeError(
+                f"expected a value {'>' if strict else '>='} 0, got {text!r}"
+            )
         return v
 
     return parse
+
+
+def _positive(kind):
+    return _number(kind, strict=True)
+
+
+_nonneg_float = _number(float, strict=False)
 
 
 def _nonneg_int(text: str) -> int:
@@ -53,11 +68,12 @@ _OVERWRITE = "replace an existing swarmguard results folder (never any other fol
 
 _EPILOG = """\
 Output folders: every folder swarmguard writes holds a marker file .swarmguard-run.json; --overwrite
-replaces only such a folder. --out may not be the current folder or a parent of it, the home folder,
-a filesystem root, a symlink, or under /proc, /sys or /dev. A folder is written to a hidden sibling
-and renamed into place, so it is written whole or not at all; .NAME.lock beside it keeps a second
-swarmguard off it. Jobs too large for the memory are refused before they start (limit: 80 % of the
-available memory, or SWARMGUARD_MAX_MEMORY, e.g. 8G). User mistakes exit with status 2."""
+replaces only such a folder (or an older swarmguard's run folder). --out may not be the current
+folder or a parent of it, the home folder, a filesystem root, a symlink, or under /proc, /sys or
+/dev. A folder is written to a hidden sibling and renamed into place, so it is written whole or not
+at all; an flock on .NAME.lock beside it keeps a second swarmguard off it. Jobs too large for the
+memory are refused before they start (limit: 80 % of the available memory, or
+SWARMGUARD_MAX_MEMORY, e.g. 8G). User mistakes exit with status 2."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -87,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
         "swarms' keep their own)",
     )  # fmt: skip
     r.add_argument(
-        "--out", type=Path,
+        "--out", type=str,
         help="run folder to write (default: results/<scenario name>; the name must be a plain "
         "folder name)",
     )  # fmt: skip
@@ -125,11 +141,11 @@ def _parser() -> argparse.ArgumentParser:
     dm.add_argument("--preset", choices=["low", "medium", "high"], default="medium")
     dm.add_argument("--headings", default="0,90,180", help="relative headings of the slices [deg]")
     dm.add_argument(
-        "--dt", type=float, default=0.1,
+        "--dt", type=_nonneg_float, default=0.1,
         help="control period of the safe-interval condition V + dt·min_d ∇V·f >= 0 [s]",
     )  # fmt: skip
     dm.add_argument("--plot", action="store_true", help="write the PNG figures")
-    dm.add_argument("--out", type=Path, default=Path("results/domain"), help="results folder")
+    dm.add_argument("--out", type=str, default=Path("results/domain"), help="results folder")
     dm.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     dm.add_argument("--quiet", action="store_true", help="no progress and no summary")
 
@@ -147,7 +163,7 @@ def _parser() -> argparse.ArgumentParser:
         "--sweep", metavar="KEY=START:STOP:COUNT",
         help="draw the largest real part against a weight (or k_psi, k_gamma, speed, min_interval)",
     )  # fmt: skip
-    sb.add_argument("--out", type=Path, default=Path("results/stability"), help="results folder")
+    sb.add_argument("--out", type=str, default=Path("results/stability"), help="results folder")
     sb.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     sb.add_argument("--quiet", action="store_true", help="no table and no progress")
 
@@ -157,7 +173,7 @@ def _parser() -> argparse.ArgumentParser:
         "encounter",
         help="simulation 1: every encounter under none / overall / member; Figs 3-5 and a table",
     )
-    e.add_argument("--out", type=Path, default=Path("results/encounter"), help="results folder")
+    e.add_argument("--out", type=str, default=Path("results/encounter"), help="results folder")
     e.add_argument("--seed", type=_nonneg_int, help="override every scenario's seed")
     e.add_argument(
         "--encounters", default="head-on,crossing,crossing-135,intruder",
@@ -170,7 +186,7 @@ def _parser() -> argparse.ArgumentParser:
         help="Monte-Carlo safety campaign: pair encounters against adversarial pursuers, "
         "filter against off, through the simulator",
     )
-    c.add_argument("--out", type=Path, default=Path("results/campaign"), help="results folder")
+    c.add_argument("--out", type=str, default=Path("results/campaign"), help="results folder")
     c.add_argument("--n", type=_positive(int), default=1000, help="encounters per campaign")
     c.add_argument(
         "--pursuers", default="victory,conflict,pursuit",
@@ -179,7 +195,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the encounter draw")
     c.add_argument("--duration", type=_positive(float), default=20.0, help="seconds per encounter")
     c.add_argument(
-        "--altitude-gap", type=float, default=0.0,
+        "--altitude-gap", type=_nonneg_float, default=0.0,
         help="fly in 3-D with altitude offsets uniform in +-this [m] (default 0: planar)",
     )  # fmt: skip
     c.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
@@ -194,7 +210,7 @@ def _parser() -> argparse.ArgumentParser:
         help="converging, sizes, intruders, speeds, 3d, turns or alone (see docs/model.md)",
     )  # fmt: skip
     ge.add_argument("--n", type=_positive(int), default=200, help="encounters to generate")
-    ge.add_argument("--out", type=Path, default=Path("results/encounters"), help="results folder")
+    ge.add_argument("--out", type=str, default=Path("results/encounters"), help="results folder")
     ge.add_argument(
         "--mechanisms", default="overall,member,none", help="comma-separated mechanisms"
     )
@@ -206,7 +222,7 @@ def _parser() -> argparse.ArgumentParser:
         "runtime",
         help="simulation 3 (Fig. 7): decision time vs N, rule mechanisms vs MPC (CasADi/IPOPT)",
     )
-    rt.add_argument("--out", type=Path, default=Path("results/runtime"), help="results folder")
+    rt.add_argument("--out", type=str, default=Path("results/runtime"), help="results folder")
     rt.add_argument(
         "--sizes", default="2,4,6,8,10,12,14,16,18,20", help="swarm sizes for every controller"
     )
@@ -233,16 +249,32 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+#: the truncation counts of ``Run.summary`` the summary shows when they are not 0
+_TRUNCATIONS = (
+    ("knn_truncated_max", "most UAVs that saw only k neighbours in one sample"),
+    ("knn_truncated_samples", "samples with a k-NN truncation"),
+    ("off_table_pair_samples", "pair-samples off the safety tables (classed free)"),
+)
+
+
 def _summary_table(summary: dict, names: list[str]) -> str:
+    """The printed summary of a run: per-swarm lines for the member swarms only (the first
+    ``n_member_swarms`` groups; intruders are not swarms), and the truncation counts not 0."""
+    members = int(summary.get("n_member_swarms", len(names)))
+    swarms = names[:members]
     rows = [("UAVs", str(summary["n_uav"])), ("simulated", f"{summary['duration_s']:.1f} s")]
-    for name, v in zip(names, summary["min_separation_within_m"], strict=True):
+    for name, v in zip(swarms, summary["min_separation_within_m"], strict=False):
         rows.append((f"min separation in {name}", "-" if v is None else f"{v:.1f} m"))
     if summary["min_separation_across_m"] is not None:
         rows.append(("min separation across swarms", f"{summary['min_separation_across_m']:.1f} m"))
     rows.append(("collision pair-samples", str(summary["collision_pair_samples"])))
-    for name, v in zip(names, summary["final_scale_m"], strict=True):
-        rows.append((f"final scale of {name}", f"{v:.1f} m"))
+    # final_scale_m lists every group or (newer) the member swarms only: zip stops at the members
+    for name, v in zip(swarms, summary["final_scale_m"], strict=False):
+        rows.append((f"final scale of {name}", "-" if v is None else f"{v:.1f} m"))
     rows.append(("mean heading change", f"{summary['mean_heading_change_rad']:.2f} rad"))
+    for key, label in _TRUNCATIONS:
+        if summary.get(key):
+            rows.append((label, str(summary[key])))
     rows.append(("wall time", f"{summary['wall_time_s']:.2f} s"))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
@@ -291,7 +323,8 @@ def _cmd_run(args, claim) -> int:
 
     from .budget import check_run
     from .io import default_out, write_run
-    from .scenario import build, load_scenario, schedule, table_spec
+    from .scenario import build, load_scenario, schedule
+    from .scenario.world import table_specs
     from .simulate import simulate
 
     overrides = {}
@@ -314,12 +347,13 @@ def _cmd_run(args, claim) -> int:
     cost = check_run(sc)
     claim(out)
     _note_time(cost, args.quiet)
-    spec = table_spec(sc)
-    if spec is not None:  # solve (or load) the pair tables here, with progress; build() loads them
-        from .safety.tables import pair_tables
+    specs, labels = table_specs(sc)
+    if specs:  # solve (or load) every pair's tables here, with progress; build() loads them
+        from .safety.tables import table_set
 
-        with _hji_progress(args.quiet, spec.horizon, "safety tables") as progress:
-            pair_tables(spec, progress=progress)
+        horizon = max(spec.horizon for spec in specs.values())
+        with _hji_progress(args.quiet, horizon, "safety tables") as progress:
+            table_set(specs, len(labels), tuple(labels), progress=progress)
     from .plots import save_run_figures
 
     state, params = build(sc)
@@ -479,19 +513,21 @@ def _cmd_runtime(args, claim) -> int:
     from .io import markdown_table
     from .scenario import ScenarioError
 
-    def sizes(key, text):
+    def sizes(key, text, required=True):
         try:
-            out = [int(float(v)) for v in text.split(",") if v.strip()]
+            values = [float(v) for v in text.split(",") if v.strip()]
         except ValueError:
             raise ScenarioError(key, text, "comma-separated swarm sizes") from None
-        if any(n < 1 for n in out):
-            raise ScenarioError(key, text, "swarm sizes >= 1")
-        return out
+        if (required and not values) or any(
+            not (math.isfinite(v) and v == int(v) and v >= 1) for v in values
+        ):
+            raise ScenarioError(key, text, "comma-separated whole swarm sizes >= 1")
+        return [int(v) for v in values]
 
     ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not ctrls or any(c not in rt.CONTROLLERS for c in ctrls):
         raise ScenarioError("--controllers", args.controllers, f"a subset of {rt.CONTROLLERS}")
-    ns, big = sizes("--sizes", args.sizes), sizes("--rule-sizes", args.rule_sizes)
+    ns, big = sizes("--sizes", args.sizes), sizes("--rule-sizes", args.rule_sizes, False)
     key, largest = (
         ("--rule-sizes", max(big)) if big and max(big) > max(ns) else ("--sizes", max(ns))
     )
@@ -516,14 +552,17 @@ def _cmd_campaign(args, claim) -> int:
     from .experiments import campaign as cp
     from .plots import save_campaign_figures
     from .scenario import ScenarioError
+    from .scenario.schema import MAX_LENGTH
 
     pursuers = tuple(n.strip() for n in args.pursuers.split(",") if n.strip())
     if not pursuers or any(p not in cp.PURSUERS for p in pursuers):
         raise ScenarioError(
             "--pursuers", args.pursuers, f"a comma-separated subset of {', '.join(cp.PURSUERS)}"
         )
-    if not args.altitude_gap >= 0:
-        raise ScenarioError("--altitude-gap", args.altitude_gap, "a value >= 0 [m]")
+    if not 0 <= args.altitude_gap <= MAX_LENGTH:
+        raise ScenarioError(
+            "--altitude-gap", args.altitude_gap, f"a value in [0, {MAX_LENGTH:g}] m"
+        )
     runs = 2 * len(pursuers) * args.n
     budget.check(budget.flights_cost(2, args.duration, runs, 1, "--n", args.n))
     claim(args.out)
@@ -538,28 +577,54 @@ def _cmd_campaign(args, claim) -> int:
     )
 
 
-def _cmd_domain(args, claim) -> int:
-    import numpy as np
+#: each ``swarmguard domain`` option's own bounds: (option, attribute, low, high, unit); a low bound
+#: of 0 is exclusive. Checked first, so every message names the option that is out of bounds.
+_DOMAIN_BOUNDS = (
+    ("--speed-a", "speed_a", 0.0, 1e4, "m/s"),
+    ("--speed-b", "speed_b", 0.0, 1e4, "m/s"),
+    ("--turn-a", "turn_a", 0.0, 1e2, "rad/s"),
+    ("--turn-b", "turn_b", 0.0, 1e2, "rad/s"),
+    ("--radius", "radius", 1e-3, 1e5, "m"),
+    ("--horizon", "horizon", 0.0, 1e4, "s"),
+)
 
+
+def _check_domain_options(args) -> list[float]:
+    """Refuse out-of-bounds ``domain`` options (ScenarioError, naming the option) before any
+    derived size is computed; return the headings [deg]."""
+    from .scenario import ScenarioError
+
+    for option, attr, lo, hi, unit in _DOMAIN_BOUNDS:
+        v = getattr(args, attr)
+        if not (math.isfinite(v) and (v > lo if lo == 0 else v >= lo) and v <= hi):
+            low = f"(0, {hi:g}]" if lo == 0 else f"[{lo:g}, {hi:g}]"
+            raise ScenarioError(option, v, f"a value in {low} {unit}")
+    if not (math.isfinite(args.dt) and 0 <= args.dt <= args.horizon):
+        raise ScenarioError(
+            "--dt", args.dt, f"a control period in [0, --horizon = {args.horizon:g}] s"
+        )
+    try:
+        headings = [float(h) for h in args.headings.split(",") if h.strip()]
+    except ValueError:
+        headings = []
+    if not headings or not all(math.isfinite(h) for h in headings):
+        raise ScenarioError("--headings", args.headings, "comma-separated degrees")
+    return headings
+
+
+def _cmd_domain(args, claim) -> int:
     from . import budget
     from .experiments import domain as dm
     from .io import write_rows
     from .plots import save_domain_figures
+    from .reach import Air3D
     from .scenario import ScenarioError
 
-    try:
-        headings = [float(h) for h in args.headings.split(",") if h.strip()]
-    except ValueError:
-        raise ScenarioError("--headings", args.headings, "comma-separated degrees") from None
+    headings = _check_domain_options(args)
     if args.grid < dm.MIN_GRID:
         raise ScenarioError("--grid", args.grid, f"at least {dm.MIN_GRID} points per axis")
-    if not args.dt >= 0:
-        raise ScenarioError("--dt", args.dt, "a control period >= 0 s")
-    cells = (args.grid - 1) * np.array(
-        [1 / (5.2 * args.radius), 1 / (4 * args.radius), 0.5 / np.pi]
-    )
-    speeds = np.array([args.speed_a + args.speed_b] * 2 + [args.turn_a + args.turn_b])
-    rate = float(cells @ speeds)
+    dyn = Air3D(va=args.speed_a, vb=args.speed_b, u_bound=args.turn_a, d_bound=args.turn_b)
+    rate = dm.solver_rate(dyn, args.radius, args.grid)
     cost = budget.check(budget.domain_cost(args.grid, horizon=args.horizon, rate=rate))
     claim(args.out)
     _note_time(cost, args.quiet)
@@ -582,7 +647,7 @@ def _cmd_domain(args, claim) -> int:
     if not args.quiet:
         for row in d.rows:
             print(f"  {row['set']:<26} {100 * row['volume_fraction']:6.2f} % of the box")
-        hit = " (victory domain from the cache)" if d.cache_hit else ""
+        hit = " (tables from the cache)" if d.cache_hit else ""
         print(f"  computed in {d.wall_time_s:.1f} s{hit}")
         print(f"results: {args.out}/")
     return 0
@@ -594,6 +659,24 @@ def _sweep_points(text: str) -> int:
         return max(1, int(text.rsplit(":", 1)[1]))
     except (IndexError, ValueError):
         return 1
+
+
+def _check_sweep_points(sc, swarm: int, text: str, key: str, values) -> None:
+    """Every point of a sweep through the scenario's validation (its bounds and relations), as one
+    ScenarioError naming ``--sweep``. The ends suffice: the points lie between them, and the
+    scenario's bounds and relations in one value are intervals."""
+    from .scenario import ScenarioError
+    from .stability.sweep import _with
+
+    for v in (values[0], values[-1]):
+        try:
+            _with(sc, swarm, key, float(v))
+        except ScenarioError as exc:
+            raise ScenarioError(
+                "--sweep",
+                text,
+                f"values the scenario accepts ({key} = {v:g}: {exc.key}: expected {exc.expected})",
+            ) from None
 
 
 def _cmd_stability(args, claim) -> int:
@@ -610,6 +693,8 @@ def _cmd_stability(args, claim) -> int:
     key = "--count" if args.count is not None else f"swarms[{args.swarm}].count"
     cost = budget.check(budget.stability_cost(count or 1, sc.simulation.planar, points, key))
     sweep = st.parse_sweep(args.sweep) if args.sweep is not None else None
+    if sweep is not None and 0 <= args.swarm < len(sc.swarms):
+        _check_sweep_points(sc, args.swarm, args.sweep, *sweep)
     claim(args.out)
     _note_time(cost, args.quiet)
     case = st.case_from_scenario(sc, args.swarm, args.count)
@@ -684,9 +769,15 @@ def main(argv: list[str] | None = None) -> int:
         with contextlib.ExitStack() as stack:
             stack.enter_context(_terminate_as_interrupt())
 
-            def claim(out: Path) -> Path:
-                """Check ``out`` and hold its lock until the command ends."""
-                return stack.enter_context(reserve(out, args.overwrite))
+            def claim(out: str | Path) -> Path:
+                """Check ``out`` and hold its lock until the command ends; print what io noted
+                (leftovers of a killed run cleaned or restored, a lock taken over)."""
+                notes: list[str] = []
+                try:
+                    return stack.enter_context(reserve(out, args.overwrite, notes))
+                finally:
+                    for note in notes:
+                        print(f"swarmguard: note: {note}", file=sys.stderr)
 
             return commands[args.command](args, claim)
     except (ScenarioError, OutputError, FileExistsError) as exc:

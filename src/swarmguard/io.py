@@ -7,15 +7,21 @@ Nothing a user made is ever deleted, and a run folder is written whole or not at
   ``/dev``, a file, or not writable (:func:`check_out_dir`).
 - Every folder swarmguard writes holds a marker file, :data:`MARKER` (``.swarmguard-run.json``:
   kind, version, time). ``overwrite`` replaces only a folder that holds the marker, is empty, or
-  holds nothing but files an older swarmguard wrote (a run's or a table's, and figures).
+  is exactly a run folder of an older swarmguard (before the marker): all of
+  ``trajectories.parquet``, ``metrics.parquet``, ``metrics.json`` and ``scenario.toml``, optionally
+  ``trajectories.csv`` and the run figures, and nothing else (:func:`_is_legacy`). An experiment's
+  folder without the marker is never replaced.
 - A folder ``NAME`` is written into a hidden sibling ``.NAME.new-PID-XXXX``; the old ``NAME`` is
   renamed aside to ``.NAME.old-PID-XXXX``, the new one renamed in, then the old one deleted. A crash
   at any moment leaves the old run or the new one.
-- While a folder is written, ``.NAME.lock`` (created with ``O_CREAT | O_EXCL``, holding the pid)
-  stands beside it: a second swarmguard aiming at the same folder fails clearly. A lock whose pid
-  is dead is taken over.
+- While a folder is written, its process holds ``fcntl.flock`` on ``.NAME.lock`` beside it (the
+  file holds the pid, for the message): a second swarmguard aiming at the same folder fails
+  clearly. The kernel releases the lock when its process dies, so a lock file left by a killed run
+  is simply taken over.
 - Hidden folders left by a killed run are cleaned when their pid is dead (and a lone ``.old``, the
   trace of a crash between the two renames, is restored to ``NAME``); others are reported.
+- Nothing here prints: what the user should know (a folder cleaned or restored, a lock taken over)
+  is appended to the ``notes`` list the caller passes to :func:`reserve` (the CLI prints it).
 - JSON is written from clean values: NaN and ±inf become ``null``, NumPy values plain Python
   (:func:`json_clean`, :func:`dumps_json`).
 """
@@ -24,13 +30,13 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import json
 import math
 import os
 import re
 import secrets
 import shutil
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -67,16 +73,12 @@ _USER_ERRNOS = {
     errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EDQUOT, errno.ENAMETOOLONG,
     errno.ENOTDIR, errno.ELOOP,
 }  # fmt: skip
-#: locks this process holds: lock path -> nesting depth
-_HELD: dict[Path, int] = {}
+#: locks this process holds: lock path -> [open descriptor, nesting depth]
+_HELD: dict[Path, list[int]] = {}
 
 
 class OutputError(ValueError):
     """An output folder cannot (or must not) be written; the message says which and why."""
-
-
-def _note(message: str) -> None:
-    print(f"swarmguard: note: {message}", file=sys.stderr)
 
 
 def default_out(name: str, root: Path = Path("results")) -> Path:
@@ -109,25 +111,25 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-_RUN_FILES = {"trajectories.parquet", "trajectories.csv", "metrics.parquet", "metrics.json",
-              "scenario.toml"}  # fmt: skip
+#: the files every run folder of an older swarmguard (before the marker) held
+_LEGACY_REQUIRED = frozenset(
+    {"trajectories.parquet", "metrics.parquet", "metrics.json", "scenario.toml"}
+)
+#: the files such a folder may also have held (``--csv`` and the run figures)
+_LEGACY_OPTIONAL = frozenset(
+    {"trajectories.csv", "trajectories.png", "min_distance.png", "swarm_scale.png", "altitude.png"}
+)
 
 
 def _is_legacy(folder: Path) -> bool:
-    """A folder an older swarmguard wrote (before the marker): plain files only, every one a name
-    swarmguard writes: a run (metrics.json and scenario.toml) or a table ``STEM.csv/.md/.json``,
-    plus figures."""
+    """A run folder an older swarmguard wrote (before the marker): plain files only, all of
+    :data:`_LEGACY_REQUIRED`, and nothing but those and :data:`_LEGACY_OPTIONAL`. Nothing else
+    counts (an experiment's folder without the marker is never replaced)."""
     entries = list(folder.iterdir())
-    if not entries or any(p.is_symlink() or not p.is_file() for p in entries):
+    if any(p.is_symlink() or not p.is_file() for p in entries):
         return False
-    names = {p.name for p in entries if p.suffix != ".png"}
-    if {"metrics.json", "scenario.toml"} <= names and names <= _RUN_FILES:
-        return True
-    stems = {Path(n).stem for n in names}
-    if len(stems) != 1:
-        return False
-    (stem,) = stems
-    return names == {f"{stem}{x}" for x in (".csv", ".md", ".json")}
+    names = {p.name for p in entries}
+    return _LEGACY_REQUIRED <= names <= _LEGACY_REQUIRED | _LEGACY_OPTIONAL
 
 
 def _is_marked(folder: Path) -> bool:
@@ -150,12 +152,19 @@ def _unwritable(folder: Path) -> str | None:
     return None
 
 
-def check_out_dir(out: Path, overwrite: bool) -> None:
+def check_out_dir(out: str | Path, overwrite: bool) -> None:
     """Refuse (:class:`OutputError`, before any simulation) an ``out`` that must not or cannot be
-    written; see the module's docstring for the rules."""
-    out = Path(out)
+    written; see the module's docstring for the rules. A path the file system rejects (too long, a
+    loop, ...) is reported as ``--out OUT: <strerror>``."""
     if str(out).strip() == "":
-        raise OutputError("--out: expected a folder, got an empty path")
+        raise OutputError(f"--out {str(out)!r}: expected a folder path")
+    try:
+        _check_out_dir(Path(out), overwrite)
+    except OSError as exc:
+        raise OutputError(f"--out {out}: {exc.strerror or exc}") from None
+
+
+def _check_out_dir(out: Path, overwrite: bool) -> None:
     if out.is_symlink():
         raise OutputError(f"--out {out}: is a symlink; refusing to write through it")
     absolute = Path(os.path.abspath(out))
@@ -163,6 +172,8 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
     for system in _SYSTEM:
         if any(p == Path(system) or Path(system) in p.parents for p in (absolute, real)):
             raise OutputError(f"--out {out}: is under {system}; refusing to write there")
+    if real.parent == real:
+        raise OutputError(f"--out {out}: is the filesystem root; refusing to write there")
     cwd = Path.cwd().resolve()
     if real == cwd or real in cwd.parents:
         raise OutputError(
@@ -171,8 +182,8 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
     home = Path.home().resolve()
     if real == home or real in home.parents:
         raise OutputError(f"--out {out}: is the home folder or one of its parents; refusing")
-    if real.parent == real or (real.exists() and os.path.ismount(real)):
-        raise OutputError(f"--out {out}: is a filesystem root; refusing to write there")
+    if real.exists() and os.path.ismount(real):
+        raise OutputError(f"--out {out}: is a mount point; refusing to write there")
     if real.exists() and not real.is_dir():
         raise OutputError(f"--out {out}: expected a folder, found a file")
     why = _unwritable(real.parent)
@@ -190,7 +201,8 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
             )
         if entries and not _is_marked(real):
             raise OutputError(
-                f"--out {out}: not a swarmguard run folder; refusing to overwrite (no {MARKER})"
+                f"--out {out}: not a swarmguard run folder; refusing to overwrite (no {MARKER}; "
+                "delete it yourself if it is yours)"
             )
         if not os.access(real, os.W_OK | os.X_OK):
             raise OutputError(f"--out {out}: cannot write: {real} is not writable")
@@ -200,33 +212,66 @@ def _lock_path(out: Path) -> Path:
     return out.parent / f".{out.name}.lock"
 
 
-def _acquire(lock: Path, out: Path) -> None:
-    for _ in range(3):
+def _read_pid(fd: int) -> str:
+    try:
+        return os.pread(fd, 64, 0).decode(errors="replace").strip()
+    except OSError:
+        return ""
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        here, there = os.fstat(fd), os.stat(path)
+    except FileNotFoundError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
+
+
+def _acquire(lock: Path, out: Path, notes: list[str]) -> int:
+    """Take ``fcntl.flock`` on ``lock`` (created if missing) and write our pid into it; return the
+    open descriptor. A lock file nobody holds (left by a killed run) is taken over."""
+    for _ in range(10):
         try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            try:
-                text = lock.read_text().strip()
-                age = time.time() - lock.stat().st_mtime
-            except FileNotFoundError:
-                continue  # released meanwhile: try again
-            pid = int(text) if text.isdigit() else 0
-            if (pid > 0 and _pid_alive(pid)) or (pid == 0 and age < 10.0):
-                who = f"pid {pid}" if pid else "a process that is starting"
-                raise OutputError(
-                    f"--out {out}: another swarmguard ({who}) is writing this folder; wait "
-                    f"for it to finish (or delete {lock} if it is not running)"
-                ) from None
-            _note(f"taking over the stale lock {lock} (pid {text or '?'} is not running)")
-            with contextlib.suppress(FileNotFoundError):
-                lock.unlink()
-            continue
+            fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
         except OSError as exc:
             raise _user_error(exc, out) from None
-        with os.fdopen(fd, "w") as f:
-            f.write(f"{os.getpid()}\n")
-        return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = _read_pid(fd)
+            os.close(fd)
+            who = f"pid {pid}" if pid.isdigit() else "a process that is starting"
+            raise OutputError(
+                f"--out {out}: another swarmguard (held by {who}) is writing this folder; wait "
+                "for it to finish"
+            ) from None
+        except OSError as exc:
+            os.close(fd)
+            raise _user_error(exc, out) from None
+        if not _same_file(fd, lock):  # released (unlinked) between our open and our flock
+            os.close(fd)
+            continue
+        left = _read_pid(fd)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError as exc:
+            _release(lock, fd)
+            raise _user_error(exc, out) from None
+        if left:
+            notes.append(f"taking over the stale lock {lock} (pid {left} is not running)")
+        return fd
     raise OutputError(f"--out {out}: could not take the lock {lock}; try again")
+
+
+def _release(lock: Path, fd: int) -> None:
+    """Unlink the lock file (if it is still ours), then close it, which drops the flock."""
+    try:
+        if _same_file(fd, lock):
+            with contextlib.suppress(FileNotFoundError):
+                lock.unlink()
+    finally:
+        os.close(fd)
 
 
 def _user_error(exc: OSError, out: Path) -> OSError | OutputError:
@@ -238,9 +283,10 @@ def _user_error(exc: OSError, out: Path) -> OSError | OutputError:
 _LEFTOVER = re.compile(r"^\.(?P<name>.+)\.(?P<kind>new|old)-(?P<pid>\d+)-[0-9a-f]+$")
 
 
-def _leftovers(out: Path) -> None:
-    """Clean (or report) the hidden folders a killed run left beside ``out``; restore a lone
-    ``.old`` to ``out`` (the trace of a crash between the two renames). Call with the lock held."""
+def _leftovers(out: Path, notes: list[str]) -> None:
+    """Clean (or report, in ``notes``) the hidden folders a killed run left beside ``out``; restore
+    a lone ``.old`` to ``out`` (the trace of a crash between the two renames). Call with the lock
+    held."""
     parent = out.parent
     if not parent.is_dir():
         return
@@ -254,45 +300,55 @@ def _leftovers(out: Path) -> None:
     dead = [(p, kind) for p, kind, pid in found if pid != os.getpid() and not _pid_alive(pid)]
     for p, _kind, pid in found:
         if pid != os.getpid() and _pid_alive(pid):
-            _note(f"{p} was left by pid {pid}, which is still running; left as it is")
+            notes.append(f"{p} was left by pid {pid}, which is still running; left as it is")
     olds = sorted((p for p, kind in dead if kind == "old"), key=lambda p: p.stat().st_mtime)
     if not out.exists() and olds:
         keep = olds.pop()
         os.rename(keep, out)
-        _note(f"restored {out} from {keep.name}, left by an interrupted run")
+        notes.append(f"restored {out} from {keep.name}, left by an interrupted run")
     for p, kind in dead:
         if p.exists() and p != out:
             what = "half-written" if kind == "new" else "replaced"
             shutil.rmtree(p, ignore_errors=True)
-            _note(f"removed {p.name}, a {what} folder left by an interrupted run")
+            notes.append(f"removed {p.name}, a {what} folder left by an interrupted run")
 
 
 @contextlib.contextmanager
-def reserve(out: Path, overwrite: bool = False) -> Iterator[Path]:
+def reserve(
+    out: str | Path, overwrite: bool = False, notes: list[str] | None = None
+) -> Iterator[Path]:
     """Check ``out`` and hold its lock for the block (a whole command: a second swarmguard aiming
-    at the same folder fails at once instead of replacing this one's results)."""
-    shown, out = Path(out), Path(os.path.abspath(out))
-    check_out_dir(shown, overwrite)
+    at the same folder fails at once instead of replacing this one's results).
+
+    What the user should know (leftovers of a killed run cleaned, reported or restored, a lock
+    file taken over) is appended to ``notes``; nothing is printed. Nested calls for the same
+    folder in one process share the outer call's lock.
+    """
+    given = out
+    check_out_dir(given, overwrite)
+    out = Path(os.path.abspath(out))
+    notes = [] if notes is None else notes
     lock = _lock_path(out)
-    if lock in _HELD:
-        _HELD[lock] += 1
-    else:
+    outer = lock not in _HELD
+    if outer:
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise _user_error(exc, out) from None
-        _acquire(lock, out)
-        _HELD[lock] = 1
+        _HELD[lock] = [_acquire(lock, out, notes), 1]
+    else:
+        _HELD[lock][1] += 1
     try:
-        _leftovers(out)
-        check_out_dir(shown, overwrite)  # a restored folder is checked like any other
+        if outer:
+            _leftovers(out, notes)
+            check_out_dir(given, overwrite)  # a restored folder is checked like any other
         yield out
     finally:
-        _HELD[lock] -= 1
-        if _HELD[lock] == 0:
+        held = _HELD[lock]
+        held[1] -= 1
+        if held[1] == 0:
             del _HELD[lock]
-            with contextlib.suppress(FileNotFoundError):
-                lock.unlink()
+            _release(lock, held[0])
 
 
 def _marker(kind: str) -> str:
@@ -308,12 +364,15 @@ def _marker(kind: str) -> str:
 
 
 @contextlib.contextmanager
-def atomic_folder(out: Path, overwrite: bool = False, kind: str = "run") -> Iterator[Path]:
+def atomic_folder(
+    out: str | Path, overwrite: bool = False, kind: str = "run", notes: list[str] | None = None
+) -> Iterator[Path]:
     """Yield a hidden sibling folder to write into; on success it replaces ``out`` whole (rename
     aside, rename in, delete the old), on any error it is removed and ``out`` is left as it was.
-    The folder gets the :data:`MARKER` file (``kind`` says what wrote it)."""
-    shown = Path(out)
-    with reserve(shown, overwrite) as out:
+    The folder gets the :data:`MARKER` file (``kind`` says what wrote it); ``notes`` as in
+    :func:`reserve`."""
+    shown = out
+    with reserve(shown, overwrite, notes) as out:
         tag = f"{os.getpid()}-{secrets.token_hex(4)}"
         tmp = out.parent / f".{out.name}.new-{tag}"
         old = out.parent / f".{out.name}.old-{tag}"
@@ -462,14 +521,15 @@ def write_run(
     csv: bool = False,
     overwrite: bool = False,
     figures: Callable[[Path], None] | None = None,
+    notes: list[str] | None = None,
 ) -> Path:
-    """Write one run folder atomically and return its path.
+    """Write one run folder atomically and return its path (``notes`` as in :func:`reserve`).
 
     Contents: ``trajectories.parquet`` (and ``trajectories.csv`` with ``csv``), ``metrics.parquet``
     (time series), ``metrics.json`` (summary), ``scenario.toml`` (as resolved, re-runnable), and the
     PNGs that ``figures(folder)`` writes.
     """
-    with atomic_folder(out, overwrite) as tmp:
+    with atomic_folder(out, overwrite, notes=notes) as tmp:
         traj = run_table(run, scenario.group_names)
         pq.write_table(traj, tmp / "trajectories.parquet")
         if csv:
@@ -504,10 +564,11 @@ def write_rows(
     extra: dict[str, Any] | None = None,
     overwrite: bool = False,
     figures: Callable[[Path], None] | None = None,
+    notes: list[str] | None = None,
 ) -> Path:
     """Write a results folder atomically: ``<stem>.csv``, ``<stem>.md``, ``<stem>.json`` and the
-    PNGs that ``figures(folder)`` writes."""
-    with atomic_folder(out, overwrite, kind=stem) as tmp:
+    PNGs that ``figures(folder)`` writes (``notes`` as in :func:`reserve`)."""
+    with atomic_folder(out, overwrite, kind=stem, notes=notes) as tmp:
         pacsv.write_csv(pa.Table.from_pylist(rows), tmp / f"{stem}.csv")
         (tmp / f"{stem}.md").write_text(markdown_table(rows))
         payload = {"rows": rows, **(extra or {})}

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..reach import Air3D, Grid, conflict, safe_interval, straight_line_conflict
-from ..reach.cache import cached_domain
+from ..reach import Air3D, Grid, safe_interval, straight_line_conflict
+from ..reach.cache import cached_conflict, cached_domain
 
-__all__ = ["MIN_GRID", "Domain", "compute", "domain_grid"]
+__all__ = ["MIN_GRID", "Domain", "compute", "domain_grid", "solver_rate"]
 
 #: the coarsest grid the solver's stencils take
 MIN_GRID = 11
@@ -33,7 +33,8 @@ class Domain:
         rows: one ``{"set", "volume_fraction"}`` per set.
         line: ``(ys, lo, hi, empty)``, the safe interval [rad/s] at the positions ``ys`` across the
             track; ``label`` names that line.
-        cache_hit: the victory domain came from the cache; wall_time_s: the time it all took.
+        cache_hit: both solved tables (victory domain and conflict) came from the cache;
+            wall_time_s: the time it all took.
     """
 
     grid: Grid
@@ -55,6 +56,17 @@ def domain_grid(radius: float, n: int) -> Grid:
     )
 
 
+def solver_rate(dynamics: Air3D, radius: float, n: int) -> float:
+    """The HJI solver's CFL rate Σ_d α_d / Δx_d [1/s] on :func:`domain_grid` ``(radius, n)``, for
+    the budget, without building the n³ grid: each axis's largest α (the bound on |∂H/∂p_d|) over
+    a coarse grid of the same box, which holds its corners, over the n³ grid's spacing. The
+    solver takes the largest sum over the nodes; this sum of the largest terms is at least that,
+    up to where the coarse heading axis samples sin and cos (a few per cent)."""
+    coarse = domain_grid(radius, MIN_GRID)
+    alpha = dynamics.partial_max(coarse.states).reshape(-1, coarse.ndim).max(axis=0)
+    return float((alpha / domain_grid(radius, n).spacing).sum())
+
+
 def compute(
     speed_a: float,
     speed_b: float,
@@ -69,13 +81,15 @@ def compute(
 ) -> Domain:
     """The security domain of the pair on an n³ grid; ``progress(tau, horizon)`` while solving.
 
-    The victory domain is taken from (or stored in) the cache; the conflict sets are computed.
+    The victory domain and the conflict set C are taken from (or stored in) the cache; the
+    closed-form both-straight set is computed.
     """
     grid = domain_grid(radius, n)
     dyn = Air3D(va=speed_a, vb=speed_b, u_bound=turn_a, d_bound=turn_b)
     t0 = time.perf_counter()
-    dom, hit = cached_domain(grid, dyn, radius, horizon, preset, progress=progress)
-    conf = conflict(grid, dyn, radius, horizon, preset, progress=progress)
+    dom, dom_hit = cached_domain(grid, dyn, radius, horizon, preset, progress=progress)
+    conf, conf_hit = cached_conflict(grid, dyn, radius, horizon, preset, progress=progress)
+    hit = dom_hit and conf_hit
     nominal = straight_line_conflict(grid, dyn, radius, horizon)
     wall = time.perf_counter() - t0
     ys = np.linspace(grid.lo[1], grid.hi[1], 200)
