@@ -30,6 +30,7 @@ import numba
 import numpy as np
 
 from swarmguard.reach import Air3D, Grid, backward_reachable_tube, straight_line_conflict
+from targets import check_line, exit_status  # benchmarks/ is the script's folder
 
 #: targets: (grid size, preset) -> median wall time limit [s]; memory limit at 101³ [MB]
 T_WALL_S = {(51, "high"): 5.0, (101, "high"): 90.0}
@@ -44,9 +45,19 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def checks(rows: list[dict]) -> list[tuple[str, bool]]:
-    """``(line, ok)`` per target whose row was measured (fused path)."""
-    out = []
+def checks(rows: list[dict]) -> list[tuple[str, bool | None]]:
+    """``(line, ok)`` per target (fused path); ``ok`` None for a target whose size and preset the
+    run did not measure."""
+    out: list[tuple[str, bool | None]] = []
+    measured = {(r["n"], r["preset"]) for r in rows if r["fused"]}
+    for n, preset in T_WALL_S:
+        if (n, preset) not in measured:
+            out.append(
+                (f"{n}^3 {preset} fused under {T_WALL_S[n, preset]:g} s: not measured", None)
+            )
+    if (T_MEMORY_N, T_MEMORY_PRESET) not in measured:
+        out.append((f"{T_MEMORY_N}^3 {T_MEMORY_PRESET} fused under {T_MEMORY_MB:.0f} MB: not "
+                    "measured", None))  # fmt: skip
     for r in rows:
         if not r["fused"]:
             continue
@@ -120,15 +131,10 @@ def main() -> int:
                         "max_rss_mb": _peak_rss_mb(),
                     }
                 )
-    results = checks(rows)
-    if results:
-        print("\n## Checks\n")
-    for line, ok in results:
-        print(f"- {'PASS' if ok else 'FAIL'}: {line}")
-    failed = [line for line, ok in results if not ok]
-    for line in failed:
-        print(f"TARGET FAILED: {line}", file=sys.stderr)
-    return 1 if failed else 0
+    lines = [check_line(line, ok) for line, ok in checks(rows)]
+    print("\n## Checks\n")
+    print("\n".join(lines))
+    return exit_status(lines)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ mechanisms (one decision cycle = one simulator step) and under the central and d
 cycle of each flight is timed. The script prints a Markdown report (machine, table, fitted growth
 exponents, the speed ratio at N = 10) and PASS/FAIL/SKIP checks. Exit status: 0 when no check
 fails (a check whose N was not measured is skipped), 1 when a target fails (one ``TARGET FAILED:
-...`` line per failed check on stderr), 2 on bad options.
+...`` line per failed check on stderr; ``TARGET NOT MEASURED: ...`` for a skipped one, see
+targets.py), 2 on bad options.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import os
 import subprocess
 import sys
 import time
+
+from targets import exit_status  # benchmarks/ is the script's folder
 
 # checks
 T_RATIO_N, T_RATIO = 10, 1000.0  # rules at least 1,000x faster than mpc-central at N = 10
@@ -126,14 +129,6 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w") as f:
             f.write(dumps_json(payload) + "\n")
     return exit_status(check_lines)
-
-
-def exit_status(check_lines: list[str]) -> int:
-    """1 if a check failed (each reported on stderr as ``TARGET FAILED: ...``), else 0."""
-    failed = [line.removeprefix("- FAIL: ") for line in check_lines if line.startswith("- FAIL")]
-    for line in failed:
-        print(f"TARGET FAILED: {line}", file=sys.stderr)
-    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import time
 
 from swarmguard import build, load_scenario, step
 from swarmguard.scenario import parse_scenario
+from targets import check_line, exit_status  # benchmarks/ is the script's folder
 
 #: the target: the filter adds at most this fraction to the step's median time
 T_ADDED = 0.5
@@ -58,13 +59,10 @@ def main() -> int:
         results.append((f"N={n:,}: the filter adds {100 * added:+.0f} % (at most "
                          f"{100 * T_ADDED:+.0f} %)", added <= T_ADDED))  # fmt: skip
         print(f"| {n:,} | {1e3 * off:.3f} | {1e3 * on:.3f} | {100 * added:+.0f} % |", flush=True)
+    lines = [check_line(line, ok) for line, ok in results]
     print("\n## Checks\n")
-    for line, ok in results:
-        print(f"- {'PASS' if ok else 'FAIL'}: {line}")
-    failed = [line for line, ok in results if not ok]
-    for line in failed:
-        print(f"TARGET FAILED: {line}", file=sys.stderr)
-    return 1 if failed else 0
+    print("\n".join(lines))
+    return exit_status(lines)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ from swarmguard import build, simulate
 from swarmguard.kinematics import wrap_angle
 from swarmguard.rules import RULES, Rule, RuleOutput
 from swarmguard.scenario import parse_scenario, schedule
+from targets import check_line, exit_status  # benchmarks/ is the script's folder
 
 KINDS = ("dense", "sparse", "scattered", "wide", "3d")
 SIZES = (8, 12, 20, 50, 100, 200)
@@ -143,15 +144,17 @@ def main() -> None:
           "| median min sep [m] | route done | median time / undisturbed | formed scale [m] "
           "| mean turn rate [rad/s] | heading spread [deg] |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    failed = []
+    # the target: a swarm flying alone never collides, at any size and start
+    check_lines = []
     with ProcessPoolExecutor(args.jobs) as pool:
         for n in map(int, args.sizes.split(",")):
             for kind in args.kinds.split(","):
                 jobs = [(n, kind, s, args.duration, args.rules) for s in range(args.seeds)]
                 r = list(pool.map(one, jobs))
                 col = [x["collided"] for x in r]
-                if any(col):
-                    failed.append(f"N = {n} {kind}: {sum(col)} / {len(r)} runs collide")
+                check_lines.append(
+                    check_line(f"N = {n} {kind}: {sum(col)} / {len(r)} runs collide", not any(col))
+                )
                 sep = np.array([x["min_sep"] for x in r])
                 print(
                     f"| {n} | {kind} | {sum(col)} / {len(r)} | {sum(x['samples'] for x in r)} "
@@ -162,9 +165,9 @@ def main() -> None:
                     f"| {np.mean([x['heading_spread'] for x in r]):.1f} |",
                     flush=True,
                 )
-    for line in failed:  # the target: a swarm flying alone never collides, at any size and start
-        print(f"TARGET FAILED: {line}")
-    raise SystemExit(1 if failed else 0)
+    print("\n## Checks\n")
+    print("\n".join(check_lines))
+    raise SystemExit(exit_status(check_lines))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ for the compiled backend, a short tracemalloc pass for its peak allocations, the
 and then the same timed loop for the reference backend. The script prints a Markdown table and
 PASS/FAIL/SKIP checks against the performance targets. Exit status: 0 when no check fails (a check
 whose N was not measured is skipped), 1 when a target fails (one ``TARGET FAILED: ...`` line per
-failed check on stderr) or a worker crashes, 2 on bad options.
+failed check on stderr; ``TARGET NOT MEASURED: ...`` for a skipped one, see targets.py) or a worker
+crashes, 2 on bad options.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ import time
 import tracemalloc
 
 import numpy as np
+
+from targets import exit_status  # benchmarks/ is the script's folder
 
 #: start spacing of the lattice the scenario scatters the UAVs on [m]
 SPACING = 60.0
@@ -352,9 +355,7 @@ def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str
             f"{r['rss_after_first_step_mib']:.0f} MB, "
             f"|Δpos| {r['max_abs_pos_diff_first_step_m']:.2e} m"
         )
-    lines += ["", "## Checks", ""]
-    for row in check_rows:
-        lines.append(f"- {row['result']}: {row['check']}: {row['detail']}")
+    lines += ["", "## Checks", "", *_lines(check_rows)]
     return "\n".join(lines)
 
 
@@ -439,15 +440,11 @@ def main(argv: list[str] | None = None) -> int:
                 indent=2,
             )
             f.write("\n")
-    return exit_status(check_rows)
+    return exit_status(_lines(check_rows))
 
 
-def exit_status(check_rows: list[dict]) -> int:
-    """1 if a check failed (each reported on stderr as ``TARGET FAILED: ...``), else 0."""
-    failed = [row for row in check_rows if row["result"] == "FAIL"]
-    for row in failed:
-        print(f"TARGET FAILED: {row['check']}: {row['detail']}", file=sys.stderr)
-    return 1 if failed else 0
+def _lines(check_rows: list[dict]) -> list[str]:
+    return [f"- {row['result']}: {row['check']}: {row['detail']}" for row in check_rows]
 
 
 if __name__ == "__main__":
