@@ -14,7 +14,7 @@ The relative campaign:
 
 Each encounter starts at a random relative state (air3D coordinates) inside the victory domain. The
 UAV's rule command is straight flight (turn rate 0); with ``safety=True`` the decision layer
-(:func:`swarmguard.safety.filter_rates`) filters it. The other UAV pursues adversarially: it plays the
+(:func:`swarmguard.safety.filter_rates_air3d`) filters it. The other UAV pursues adversarially: it plays the
 worst-case disturbance ``d* = argmin_d ∇V·f`` of the same table, within its turn-rate bound. The
 relative dynamics are integrated with explicit Euler in time, and an encounter fails when the pair
 comes inside the collision radius.
@@ -30,7 +30,7 @@ import numpy as np
 
 from ..kinematics import wrap_angle
 from ..reach.interpolate import gradient, interpolate
-from ..safety import SafetyTables, filter_rates, relative_states
+from ..safety import SafetyTables, filter_rates_air3d, relative_states
 
 __all__ = [
     "PURSUERS",
@@ -96,7 +96,7 @@ def pair_campaign(
             pos = np.concatenate([zeros3, np.c_[x[:, 0], x[:, 1], np.zeros(n)]])
             psi = np.concatenate([np.zeros(n), x[:, 2]])
             nbr = np.concatenate([np.arange(n, 2 * n), np.full(n, -1)])[:, None]
-            u = filter_rates(tables, pos, psi, nbr, np.zeros(2 * n), dt)[0][:n]
+            u = filter_rates_air3d(tables, pos, psi, nbr, np.zeros(2 * n), dt)[0][:n]
         # off the table the pursuer plays the box edge's d* (the pair is free there anyway)
         p = interpolate(g, grad_table, x, outside="clamp")
         d = -np.sign((p * dyn.disturbance_jacobian(x)[..., 0]).sum(-1)) * dyn.d_max[0]

@@ -77,6 +77,12 @@ class SafetyTables:
     vertical_clearance: float = math.inf
 
     @cached_property
+    def as_set(self) -> TableSet:
+        """These tables as the one table of a :class:`TableSet` for every pair (built once: the
+        stacked kernel terms are not rebuilt at every call of the filter)."""
+        return TableSet((self,), np.zeros((1, 1), np.int64))
+
+    @cached_property
     def kernel_terms(self) -> tuple:
         """The tables as the compiled filter reads them (built once: a step should not pay for
         it)."""
@@ -156,7 +162,7 @@ class TableSet:
         """``tables`` as a set: a :class:`SafetyTables` becomes the one table for every pair."""
         if isinstance(tables, TableSet):
             return tables
-        return cls((tables,), np.zeros((1, 1), np.int64))
+        return tables.as_set
 
     def table(self, a: int, b: int) -> SafetyTables:
         """The table for a UAV of airframe ``a`` against one of airframe ``b``."""
