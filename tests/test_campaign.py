@@ -77,7 +77,11 @@ def test_campaign_command_writes_table_and_figures(tmp_path, capsys):
 )
 def test_campaign_command_rejects_bad_options(tmp_path, capsys, extra):
     out = tmp_path / "bad"
-    assert main(["experiment", "campaign", "--n", "5", "--out", str(out), *extra]) == 2
+    try:  # a bad option value is refused by the parser (SystemExit 2) or by the command (2)
+        status = main(["experiment", "campaign", "--n", "5", "--out", str(out), *extra])
+    except SystemExit as exc:
+        status = exc.code
+    assert status == 2
     assert not out.exists()
     err = capsys.readouterr().err
     assert "expected" in err and "Traceback" not in err
