@@ -666,11 +666,11 @@ def _check_sweep_points(sc, swarm: int, text: str, key: str, values) -> None:
     ScenarioError naming ``--sweep``. The ends suffice: the points lie between them, and the
     scenario's bounds and relations in one value are intervals."""
     from .scenario import ScenarioError
-    from .stability.sweep import _with
+    from .stability.sweep import with_value
 
     for v in (values[0], values[-1]):
         try:
-            _with(sc, swarm, key, float(v))
+            with_value(sc, swarm, key, float(v))
         except ScenarioError as exc:
             raise ScenarioError(
                 "--sweep",

@@ -35,7 +35,9 @@ def parse_sweep(text: str) -> tuple[str, np.ndarray]:
     return key, np.linspace(a, b, m)
 
 
-def _with(sc: Scenario, swarm: int, key: str, value: float) -> Scenario:
+def with_value(sc: Scenario, swarm: int, key: str, value: float) -> Scenario:
+    """``sc`` with swarm ``swarm``'s sweep key ``key`` (a rule weight or a ``SWEEP_KEYS`` entry)
+    set to ``value``, validated again (a value the schema refuses raises ScenarioError)."""
     raw = sc.model_dump(exclude={"defaults"})
     s = raw["swarms"][swarm]
     if key in ANALYSED_RULES:
@@ -62,7 +64,7 @@ def sweep(
     """
     rows = []
     for i, val in enumerate(values):
-        c = case_from_scenario(_with(sc, swarm, key, val), swarm, count)
+        c = case_from_scenario(with_value(sc, swarm, key, val), swarm, count)
         if all(c.weight(r) == 0 for r in ANALYSED_RULES):
             res = None
         else:
