@@ -238,3 +238,16 @@ def test_a_grid_or_dynamics_that_is_not_finite_raises_instead_of_hanging():
         backward_reachable_tube(g, Air3D(va=np.inf), collision_region(g, 5.0), 1.0)
     with pytest.raises(ValueError, match="finite horizon"):
         backward_reachable_tube(g, Air3D(), collision_region(g, 5.0), np.inf)
+
+
+def test_the_generic_no_manoeuvre_system_matches_air3d_own():
+    from swarmguard.reach import collision_region
+    from swarmguard.reach.dynamics import HeldControl
+
+    g = Grid.from_bounds([-6, -10, 0], [20, 10, 2 * np.pi], (21, 21, 21), (False, False, True))
+    dyn = Air3D()
+    target = collision_region(g, 5.0)
+    own = backward_reachable_tube(g, dyn.no_manoeuvre(), target, 1.0, "low")[1]
+    generic = backward_reachable_tube(g, HeldControl(dyn), target, 1.0, "low")[1]
+    np.testing.assert_allclose(generic, own, atol=1e-12)
+    assert HeldControl(dyn).u_max.tolist() == [0.0] and HeldControl(dyn).d_max.tolist() == [1.0]

@@ -13,7 +13,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-__all__ = ["ControlAffineDynamics"]
+__all__ = ["ControlAffineDynamics", "HeldControl"]
 
 
 class ControlAffineDynamics(ABC):
@@ -39,8 +39,9 @@ class ControlAffineDynamics(ABC):
 
     def no_manoeuvre(self) -> ControlAffineDynamics:
         """The same system with the control held at zero (the UAV flies on): what the
-        no-manoeuvre conflict set (seed §3.3, set (2)) is solved for. Systems define it."""
-        raise NotImplementedError(f"{type(self).__name__} defines no no-manoeuvre version")
+        no-manoeuvre conflict set (seed §3.3, set (2)) is solved for. This default wraps the
+        system with a zero control bound; a system may return a cheaper equivalent of its own."""
+        return HeldControl(self)
 
     def _sign(self) -> float:
         return 1.0 if self.control_mode == "max" else -1.0
@@ -99,3 +100,28 @@ class ControlAffineDynamics(ABC):
             + np.einsum("...du,u->...d", np.abs(self.control_jacobian(x)), self.u_max)
             + np.einsum("...dw,w->...d", np.abs(self.disturbance_jacobian(x)), self.d_max)
         )
+
+
+class HeldControl(ControlAffineDynamics):
+    """``inner`` with its control held at zero: the same drift and disturbance, ``u_max = 0``."""
+
+    def __init__(self, inner: ControlAffineDynamics) -> None:
+        self.inner = inner
+        self.control_mode = inner.control_mode
+
+    @property
+    def u_max(self) -> np.ndarray:  # type: ignore[override]
+        return np.zeros_like(np.asarray(self.inner.u_max, dtype=float))
+
+    @property
+    def d_max(self) -> np.ndarray:  # type: ignore[override]
+        return np.asarray(self.inner.d_max, dtype=float)
+
+    def open_loop(self, x: np.ndarray) -> np.ndarray:
+        return self.inner.open_loop(x)
+
+    def control_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.inner.control_jacobian(x)
+
+    def disturbance_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.inner.disturbance_jacobian(x)
