@@ -11,8 +11,8 @@ Nothing a user made is ever deleted, and a run folder is written whole or not at
   ``trajectories.parquet``, ``metrics.parquet``, ``metrics.json`` and ``scenario.toml``, optionally
   ``trajectories.csv`` and the run figures, and nothing else (:func:`_is_legacy`). An experiment's
   folder without the marker is never replaced.
-- A folder ``NAME`` is written into a hidden sibling ``.NAME.new-PID-XXXX``; the old ``NAME`` is
-  renamed aside to ``.NAME.old-PID-XXXX``, the new one renamed in, then the old one deleted. A crash
+- A folder ``NAME`` is written into a hidden sibling ``.NAME.new-PID-<random>``; the old ``NAME`` is
+  renamed aside to ``.NAME.old-PID-<random>``, the new one renamed in, then the old one deleted. A crash
   at any moment leaves the old run or the new one.
 - While a folder is written, its process holds ``fcntl.flock`` on ``.NAME.lock`` beside it (the
   file holds the pid, for the message): a second swarmguard aiming at the same folder fails
