@@ -25,7 +25,7 @@ LAYERS: list[tuple[str, set[str]]] = [
     ("scenarios", {"scenario", "scenarios", "budget", "encounters"}),
     ("controllers and records", {"controllers", "run"}),
     ("simulator", {"simulate"}),
-    ("studies and outputs", {"experiments", "stability", "io", "plots"}),
+    ("studies and outputs", {"experiments", "stability", "io", "plots", "envs", "data"}),
     ("faces", {"cli", "__main__"}),
 ]
 LAYER = {name: i for i, (_, names) in enumerate(LAYERS) for name in names}

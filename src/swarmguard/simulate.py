@@ -198,7 +198,8 @@ def step(
         backend: ``"compiled"`` (Numba kernels) or ``"reference"`` (NumPy + cKDTree oracles).
         controller: None (the rules fly) or a stateful controller (``controllers.mpc``) whose
             ``command(state, params, target, mates, threats)`` turn rates replace the rule command
-            wherever they are not NaN (scripted intruders keep their script). With a controller
+            wherever they are not NaN (scripted intruders keep their script). It may return a
+            pair ``(psi_rates, gamma_rates)``: then its path-angle rates replace the rule's too. With a controller
             the step is no longer pure: the controller keeps its plans.
         clock: if a list, the wall time [s] of this step's decision is appended to it: the
             mechanisms, the rules, the blend and the safety filter, from the sensed picture and
@@ -304,6 +305,13 @@ def _step(
         clock.append(time.perf_counter() - decision_start)
     if controller is not None:
         planned = controller.command(state, params, target, mates, threats)
+        if isinstance(planned, tuple):  # heading and path-angle rates (an env's learners)
+            planned, planned_gamma = planned
+            override_gamma = (
+                planned_gamma
+                if override_gamma is None
+                else np.where(np.isnan(override_gamma), planned_gamma, override_gamma)
+            )
         override = planned if override is None else np.where(np.isnan(override), planned, override)
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override,

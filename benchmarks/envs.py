@@ -1,0 +1,138 @@
+"""Environment steps per second against the simulator's own step, for 10, 100 and 1,000 agents.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/envs.py                       # N = 10, 100, 1,000
+    .venv/bin/python benchmarks/envs.py --sizes 10,1000 --rounds 30 --json results/envs.json
+
+For each N the built-in ``crossing`` scenario is scaled to two swarms of N/2 UAVs (start spread
+grown with sqrt(N), so the density stays that of the built-in), and every UAV is an agent of
+``SwarmParallelEnv``. Three loops are timed in the same process, interleaved in rounds of
+``--block`` steps so that a change of machine load hits all of them alike:
+
+- ``simulator``: ``swarmguard.step(state, params)`` of the very world state the env steps next
+  (the reference: the rules flying every UAV, on the same geometry);
+- ``env``: ``env.step(actions)``, PettingZoo's dict API, random actions drawn beforehand;
+- ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out).
+
+The episode is reset whenever it ends (or every agent is gone). The report gives the median step time of each loop, steps
+per second, and the env's overhead over the simulator's step (median against median); the target
+is an overhead under 30 % at N = 1,000. Exit status as in benchmarks/README.md (targets.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from targets import check_line, exit_status  # benchmarks/ is the script's folder
+
+DEFAULT_SIZES = (10, 100, 1_000)
+T_N, T_OVERHEAD = 1_000, 0.30
+
+
+def _world(n: int):
+    import swarmguard as sg
+    from swarmguard.envs import SwarmParallelEnv
+
+    half = max(1, n // 2)
+    spread = 250.0 * (half / 8) ** 0.5
+    overrides = {"swarms[*].count": half, "swarms[*].spread": spread}
+    sc = sg.load_scenario("crossing", overrides)
+    return sc, SwarmParallelEnv(sc, max_steps=10_000)
+
+
+def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
+    import swarmguard as sg
+
+    sc, env = _world(n)
+    rng = np.random.default_rng(seed)
+    state, params = sg.build(sc)
+    env.reset(seed=sc.simulation.seed)
+
+    def actions_dict():
+        return {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+
+    for _ in range(5):  # warm-up: kernels loaded or compiled
+        state = sg.step(state, params)
+        env.step(actions_dict())
+        env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
+    times: dict[str, list[float]] = {"simulator": [], "env": [], "world": []}
+    for _ in range(rounds):
+        for loop in ("env", "world"):
+            for _ in range(block):
+                if not env.agents:
+                    env.reset(seed=sc.simulation.seed)
+                w = env.world
+                # the reference: the simulator's own step of the very state the env steps next
+                t0 = time.perf_counter()
+                sg.step(w.state, w.params)
+                times["simulator"].append(time.perf_counter() - t0)
+                if loop == "env":
+                    acts = actions_dict()
+                    t0 = time.perf_counter()
+                    env.step(acts)
+                else:
+                    acts = rng.uniform(-1, 1, (w.rows.size, 2))
+                    t0 = time.perf_counter()
+                    w.step(acts)
+                times[loop].append(time.perf_counter() - t0)
+            env.reset(seed=sc.simulation.seed)  # the world loop leaves env.agents stale
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    return {
+        "n": n,
+        "agents": len(env.possible_agents),
+        "steps_per_loop": len(times["env"]),
+        "median_ms": {k: v * 1e3 for k, v in med.items()},
+        "steps_per_s": {k: 1.0 / v for k, v in med.items()},
+        "overhead_env": med["env"] / med["simulator"] - 1.0,
+        "overhead_world": med["world"] / med["simulator"] - 1.0,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)))
+    ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--block", type=int, default=20)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    try:
+        sizes = [int(s) for s in args.sizes.split(",")]
+    except ValueError:
+        ap.error(f"--sizes: expected comma-separated integers, got {args.sizes!r}")
+    if any(n < 2 for n in sizes) or args.rounds < 1 or args.block < 1:
+        ap.error("--sizes: expected N >= 2; --rounds and --block >= 1")
+    rows = [measure(n, args.rounds, args.block) for n in sizes]
+    cpu = os.cpu_count()
+    print(f"machine: {platform.machine()}, {cpu} cores, Python {platform.python_version()}")
+    print("\n| N | simulator step (ms) | env.step (ms) | world.step (ms) | env steps/s | "
+          "env overhead | world overhead |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        m = r["median_ms"]
+        print(
+            f"| {r['n']:,} | {m['simulator']:.3f} | {m['env']:.3f} | {m['world']:.3f} | "
+            f"{r['steps_per_s']['env']:,.0f} | {r['overhead_env']:+.0%} | "
+            f"{r['overhead_world']:+.0%} |"
+        )
+    target = next((r for r in rows if r["n"] == T_N), None)
+    ok = None if target is None else target["overhead_env"] < T_OVERHEAD
+    got = "not measured" if target is None else f"{target['overhead_env']:+.1%}"
+    checks = [check_line(f"env.step adds under {T_OVERHEAD:.0%} at N = {T_N:,}: {got}", ok)]
+    print()
+    print("\n".join(checks))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "checks": checks}, f, indent=2)
+    return exit_status(checks)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

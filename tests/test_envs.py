@@ -1,0 +1,190 @@
+"""The learning environments: PettingZoo and Gymnasium API checks, seeding, the rule baseline
+against the simulator, the shield against random actions, agent death, the compiled kernels
+against their NumPy oracles."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+import swarmguard as sg
+from swarmguard.envs import ENV_ID, RewardWeights, SwarmGymEnv, SwarmParallelEnv
+from swarmguard.envs.observe import contacts, contacts_reference, observe, observe_reference
+from swarmguard.envs.reward import progress_along_route, progress_along_route_reference
+from swarmguard.envs.world import sense
+
+#: two swarms of 8 head-on, 600 m apart: random actions collide within 1,000 steps (50 s)
+CLOSE = {"swarms[0].center": [-300.0, 0.0, 100.0], "swarms[1].center": [300.0, 0.0, 100.0]}
+#: the coarsest tables the scenario schema allows: solved in about two seconds
+FAST_TABLES = {"simulation.safety_grid": 15, "simulation.safety_preset": "low"}
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "env-cache"))
+
+
+def test_parallel_api():
+    parallel_api_test(SwarmParallelEnv("crossing", max_steps=40), num_cycles=50)
+
+
+def test_gymnasium_env_checker():
+    env = gym.make(ENV_ID, scenario="intruder", max_steps=40)
+    check_env(env.unwrapped)
+    assert isinstance(env.unwrapped, SwarmGymEnv)
+
+
+def _episode(env, seed, steps, rng_seed=0):
+    rng = np.random.default_rng(rng_seed)
+    obs, _ = env.reset(seed=seed)
+    out = [np.stack([obs[a] for a in env.agents])]
+    rewards = []
+    for _ in range(steps):
+        acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+        obs, rew, _, _, _ = env.step(acts)
+        out.append(np.stack(list(obs.values())))
+        rewards.append(list(rew.values()))
+    return out, rewards
+
+
+def test_parallel_seeding_is_deterministic():
+    env = SwarmParallelEnv("crossing", max_steps=100)
+    a, ra = _episode(env, 7, 30)
+    b, rb = _episode(SwarmParallelEnv("crossing", max_steps=100), 7, 30)
+    c, _ = _episode(env, 8, 30)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)) and ra == rb
+    assert not np.array_equal(a[0], c[0])  # another seed, another world
+
+
+def test_gym_seeding_is_deterministic_and_vector_form_runs():
+    def run(seed):
+        env = SwarmGymEnv("intruder", max_steps=100)
+        env.action_space.seed(0)
+        obs, _ = env.reset(seed=seed)
+        seen = [obs]
+        for _ in range(30):
+            obs, r, *_ = env.step(env.action_space.sample())
+            seen.append(obs)
+        return np.stack(seen)
+
+    assert np.array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))
+    vec = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", scenario="intruder")
+    obs, _ = vec.reset(seed=[1, 2])
+    assert obs.shape == (2, vec.single_observation_space.shape[0])
+    assert not np.array_equal(obs[0], obs[1])
+    obs, rew, term, trunc, _ = vec.step(vec.action_space.sample())
+    assert rew.shape == (2,) and np.isfinite(rew).all()
+    vec.close()
+
+
+def test_rule_baseline_flies_as_the_simulator():
+    """Every UAV an agent, each flying the rules' own action: the same flight as simulate()."""
+    env = SwarmParallelEnv("crossing", max_steps=1000)
+    env.reset()  # the scenario's own seed
+    for _ in range(200):
+        env.world.step(env.world.rule_actions())
+    sc = sg.load_scenario("crossing")
+    run = sg.simulate(*sg.build(sc), 200)
+    assert np.abs(env.world.state.pos - run.final.pos).max() < 1e-6
+    # and the flight differs from flying straight, so the check could fail
+    straight = SwarmParallelEnv("crossing", max_steps=1000)
+    straight.reset()
+    for _ in range(200):
+        straight.world.step(np.zeros((16, 2)))
+    assert np.abs(straight.world.state.pos - run.final.pos).max() > 1.0
+
+
+def test_angles_action_reaches_the_desired_heading():
+    env = SwarmParallelEnv("crossing", action="angles", max_steps=1000)
+    env.reset()
+    want = np.full((16, 2), [0.5, 0.0])  # heading pi/2 (north)
+    for _ in range(400):
+        env.world.step(want)
+    psi = env.world.state.psi[env.world.rows]
+    assert np.allclose(psi, np.pi / 2, atol=1e-3)
+
+
+def test_shield_prevents_every_collision_of_random_actions():
+    """1,000 random-action steps, the same actions with and without the shield."""
+    overrides = {**CLOSE, **FAST_TABLES}
+    result = {}
+    for shield in (False, True):
+        env = SwarmParallelEnv("head-on", overrides=overrides, shield=shield, max_steps=1000)
+        env.reset(seed=5)
+        rng = np.random.default_rng(0)
+        hits, overridden, steps = set(), 0, 0
+        while env.agents:
+            draw = {a: rng.uniform(-1, 1, 2) for a in env.possible_agents}  # same per step
+            obs, rew, term, trunc, info = env.step({a: draw[a] for a in env.agents})
+            steps += 1
+            hits |= {a for a in term if term[a] and info[a]["collided"]}
+            overridden += sum(info[a]["shield"] for a in info)
+        result[shield] = (hits, overridden, steps)
+    off, on = result[False], result[True]
+    assert len(off[0]) >= 2 and off[1] == 0  # random actions collide; nothing shields them
+    assert on[0] == set() and on[1] > 0 and on[2] == 1000  # the shield acted, nobody collided
+
+
+def test_agent_death_follows_pettingzoo():
+    env = SwarmParallelEnv("head-on", overrides=CLOSE, max_steps=1000)
+    env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        draw = {a: rng.uniform(-1, 1, 2) for a in env.possible_agents}
+        before = list(env.agents)
+        obs, rew, term, trunc, info = env.step({a: draw[a] for a in before})
+        assert list(obs) == before  # the dead get their last observation this step...
+        dead = [a for a in before if term[a]]
+        if dead:
+            assert info[dead[0]]["collided"] or info[dead[0]]["left_area"]
+            assert rew[dead[0]] < -5.0  # the collision or area penalty
+            assert not set(dead) & set(env.agents)  # ...and are gone from then on
+            assert env.world.state.n == 16 - len(dead)  # the world flies without them
+            break
+    else:
+        pytest.fail("no agent terminated")
+
+
+def test_rewards_weights_and_bad_options():
+    with pytest.raises(ValueError, match="reward weight spacing"):
+        RewardWeights(spacing=-1.0)
+    with pytest.raises(ValueError, match="learners"):
+        SwarmParallelEnv("crossing", learners=["nope"])
+    with pytest.raises(ValueError, match="action"):
+        SwarmParallelEnv("crossing", action="thrust")
+    with pytest.raises(ValueError, match="intruder"):
+        SwarmGymEnv("intruder", learner=8)  # UAV 8 is the intruder
+    env = SwarmParallelEnv("crossing", learners=["swarm 2"], reward=RewardWeights(spacing=0.0))
+    obs, _ = env.reset()
+    assert env.possible_agents == [f"uav_{i}" for i in range(8, 16)]
+    _, rew, *_ = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    # flying straight east-north: progress near 1 along the route north, no spacing term
+    assert all(0.9 < r <= 1.0 for r in rew.values())
+
+
+def test_kernels_match_their_oracles():
+    env = SwarmParallelEnv("crossing", max_steps=1000)
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
+    w = env.world
+    s, p = w.state, w.params
+    mates, threats = sense(s, p)
+    target = np.where(np.arange(s.n)[:, None] % 3 == 0, np.nan, s.pos + 100.0)  # some without
+    args = (w.layout, s.pos, s.psi, s.gamma, p.detection, target, w.rows)
+    nb = (mates.idx[w.rows], threats.idx[w.rows])
+    assert np.allclose(observe(*args, *nb), observe_reference(*args, *nb), atol=1e-6)
+    got = contacts(s.pos, p.collision_radius * 20, mates.idx, threats.idx)
+    want = contacts_reference(s.pos, p.collision_radius * 20, mates.idx, threats.idx)
+    assert np.array_equal(got[0], want[0]) and np.allclose(got[1], want[1])
+    moved = s.pos + np.random.default_rng(2).normal(0, 1, s.pos.shape)
+    a = progress_along_route(s.pos, moved, s.waypoint, p, w.rows)
+    assert np.allclose(a, progress_along_route_reference(s.pos, moved, s.waypoint, p, w.rows))
+    parts = w.layout.split(observe(*args, *nb))
+    assert parts["mates"].shape == (w.rows.size, w.layout.k_mates, 6)
+    assert set(np.unique(parts["mate_mask"])) <= {0.0, 1.0}
