@@ -3,7 +3,8 @@
 Run from the repository root::
 
     .venv/bin/python benchmarks/envs.py                       # N = 10, 100, 1,000
-    .venv/bin/python benchmarks/envs.py --sizes 10,1000 --rounds 30 --json results/envs.json
+    .venv/bin/python benchmarks/envs.py --sizes 10,1000 --rounds 30 \
+        --json results/envs.json
 
 For each N the built-in ``crossing`` scenario is scaled to two swarms of N/2 UAVs (start spread
 grown with sqrt(N), so the density stays that of the built-in), and every UAV is an agent of
@@ -15,8 +16,8 @@ grown with sqrt(N), so the density stays that of the built-in), and every UAV is
 - ``env``: ``env.step(actions)``, PettingZoo's dict API, random actions drawn beforehand;
 - ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out).
 
-The episode is reset whenever it ends (or every agent is gone). The report gives the median step time of each loop, steps
-per second, and the env's overhead over the simulator's step (median against median); the target
+The episode is reset whenever it ends (or every agent is gone). The report gives the median
+step time of each loop, steps per second, and the env's overhead over the simulator's step (median against median); the target
 is an overhead under 30 % at N = 1,000. Exit status as in benchmarks/README.md (targets.py).
 """
 

@@ -23,9 +23,9 @@ LAYERS: list[tuple[str, set[str]]] = [
     ("sensing and motion", {"kinematics", "neighbors", "waypoints", "metrics", "intruders"}),
     ("decisions", {"rules", "mechanisms", "safety"}),
     ("scenarios", {"scenario", "scenarios", "budget", "encounters"}),
-    ("controllers and records", {"controllers", "run"}),
+    ("controllers and records", {"controllers", "run", "data"}),
     ("simulator", {"simulate"}),
-    ("studies and outputs", {"experiments", "stability", "io", "plots", "envs", "data"}),
+    ("studies and outputs", {"experiments", "stability", "io", "plots", "envs"}),
     ("faces", {"cli", "__main__"}),
 ]
 LAYER = {name: i for i, (_, names) in enumerate(LAYERS) for name in names}

@@ -66,7 +66,7 @@ def test_gym_seeding_is_deterministic_and_vector_form_runs():
         obs, _ = env.reset(seed=seed)
         seen = [obs]
         for _ in range(30):
-            obs, r, *_ = env.step(env.action_space.sample())
+            obs, *_ = env.step(env.action_space.sample())
             seen.append(obs)
         return np.stack(seen)
 
@@ -76,7 +76,7 @@ def test_gym_seeding_is_deterministic_and_vector_form_runs():
     obs, _ = vec.reset(seed=[1, 2])
     assert obs.shape == (2, vec.single_observation_space.shape[0])
     assert not np.array_equal(obs[0], obs[1])
-    obs, rew, term, trunc, _ = vec.step(vec.action_space.sample())
+    obs, rew, *_ = vec.step(vec.action_space.sample())
     assert rew.shape == (2,) and np.isfinite(rew).all()
     vec.close()
 
@@ -119,7 +119,7 @@ def test_shield_prevents_every_collision_of_random_actions():
         hits, overridden, steps = set(), 0, 0
         while env.agents:
             draw = {a: rng.uniform(-1, 1, 2) for a in env.possible_agents}  # same per step
-            obs, rew, term, trunc, info = env.step({a: draw[a] for a in env.agents})
+            _, _, term, _, info = env.step({a: draw[a] for a in env.agents})
             steps += 1
             hits |= {a for a in term if term[a] and info[a]["collided"]}
             overridden += sum(info[a]["shield"] for a in info)
@@ -136,7 +136,7 @@ def test_agent_death_follows_pettingzoo():
     while env.agents:
         draw = {a: rng.uniform(-1, 1, 2) for a in env.possible_agents}
         before = list(env.agents)
-        obs, rew, term, trunc, info = env.step({a: draw[a] for a in before})
+        obs, rew, term, _, info = env.step({a: draw[a] for a in before})
         assert list(obs) == before  # the dead get their last observation this step...
         dead = [a for a in before if term[a]]
         if dead:
@@ -159,7 +159,7 @@ def test_rewards_weights_and_bad_options():
     with pytest.raises(ValueError, match="intruder"):
         SwarmGymEnv("intruder", learner=8)  # UAV 8 is the intruder
     env = SwarmParallelEnv("crossing", learners=["swarm 2"], reward=RewardWeights(spacing=0.0))
-    obs, _ = env.reset()
+    env.reset()
     assert env.possible_agents == [f"uav_{i}" for i in range(8, 16)]
     _, rew, *_ = env.step({a: np.zeros(2, np.float32) for a in env.agents})
     # flying straight east-north: progress near 1 along the route north, no spacing term

@@ -6,8 +6,13 @@ Public API::
     state, params = build(sc)                # initial SwarmState and per-UAV FlightParams
     state = step(state, params)              # one pure step
     run = simulate(state, params, n_steps)   # many steps, recorded, with metrics
+    df = load_run("results/crossing")        # a run folder as a pandas DataFrame
+    ds = load_dataset("results/crossing")    # ... or an xarray Dataset (time x uav)
 """
 
+import logging as _logging
+
+from .data import load_dataset, load_metrics, load_run
 from .neighbors import Neighbors, knn, knn_reference
 from .params import FlightParams
 from .rules import RULE_NAMES, RULES
@@ -28,9 +33,15 @@ __all__ = [
     "builtin_scenarios",
     "knn",
     "knn_reference",
+    "load_dataset",
+    "load_metrics",
+    "load_run",
     "load_scenario",
     "simulate",
     "step",
 ]
 
 __version__ = "0.1.0"
+
+# library code logs through `logging` (the CLI prints); silent unless the application configures it
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())

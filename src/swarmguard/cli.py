@@ -124,6 +124,27 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
+    an = sub.add_parser("animate", help="animate a run folder (GIF or MP4)")
+    an.add_argument("run_dir", help="a run folder written by `swarmguard run`")
+    an.add_argument("--out", required=True, help="the animation file: NAME.gif or NAME.mp4")
+    an.add_argument("--every", type=_positive(int), default=1, help="show every n-th frame")
+    an.add_argument(
+        "--max-frames", type=_positive(int), default=600, help="at most this many frames"
+    )
+    an.add_argument("--fps", type=_positive(float), default=10.0, help="frames per second")
+    an.add_argument("--no-radius", action="store_true", help="do not draw the collision radius")
+    an.add_argument("--no-safety", action="store_true", help="do not draw the safety classes")
+    an.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    an.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    vw = sub.add_parser("view", help="write an interactive HTML viewer of a run folder")
+    vw.add_argument("run_dir", help="a run folder written by `swarmguard run`")
+    vw.add_argument("--out", required=True, help="the viewer file: NAME.html")
+    vw.add_argument(
+        "--max-frames", type=_positive(int), default=200, help="at most this many frames"
+    )
+    vw.add_argument("--overwrite", action="store_true", help="replace an existing file")
+
     dm = sub.add_parser(
         "domain", help="compute and draw a UAV pair's security domain (HJI reachability)"
     )
@@ -721,6 +742,61 @@ def _cmd_stability(args, claim) -> int:
     return 0
 
 
+def _run_folder(run_dir: str):
+    """The dataset, group names and per-UAV collision radii of a run folder."""
+    from .data import load_dataset
+    from .scenario import load_scenario
+
+    ds = load_dataset(run_dir)
+    sc = load_scenario(Path(run_dir) / "scenario.toml")
+    radii = [s.distances.collision_radius for s in sc.swarms] + [
+        i.collision_radius for i in sc.intruders
+    ]
+    return ds, sc.group_names, [radii[int(g)] for g in ds["swarm"].to_numpy()]
+
+
+def _cmd_animate(args, claim) -> int:
+    from .io import OutputError, atomic_file
+    from .plots.animate import FORMATS, animate_run
+
+    if Path(args.out).suffix not in FORMATS:
+        raise OutputError(f"--out {args.out!r}: expected a file name ending in .gif or .mp4")
+    ds, names, radius = _run_folder(args.run_dir)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=0, unit="frame", desc="animate", leave=False)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    with atomic_file(args.out, args.overwrite) as tmp:
+        n = animate_run(
+            ds, tmp, names, None if args.no_radius else radius, not args.no_safety,
+            args.every, args.max_frames, args.fps, progress=None if bar is None else progress,
+        )  # fmt: skip
+    if bar is not None:
+        bar.close()
+    print(f"animation: {args.out} ({n} frames)")
+    return 0
+
+
+def _cmd_view(args, claim) -> int:
+    from .io import OutputError, atomic_file
+    from .plots.viewer import write_viewer
+
+    if Path(args.out).suffix != ".html":
+        raise OutputError(f"--out {args.out!r}: expected a file name ending in .html")
+    ds, names, radius = _run_folder(args.run_dir)
+    with atomic_file(args.out, args.overwrite) as tmp:
+        n = write_viewer(ds, tmp, names, max(radius) if radius else None, args.max_frames)
+    print(f"viewer: {args.out} ({n} frames; opens offline in a browser)")
+    return 0
+
+
 def _cmd_scenarios(args, claim) -> int:
     from .scenario import builtin_scenarios
 
@@ -755,6 +831,7 @@ def _terminate_as_interrupt():
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmguard`` command; returns the exit status."""
     args = _parser().parse_args(argv)
+    from .data import RunFolderError
     from .io import OutputError, reserve
     from .scenario import ScenarioError
 
@@ -764,6 +841,8 @@ def main(argv: list[str] | None = None) -> int:
         "experiment": _cmd_experiment,
         "domain": _cmd_domain,
         "stability": _cmd_stability,
+        "animate": _cmd_animate,
+        "view": _cmd_view,
     }
     try:
         with contextlib.ExitStack() as stack:
@@ -780,7 +859,7 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"swarmguard: note: {note}", file=sys.stderr)
 
             return commands[args.command](args, claim)
-    except (ScenarioError, OutputError, FileExistsError) as exc:
+    except (ScenarioError, OutputError, RunFolderError, FileExistsError) as exc:
         print(f"swarmguard: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError as exc:  # numpy's ArrayMemoryError too: a size the budget did not foresee

@@ -50,6 +50,7 @@ import pyarrow.parquet as pq
 __all__ = [
     "MARKER",
     "OutputError",
+    "atomic_file",
     "atomic_folder",
     "check_out_dir",
     "default_out",
@@ -402,6 +403,40 @@ def atomic_folder(
         shutil.rmtree(old, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def atomic_file(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a hidden sibling path to write one file into (an animation, a viewer); on success it
+    replaces ``out`` (``os.replace``), on any error it is removed and ``out`` is left as it was.
+    An existing ``out`` is replaced only with ``overwrite``; a folder, a symlink or a path under
+    ``/proc``, ``/sys`` or ``/dev`` never."""
+    out = Path(out)
+    if not str(out) or str(out).endswith(os.sep):
+        raise OutputError(f"output file {str(out)!r}: expected a file path")
+    full = Path(os.path.abspath(out))
+    if any(str(full) == d or str(full).startswith(d + os.sep) for d in _SYSTEM):
+        raise OutputError(f"output file {str(out)!r} is under /proc, /sys or /dev")
+    if out.is_symlink() or out.is_dir():
+        raise OutputError(
+            f"output file {str(out)!r} is a {'symlink' if out.is_symlink() else 'folder'}"
+        )
+    if out.exists() and not overwrite:
+        raise OutputError(f"output file {str(out)!r} exists; pass --overwrite to replace it")
+    try:
+        full.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _user_error(exc, out) from None
+    tmp = full.parent / f".{full.stem}.new-{os.getpid()}-{secrets.token_hex(4)}{full.suffix}"
+    try:
+        yield tmp
+        os.replace(tmp, full)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise _user_error(exc, out) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def json_clean(obj: Any) -> Any:
     """``obj`` as plain JSON values: NaN and ±inf -> None, NumPy scalars and arrays -> Python,
     tuples -> lists, paths -> strings. Anything else raises TypeError."""
@@ -434,20 +469,22 @@ def run_table(run, names: list[str]) -> pa.Table:
     """Trajectories as one row per UAV per recorded frame (long format)."""
     f, n = run.frames_pos.shape[:2]
     swarm = np.tile(run.swarm, f)
-    return pa.table(
-        {
-            "t": np.repeat(run.frames_t, n),
-            "frame": np.repeat(np.arange(f, dtype=np.int64), n),
-            "uav": np.tile(np.arange(n, dtype=np.int64), f),
-            "swarm": swarm,
-            "swarm_name": pa.array([names[s] for s in swarm]).dictionary_encode(),
-            "x": run.frames_pos[:, :, 0].ravel(),
-            "y": run.frames_pos[:, :, 1].ravel(),
-            "z": run.frames_pos[:, :, 2].ravel(),
-            "psi": run.frames_psi.ravel(),
-            "gamma": run.frames_gamma.ravel(),
-        }
-    )
+    cols = {
+        "t": np.repeat(run.frames_t, n),
+        "frame": np.repeat(np.arange(f, dtype=np.int64), n),
+        "uav": np.tile(np.arange(n, dtype=np.int64), f),
+        "swarm": swarm,
+        "swarm_name": pa.array([names[s] for s in swarm]).dictionary_encode(),
+        "x": run.frames_pos[:, :, 0].ravel(),
+        "y": run.frames_pos[:, :, 1].ravel(),
+        "z": run.frames_pos[:, :, 2].ravel(),
+        "psi": run.frames_psi.ravel(),
+        "gamma": run.frames_gamma.ravel(),
+    }
+    safety = np.asarray(getattr(run, "frames_safety", ()))
+    if safety.shape == (f, n):  # the decision layer's class per UAV per frame (filtering runs)
+        cols["safety"] = safety.ravel()
+    return pa.table(cols)
 
 
 def series_table(run) -> pa.Table:

@@ -18,6 +18,8 @@ class Run:
 
     Attributes:
         frames_t: ``[F]`` recorded times [s]; frames_pos ``[F, N, 3]``; frames_psi, frames_gamma ``[F, N]``.
+        frames_safety: ``[F, N]`` int8 the decision layer's class of each UAV at each frame (0 free,
+            1 conflict, 2 emergency; 0 at the first frame), ``[0, N]`` when no swarm filters.
         swarm: ``[N]`` group ids (swarms, then one group per intruder); n_swarms: number of
             groups, intruders included (the per-group series below have this many columns).
         member: ``[N]`` bool, a swarm member (not a scripted intruder); None: every UAV is one.
@@ -54,6 +56,7 @@ class Run:
     frames_pos: list = field(default_factory=list)
     frames_psi: list = field(default_factory=list)
     frames_gamma: list = field(default_factory=list)
+    frames_safety: list = field(default_factory=list)
     t: list = field(default_factory=list)
     min_within: list = field(default_factory=list)
     min_across: list = field(default_factory=list)
@@ -81,6 +84,9 @@ class Run:
         self.frames_pos = np.asarray(self.frames_pos, dtype=float).reshape(-1, self.swarm.size, 3)
         self.frames_psi = np.asarray(self.frames_psi, dtype=float).reshape(-1, self.swarm.size)
         self.frames_gamma = np.asarray(self.frames_gamma, dtype=float).reshape(-1, self.swarm.size)
+        self.frames_safety = np.asarray(self.frames_safety, dtype=np.int8).reshape(
+            -1, self.swarm.size
+        )
         self.t = np.asarray(self.t, dtype=float)
         self.min_within = np.asarray(self.min_within, dtype=float).reshape(-1, self.n_swarms)
         self.min_across = np.asarray(self.min_across, dtype=float)
@@ -97,6 +103,41 @@ class Run:
         if self.n_member_swarms is None:
             self.n_member_swarms = self.n_swarms
         return self
+
+    def frame_values(self) -> dict[str, np.ndarray]:
+        """The recorded per-frame arrays ``[F, N]`` by name: x, y, z, psi, gamma (and safety when
+        the decision layer ran)."""
+        out = {
+            "x": self.frames_pos[:, :, 0],
+            "y": self.frames_pos[:, :, 1],
+            "z": self.frames_pos[:, :, 2],
+            "psi": self.frames_psi,
+            "gamma": self.frames_gamma,
+        }
+        safety = np.asarray(self.frames_safety)
+        if safety.shape == self.frames_psi.shape and safety.size:
+            out["safety"] = safety
+        return out
+
+    def to_xarray(self, names: list[str] | None = None):
+        """The recorded frames as an xarray Dataset, dimensions ``time`` x ``uav`` (variables x,
+        y, z [m], psi, gamma [rad], safety; coordinate ``swarm`` per UAV, and ``swarm_name`` from
+        ``names``, one per group), with the run's summary as JSON text in ``attrs``."""
+        import json
+
+        from .data import dataset_from_frames
+
+        label = None if names is None else [names[s] for s in self.swarm]
+        attrs = {"summary": json.dumps(_plain(self.summary()))}
+        return dataset_from_frames(self.frames_t, self.frame_values(), self.swarm, label, attrs)
+
+    def to_dataframe(self, names: list[str] | None = None):
+        """The recorded frames as a pandas DataFrame, one row per UAV per frame (the layout of
+        ``trajectories.parquet`` and :func:`swarmguard.load_run`)."""
+        ds = self.to_xarray(names)
+        df = ds.to_dataframe().reset_index()
+        df.insert(0, "t", df.pop("time"))
+        return df
 
     @property
     def duration(self) -> float:
@@ -180,3 +221,18 @@ def _div(v: float | None, d: float) -> float | None:
 
 def _finite(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
+
+
+def _plain(v):
+    """JSON-ready values (NaN and inf -> None; NumPy -> Python)."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v

@@ -199,8 +199,8 @@ def step(
         controller: None (the rules fly) or a stateful controller (``controllers.mpc``) whose
             ``command(state, params, target, mates, threats)`` turn rates replace the rule command
             wherever they are not NaN (scripted intruders keep their script). It may return a
-            pair ``(psi_rates, gamma_rates)``: then its path-angle rates replace the rule's too. With a controller
-            the step is no longer pure: the controller keeps its plans.
+            pair ``(psi_rates, gamma_rates)``: then its path-angle rates replace the rule's too.
+            With a controller the step is no longer pure: the controller keeps its plans.
         clock: if a list, the wall time [s] of this step's decision is appended to it: the
             mechanisms, the rules, the blend and the safety filter, from the sensed picture and
             the route target to the commanded rates. It is the rules' counterpart of an MPC
@@ -393,6 +393,10 @@ def simulate(
             run.frames_pos.append(s.pos)
             run.frames_psi.append(s.psi)
             run.frames_gamma.append(s.gamma)
+            if params.safety_tables is not None:  # the decision layer's class (0 before a step)
+                run.frames_safety.append(
+                    s.safety if s.safety is not None else np.zeros(s.n, np.int8)
+                )
         if k % metrics_every == 0 or k == n_steps:
             m = _metrics.sample(s.pos, s.swarm, n_swarms, params.collision_radius)
             run.t.append(s.t)

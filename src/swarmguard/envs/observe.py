@@ -21,7 +21,17 @@ import numpy as np
 from .._jit import jit, kernel, prange
 from ..kinematics import wrap_angle
 
-__all__ = ["MAX_LOG_DISTANCE", "MAX_RANGE", "NEIGHBOR_FEATURES", "OWN_FEATURES", "Layout", "contacts", "contacts_reference", "observe", "observe_reference"]
+__all__ = [
+    "MAX_LOG_DISTANCE",
+    "MAX_RANGE",
+    "NEIGHBOR_FEATURES",
+    "OWN_FEATURES",
+    "Layout",
+    "contacts",
+    "contacts_reference",
+    "observe",
+    "observe_reference",
+]
 
 #: neighbour positions are clipped to this many detection distances (a sensed neighbour lies
 #: within 1 when sensed; it may have moved one step since)

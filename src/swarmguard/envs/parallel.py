@@ -21,6 +21,7 @@ actions; ``infos[agent]["shield"]`` says whether it changed them.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -65,7 +66,11 @@ class SwarmParallelEnv(ParallelEnv):
         max_steps: steps per episode (default: the scenario's duration / dt).
     """
 
-    metadata = {"name": "swarmguard_swarm_v0", "render_modes": [], "is_parallelizable": True}
+    metadata: ClassVar[dict] = {
+        "name": "swarmguard_swarm_v0",
+        "render_modes": [],
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
@@ -97,7 +102,8 @@ class SwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"uav_{i}" for i in self.uav_ids]
         self.agents: list[str] = []
         self.observation_spaces = {
-            a: spaces.Box(*self.world.layout.bounds(), dtype=np.float32) for a in self.possible_agents
+            a: spaces.Box(*self.world.layout.bounds(), dtype=np.float32)
+            for a in self.possible_agents
         }
         self.action_spaces = {
             a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents
@@ -153,7 +159,9 @@ class SwarmParallelEnv(ParallelEnv):
             self.agents = [self.possible_agents[a] for a in self.world.agents]
         infos = {
             a: {"shield": s, "safety_class": c}
-            for a, s, c in zip(names, result.shield.tolist(), result.safety_class.tolist(), strict=True)
+            for a, s, c in zip(
+                names, result.shield.tolist(), result.safety_class.tolist(), strict=True
+            )
         }
         for k in np.flatnonzero(result.terminated):  # why they terminated
             infos[names[k]]["collided"] = bool(result.collided[k])

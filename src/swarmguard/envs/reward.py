@@ -18,9 +18,8 @@ Per agent and per step::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -62,9 +61,8 @@ class RewardWeights:
 
 
 def progress_along_route_reference(pos0, pos1, waypoint, params, rows) -> np.ndarray:
-    """NumPy oracle of :func:`progress_along_route`: the ``[B]`` displacement ``pos1 - pos0`` of the UAVs ``rows`` along their current route leg,
-    over the distance flown (``params.dt`` x speed is not needed: the leg direction is a unit
-    vector and the result is divided by the step's length ``|pos1 - pos0|``)."""
+    """NumPy oracle of :func:`progress_along_route`: ``[B]`` the displacement ``pos1 - pos0``
+    of the UAVs ``rows`` along their current route leg, over its length."""
     w = waypoint[rows]
     first, last = params.waypoint_first[rows], params.waypoint_last[rows]
     live = (w >= 0) & (w <= last) & (params.waypoints.shape[0] > 0)
@@ -99,7 +97,11 @@ def _progress_kernel(pos0, pos1, waypoint, first, last, waypoints, origin, rows,
             continue
         ux, uy, uz = waypoints[w, 0], waypoints[w, 1], waypoints[w, 2]
         if w > first[i]:
-            ux, uy, uz = ux - waypoints[w - 1, 0], uy - waypoints[w - 1, 1], uz - waypoints[w - 1, 2]
+            ux, uy, uz = (
+                ux - waypoints[w - 1, 0],
+                uy - waypoints[w - 1, 1],
+                uz - waypoints[w - 1, 2],
+            )
         else:
             ux, uy, uz = ux - origin[i, 0], uy - origin[i, 1], uz - origin[i, 2]
         length = math.sqrt(ux * ux + uy * uy + uz * uz)

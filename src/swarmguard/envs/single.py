@@ -10,6 +10,8 @@ collides or leaves the area, and is truncated after ``max_steps``.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -34,7 +36,7 @@ class SwarmGymEnv(gym.Env):
             :class:`~swarmguard.envs.SwarmParallelEnv`.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(
         self,
@@ -50,12 +52,16 @@ class SwarmGymEnv(gym.Env):
         render_mode: str | None = None,
     ):
         if render_mode is not None:
-            raise ValueError(f"render_mode: expected None (use `swarmguard animate`), got {render_mode!r}")
+            raise ValueError(
+                f"render_mode: expected None (use `swarmguard animate`), got {render_mode!r}"
+            )
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides)
 
         def pick(state, params):
             if not (isinstance(learner, int | np.integer) and 0 <= learner < state.n):
-                raise ValueError(f"learner: expected a UAV index in [0, {state.n}), got {learner!r}")
+                raise ValueError(
+                    f"learner: expected a UAV index in [0, {state.n}), got {learner!r}"
+                )
             mask = np.zeros(state.n, bool)
             mask[learner] = True
             return mask

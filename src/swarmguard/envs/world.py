@@ -366,5 +366,7 @@ class SwarmWorld:
             psi_d = wrap_angle(s.psi[rows] + rp / p.k_psi[rows])
             gamma_d = s.gamma[rows] + rg / p.k_gamma[rows]
             top = p.gamma_max[rows]
-            a = np.stack([psi_d / math.pi, np.where(top > 0, gamma_d / np.where(top > 0, top, 1), 0)], 1)
+            a = np.stack(
+                [psi_d / math.pi, np.where(top > 0, gamma_d / np.where(top > 0, top, 1), 0)], 1
+            )
         return np.clip(a, -1.0, 1.0)
