@@ -17,8 +17,9 @@ grown with sqrt(N), so the density stays that of the built-in), and every UAV is
 - ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out).
 
 The episode is reset whenever it ends (or every agent is gone). The report gives the median
-step time of each loop, steps per second, and the env's overhead over the simulator's step (median against median); the target
-is an overhead under 30 % at N = 1,000. Exit status as in benchmarks/README.md (targets.py).
+step time of each loop, steps per second, and the env's overhead over the simulator's step
+(median against median); the target is an overhead under 30 % at N = 1,000. Exit status as in
+benchmarks/README.md (targets.py).
 """
 
 from __future__ import annotations

@@ -114,13 +114,23 @@ def viewer_figure(ds, names: list[str] | None = None, collision_radius: float | 
     fig.add_trace(markers(0)[-1], row=1, col=2)
     moving = [*range(first, first + len(groups)), len(fig.data) - 1]
     fig.frames = [go.Frame(data=markers(k), traces=moving, name=str(k)) for k in range(frames.size)]
+    # a planar run has no height: give every axis a visible depth, the vertical at least 1/5
+    span = np.nanmax(pos_all.reshape(-1, 3), axis=0) - np.nanmin(pos_all.reshape(-1, 3), axis=0)
+    span = np.maximum(span, 1.0)
+    ratio = span / span[:2].max()
+    ratio[2] = max(ratio[2], 0.2)
+    finite = min_d[np.isfinite(min_d)]
+    lo = min([*finite.tolist(), *([collision_radius] if collision_radius else [])], default=1.0)
+    hi = max(finite.tolist(), default=10.0)
+    y_range = [np.log10(max(lo, 1e-3) / 1.5), np.log10(max(hi, lo) * 1.5)]
     step_args = {"mode": "immediate", "frame": {"duration": 0, "redraw": True},
                  "transition": {"duration": 0}}  # fmt: skip
     fig.update_layout(
         height=650,
-        scene={"aspectmode": "data", "xaxis_title": "x east [m]", "yaxis_title": "y north [m]",
+        scene={"aspectmode": "manual", "aspectratio": dict(zip("xyz", ratio.tolist(), strict=True)),
+               "xaxis_title": "x east [m]", "yaxis_title": "y north [m]",
                "zaxis_title": "z up [m]"},
-        xaxis={"title": "t [s]"}, yaxis={"title": "distance [m]", "type": "log"},
+        xaxis={"title": "t [s]"}, yaxis={"title": "distance [m]", "type": "log", "range": y_range},
         updatemenus=[{
             "type": "buttons", "showactive": False, "x": 0.0, "y": -0.05, "xanchor": "left",
             "buttons": [
