@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 SCENARIO ?= crossing
 OUT    ?= results/$(SCENARIO)
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench clean browser
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,7 +29,15 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 
-test: lint
+# headless Chromium for the viewer's browser test (Debian's package; skipped when present)
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || { \
+		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo -n ); \
+		$$SUDO apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium \
+		|| echo "note: could not install chromium; the viewer's browser test will skip"; }
+
+test: lint browser
 	$(BIN)/python -m pytest
 
 bench: $(VENV)/.installed-test

@@ -18,13 +18,12 @@ from swarmguard.envs.world import sense
 
 #: two swarms of 8 head-on, 600 m apart: random actions collide within 1,000 steps (50 s)
 CLOSE = {"swarms[0].center": [-300.0, 0.0, 100.0], "swarms[1].center": [300.0, 0.0, 100.0]}
-#: the coarsest tables the scenario schema allows: solved in about two seconds
-FAST_TABLES = {"simulation.safety_grid": 15, "simulation.safety_preset": "low"}
 
 
 @pytest.fixture(autouse=True)
 def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "env-cache"))
+    # the cache the safety tests share: the default pair tables are solved once per session
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "safety-cache"))
 
 
 def test_parallel_api():
@@ -108,13 +107,14 @@ def test_angles_action_reaches_the_desired_heading():
     assert np.allclose(psi, np.pi / 2, atol=1e-3)
 
 
-def test_shield_prevents_every_collision_of_random_actions():
-    """1,000 random-action steps, the same actions with and without the shield."""
-    overrides = {**CLOSE, **FAST_TABLES}
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_shield_prevents_every_collision_of_random_actions(seed):
+    """1,000 random-action steps, the same actions with and without the shield (default tables:
+    41^3, preset medium; docs/results.md has the coarse 15^3 tables letting collisions through)."""
     result = {}
     for shield in (False, True):
-        env = SwarmParallelEnv("head-on", overrides=overrides, shield=shield, max_steps=1000)
-        env.reset(seed=5)
+        env = SwarmParallelEnv("head-on", overrides=CLOSE, shield=shield, max_steps=1000)
+        env.reset(seed=seed)
         rng = np.random.default_rng(0)
         hits, overridden, steps = set(), 0, 0
         while env.agents:
