@@ -22,7 +22,8 @@ CLOSE = {"swarms[0].center": [-300.0, 0.0, 100.0], "swarms[1].center": [300.0, 0
 
 @pytest.fixture(autouse=True)
 def _cache(tmp_path_factory, monkeypatch):
-    # the cache the safety tests share: the default pair tables are solved once per session
+    # the cache the safety tests share: the default pair tables (41^3, the same spec as
+    # test_safety's pair scenarios) are solved once per session, by whichever test comes first
     monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "safety-cache"))
 
 

@@ -154,3 +154,16 @@ def test_viewer_renders_offline_in_headless_chromium(crossing, tmp_path):
     red = (np.abs(scene - [214, 39, 40]).sum(axis=2) < 60).sum()
     assert blue > 50 and red > 50  # both swarms drawn in the 3-D scene: not a blank page
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 100
+
+
+def test_library_logs_through_logging(crossing, tmp_path, caplog):
+    import logging
+
+    from swarmguard.plots.animate import animate_run
+
+    assert any(isinstance(h, logging.NullHandler) for h in logging.getLogger("swarmguard").handlers)
+    with caplog.at_level(logging.INFO, logger="swarmguard"):
+        n = animate_run(sg.load_dataset(crossing), tmp_path / "a.gif", max_frames=3)
+    assert n == 3
+    assert any(r.name == "swarmguard.plots.animate" and "3 frames" in r.getMessage()
+               for r in caplog.records)  # fmt: skip
