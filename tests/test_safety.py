@@ -10,6 +10,7 @@ import pytest
 
 from swarmguard.reach import Air3D, Grid, conflict, victory_domain
 from swarmguard.safety import CONFLICT, EMERGENCY, FREE, SafetyTables, filter_rates, relative_states
+from swarmguard.safety.filter import _pair_terms
 
 
 @pytest.fixture(scope="module")
@@ -21,6 +22,15 @@ def tables():
         conflict(g, dyn, 5.0, 2.8, "medium"),
         dyn,
     )
+
+
+@pytest.fixture(scope="module")
+def fast_tables(tmp_path_factory):
+    # the UAV (20 m/s) against a faster other (45 m/s): a large unavoidable set, flat inside
+    from swarmguard.safety.tables import TableSpec, pair_tables
+
+    spec = TableSpec(va=20.0, ua=0.667, vb=45.0, ub=0.667, radius=5.0, n=31, preset="medium")
+    return pair_tables(spec, tmp_path_factory.mktemp("fast-tables"))
 
 
 def test_relative_states_in_the_uav_frame():
@@ -158,6 +168,67 @@ def test_simulator_filter_prevents_pair_collisions(angle, offset, tmp_path_facto
     assert on.off_table.shape == on.safety_counts.shape[:1]
     assert summary["off_table_pair_samples"] == on.off_table.sum() > 0
     assert results["off"].summary()["off_table_pair_samples"] == 0
+
+
+def test_emergency_pairs_are_held_on_the_nominal_game(fast_tables):
+    # issue 11: inside the worst case's unavoidable set V is flat (no escape direction) and the
+    # max-min rate on it is arbitrary; the pair is held on V0 (the other holds its course)
+    from swarmguard.safety import filter_rates_air3d
+
+    tab = fast_tables
+    g = tab.victory.grid
+    x = g.states.reshape(-1, 3)
+    v = tab.victory.values.reshape(-1)
+    v0 = tab.nominal.values.reshape(-1)
+    near = (v0 > 0.0) & (v0 < 3.0)  # lost in the worst case, and near the nominal boundary
+    pick = np.flatnonzero((v < -5.0) & near & (np.hypot(x[:, 0], x[:, 1]) > 40.0))
+    assert pick.size > 60  # states lost in the worst case but not against a straight other
+    rng = np.random.default_rng(4)
+    states = x[rng.choice(pick, 40, replace=False)]
+    # one UAV at the origin heading east, the other at the relative state
+    n = states.shape[0]
+    pos = np.zeros((2 * n, 3))
+    pos[1::2, :2] = states[:, :2]
+    psi = np.zeros(2 * n)
+    psi[1::2] = states[:, 2]
+    nbr = np.full((2 * n, 1), -1, np.int64)
+    nbr[0::2, 0] = np.arange(1, 2 * n, 2)
+    cmd = rng.uniform(-0.6, 0.6, 2 * n)
+    _, _, (_, _, na, nb) = _pair_terms(tab.as_set, pos, psi, nbr, np.zeros(2 * n, np.int64), 0.05)
+    na, nb = na[0::2], nb[0::2]  # each UAV's one pair: its V0 line after one step
+    for fn in (filter_rates, filter_rates_air3d):
+        rates, cls = fn(tab, pos, psi, nbr, cmd, 0.05)
+        assert (cls[0::2] == EMERGENCY).all()
+        # held on V0 >= 0 (to first order) wherever a rate can hold it; elsewhere the best
+        # nominal escape, u_max sign(b0)
+        can = na + np.abs(nb) * 0.667 >= 0.0
+        assert can.sum() > 20 and (~can).sum() > 0
+        assert (na + nb * rates[0::2] >= -1e-9)[can].all()
+        np.testing.assert_allclose(rates[0::2][~can], 0.667 * np.sign(nb[~can]))
+    # read on the flat V alone, the same pairs are not: some rates let V0 fall below 0
+    bare = dataclasses.replace(tab, nominal=None)
+    r_bare, _ = filter_rates_air3d(bare, pos, psi, nbr, cmd, 0.05)
+    assert (na + nb * r_bare[0::2] < 0)[can].sum() >= 3
+
+
+@pytest.mark.parametrize("nominal", [False, True])
+@pytest.mark.parametrize("dt", [0.0, 0.05])
+def test_compiled_filter_matches_the_numpy_filter_with_a_faster_other(fast_tables, dt, nominal):
+    from swarmguard.neighbors import ANY, knn
+    from swarmguard.safety import filter_rates_air3d
+
+    tab = fast_tables if nominal else dataclasses.replace(fast_tables, nominal=None)
+    rng = np.random.default_rng(5)
+    n = 300
+    pos = np.c_[rng.uniform(0, 600, (n, 2)), np.zeros(n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    nbr = knn(pos, 0, 120.0, 5, ANY).idx
+    cmd = rng.uniform(-1, 1, n)
+    r1, c1 = filter_rates(tab, pos, psi, nbr, cmd, dt)
+    r2, c2 = filter_rates_air3d(tab, pos, psi, nbr, cmd, dt)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(r1, r2, atol=1e-9)
+    assert (c1 == EMERGENCY).sum() > 50 and (c1 == CONFLICT).sum() > 5
 
 
 @pytest.mark.parametrize("dt", [0.0, 0.05])

@@ -65,7 +65,9 @@ def test_warm_cache_solves_nothing(tmp_path, monkeypatch):
     monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
     sc = _filter_scenario()
     _, cold = build(sc)
-    assert sorted(p.name.split("-")[0] for p in tmp_path.glob("*.npz")) == ["conflict", "domain"]
+    # V, C and the nominal V₀ (the same game with the other holding its course)
+    names = sorted(p.name.split("-")[0] for p in tmp_path.glob("*.npz"))
+    assert names == ["conflict", "domain", "domain"]
 
     def no_solve(*args, **kwargs):
         raise AssertionError("a warm cache must not solve a table")
@@ -78,6 +80,9 @@ def test_warm_cache_solves_nothing(tmp_path, monkeypatch):
     )
     np.testing.assert_array_equal(
         warm.safety_tables.tables[0].victory.values, cold.safety_tables.tables[0].victory.values
+    )
+    np.testing.assert_array_equal(
+        warm.safety_tables.tables[0].nominal.values, cold.safety_tables.tables[0].nominal.values
     )
 
 

@@ -29,7 +29,8 @@ This module is pure array code over ``[N, k]`` pairs: one call classifies and fi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import types
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -69,30 +70,50 @@ class SafetyTables:
         vertical_clearance: a pair whose altitudes differ by at least this [m] is free whatever its
             horizontal state: it cannot close vertically to the collision radius within the
             tables' horizon (see :func:`vertical_clearance`). ``inf``: every pair is planar.
+        nominal: victory domain V₀ of the same pair against an other that holds its course
+            (d_max = 0), on the same grid, read for the emergency pairs (V < 0): they are held
+            on V₀ ≥ 0 where the worst case is lost (docs/model.md §10). None:
+            those pairs are read on V as well.
     """
 
     victory: Domain
     conflict: np.ndarray
     dynamics: Air3D
     vertical_clearance: float = math.inf
+    nominal: Domain | None = None
+
+    def __post_init__(self):
+        if self.nominal is not None and self.nominal.values.shape != self.victory.values.shape:
+            raise ValueError(
+                f"expected the nominal table on the victory table's grid "
+                f"{self.victory.values.shape}, got {self.nominal.values.shape}"
+            )
+
+    @cached_property
+    def nominal_dynamics(self) -> Air3D:
+        """The game the emergency lines are read on: the other holds its course (d_max = 0)
+        when a :attr:`nominal` table is present, the worst-case game otherwise."""
+        if self.nominal is None:
+            return self.dynamics
+        return replace(self.dynamics, d_bound=0.0)
+
+    @cached_property
+    def nominal_gradients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """∇V₀ as three contiguous tables (∇V when there is no nominal table)."""
+        if self.nominal is None:
+            return self.gradients
+        g = gradient(self.nominal.grid, self.nominal.values)
+        return tuple(np.ascontiguousarray(g[..., a]) for a in range(3))
+
+    @property
+    def nominal_values(self) -> np.ndarray:
+        return self.victory.values if self.nominal is None else self.nominal.values
 
     @cached_property
     def as_set(self) -> TableSet:
         """These tables as the one table of a :class:`TableSet` for every pair (built once: the
         stacked kernel terms are not rebuilt at every call of the filter)."""
         return TableSet((self,), np.zeros((1, 1), np.int64))
-
-    @cached_property
-    def kernel_terms(self) -> tuple:
-        """The tables as the compiled filter reads them (built once: a step should not pay for
-        it)."""
-        g, d = self.victory.grid, self.dynamics
-        return (
-            np.ascontiguousarray(g.lo, dtype=float), np.ascontiguousarray(g.spacing, dtype=float),
-            np.ascontiguousarray(self.victory.values), np.ascontiguousarray(self.conflict),
-            *self.gradients, float(d.va), float(d.vb), float(d.u_max[0]), float(d.d_max[0]),
-            float(self.vertical_clearance),
-        )  # fmt: skip
 
     @cached_property
     def gradients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,11 +208,18 @@ class TableSet:
             np.array([float(t.dynamics.u_max[0]) for t in ts]),
             np.array([float(t.dynamics.d_max[0]) for t in ts]),
             np.array([float(t.vertical_clearance) for t in ts]),
-        )
+            np.ascontiguousarray(np.stack([t.nominal_values for t in ts])),
+            *(np.ascontiguousarray(np.stack([t.nominal_gradients[a] for t in ts]))
+              for a in range(3)),
+            np.array([float(t.nominal_dynamics.d_max[0]) for t in ts]),
+        )  # fmt: skip
 
 
 #: two candidate turn rates whose worst predicted values differ by less than this [m] are a tie
 TIE = 1e-9
+#: in an emergency, worst-case lines that vary by less than this [m per step] over the safe
+#: interval give no escape direction (the worst-case table is flat there)
+FLAT = 1e-3
 
 
 def maximin_rate(a: np.ndarray, b: np.ndarray, umax: float) -> float:
@@ -204,46 +232,116 @@ def maximin_rate(a: np.ndarray, b: np.ndarray, umax: float) -> float:
     head-on) turns right, as the evasion rule and the rules of the air do, and a single pair gets
     its best max–min control ``umax·sign(b)``.
     """
-    best_u, best_f = -umax, _envelope(a, b, -umax)
-    f = _envelope(a, b, umax)
-    if f > best_f + TIE:
-        best_u, best_f = umax, f
-    for p in range(a.shape[0]):
-        if b[p] <= 0.0:
-            continue
-        for q in range(a.shape[0]):
-            if b[q] >= 0.0:
-                continue
-            u = (a[q] - a[p]) / (b[p] - b[q])
-            if -umax < u < umax:
-                f = _envelope(a, b, u)
-                if f > best_f + TIE:
-                    best_u, best_f = u, f
-    return float(best_u)
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(_maximin(a, b, np.zeros(a.shape[0], np.bool_), a.shape[0], False, -umax, umax)[0])
 
 
-def _envelope(a, b, u):
+def _envelope(a, b, sel, m, only, u):
+    # min over the first m lines (only those with sel, if only) at u
     f = math.inf
-    for p in range(a.shape[0]):
+    for p in range(m):
+        if only and not sel[p]:
+            continue
         f = min(f, a[p] + b[p] * u)
     return f
 
 
+def _maximin(a, b, sel, m, only, lo, hi):
+    # (u, value): u in [lo, hi] maximising the envelope of _envelope(a, b, sel, m, only, .)
+    best_u, best_f = lo, _envelope(a, b, sel, m, only, lo)
+    f = _envelope(a, b, sel, m, only, hi)
+    if f > best_f + TIE:
+        best_u, best_f = hi, f
+    for p in range(m):
+        if b[p] <= 0.0 or (only and not sel[p]):
+            continue
+        for q in range(m):
+            if b[q] >= 0.0 or (only and not sel[q]):
+                continue
+            u = (a[q] - a[p]) / (b[p] - b[q])
+            if lo < u < hi:
+                f = _envelope(a, b, sel, m, only, u)
+                if f > best_f + TIE:
+                    best_u, best_f = u, f
+    return best_u, best_f
+
+
+def _intersection(a, b, m, umax):
+    """``[lo, hi]`` of u in ``[−umax, umax]`` with the first ``m`` lines ``a_p + b_p u ≥ 0``
+    (lo > hi: empty)."""
+    lo, hi = -umax, umax
+    for p in range(m):
+        if b[p] > 0.0:
+            lo = max(lo, -a[p] / b[p])
+        elif b[p] < 0.0:
+            hi = min(hi, -a[p] / b[p])
+        elif a[p] < 0.0:
+            return umax, -umax
+    return lo, hi
+
+
+def _choose(la, lb, na, nb, em, m, cls, rate, umax):
+    """The filtered turn rate of one UAV from its ``m`` acting pairs (docs/model.md §10).
+
+    ``la + lb u``: each pair's worst-case (V) line; ``na + nb u``: the line the pair is held on,
+    its nominal (V₀) line if it is an emergency pair (``em``), else its V line. Conflict only: the
+    command ``rate`` projected onto the common safe interval of the V lines (maximin if empty).
+    Emergency: the common interval of the held lines (nominal safety), and within it the rate that
+    recovers the emergency pairs' worst case the most; maximin over the held lines if the interval
+    is empty, or if the worst case is flat on it (varies by less than :data:`FLAT`).
+    """
+    if cls == CONFLICT:
+        lo, hi = _intersection(la, lb, m, umax)
+        if lo <= hi:
+            return min(max(rate, lo), hi)
+        return _maximin(la, lb, em, m, False, -umax, umax)[0]
+    lo, hi = _intersection(na, nb, m, umax)
+    if lo > hi:
+        return _maximin(na, nb, em, m, False, -umax, umax)[0]
+    u, best = _maximin(la, lb, em, m, True, lo, hi)
+    worst = min(_envelope(la, lb, em, m, True, lo), _envelope(la, lb, em, m, True, hi))
+    if best - worst < FLAT:
+        # the worst case is flat here: no escape direction in it; escape the nominal game
+        return _maximin(na, nb, em, m, False, -umax, umax)[0]
+    return u
+
+
+def _lines(tab: SafetyTables, pts: np.ndarray, nominal: bool, dt: float):
+    """The lines ``A + B u`` of the first-order predicted value at ``pts`` ``[m, 3]``, on V or
+    (``nominal``) on V₀: ``min_d ∇V·(f + g u + h d)`` (NumPy, any control-affine tables)."""
+    g = tab.victory.grid
+    values = tab.nominal_values if nominal else tab.victory.values
+    grads = tab.nominal_gradients if nominal else tab.gradients
+    dyn = tab.nominal_dynamics if nominal else tab.dynamics
+    v = interpolate(g, values, pts, outside="raise")
+    grad = interpolate(g, np.stack(grads, -1), pts, outside="raise")
+    gd = dyn.disturbance_jacobian(pts)
+    a = (grad * dyn.open_loop(pts)).sum(-1)
+    a = a - (np.abs(np.einsum("md,mdw->mw", grad, gd)) * dyn.d_max).sum(-1)
+    b = (grad * dyn.control_jacobian(pts)[..., 0]).sum(-1)
+    if dt > 0:
+        a, b = v + dt * a, dt * b
+    return a, b
+
+
 def _pair_terms(tset: TableSet, pos, psi, nbr, airframe, dt):
     """Per pair (flattened ``[N·k]``): class (-1 no pair or vertically cleared, -2 off table),
-    V, and the lines ``A + B u`` of the predicted value (NumPy, any control-affine tables)."""
+    V, and the lines ``(la, lb, na, nb)``: ``la + lb u`` on V, ``na + nb u`` the line the pair is
+    held on (on V₀ for an emergency pair, else the V line)."""
     n, k = nbr.shape
     m = n * k
     cls = np.full(m, -1, np.int64)
-    val, big_a, big_b = np.zeros(m), np.zeros(m), np.zeros(m)
+    val = np.zeros(m)
+    lines = tuple(np.zeros(m) for _ in range(4))
     if m == 0:
-        return cls, val, big_a, big_b
+        return cls, val, lines
     x = relative_states(pos, psi, nbr).reshape(-1, 3)
     flat = nbr.reshape(-1)
     j = np.maximum(flat, 0)
     i = np.repeat(np.arange(n), k)
     t_of = np.where(flat >= 0, tset.pair[airframe[i], airframe[j]], -1)
     dz = np.abs(pos[j, 2] - pos[i, 2])
+    la, lb, na, nb = lines
     for t in np.unique(t_of[t_of >= 0]):
         tab = tset.tables[int(t)]
         g = tab.victory.grid
@@ -259,18 +357,14 @@ def _pair_terms(tset: TableSet, pos, psi, nbr, airframe, dt):
         pts = x[inside]  # all on the table: the tables are never read off their box
         c_val = interpolate(g, tab.conflict, pts, outside="raise")
         v_val = interpolate(g, tab.victory.values, pts, outside="raise")
-        grad = interpolate(g, np.stack(tab.gradients, -1), pts, outside="raise")
-        dyn = tab.dynamics
-        f = dyn.open_loop(pts)
-        gu = dyn.control_jacobian(pts)[..., 0]
-        gd = dyn.disturbance_jacobian(pts)
-        a = (grad * f).sum(-1) - (np.abs(np.einsum("md,mdw->mw", grad, gd)) * dyn.d_max).sum(-1)
-        b = (grad * gu).sum(-1)
-        if dt > 0:
-            a, b = v_val + dt * a, dt * b
         cls[inside] = np.where(v_val < 0, EMERGENCY, np.where(c_val < 0, CONFLICT, FREE))
-        val[inside], big_a[inside], big_b[inside] = v_val, a, b
-    return cls, val, big_a, big_b
+        val[inside] = v_val
+        la[inside], lb[inside] = _lines(tab, pts, False, dt)
+        na[inside], nb[inside] = la[inside], lb[inside]
+        em = v_val < 0
+        if em.any():
+            na[inside[em]], nb[inside[em]] = _lines(tab, pts[em], True, dt)
+    return cls, val, lines
 
 
 def _airframes(tset: TableSet, n: int, airframe) -> np.ndarray:
@@ -320,58 +414,36 @@ def filter_rates(
     cls = np.zeros(n, dtype=np.int8)
     off = np.zeros(n, dtype=np.int64)
     if n and k:
-        pair_cls, _, big_a, big_b = _pair_terms(tset, pos, psi, nbr, airframe, dt)
-        pair_cls, big_a, big_b = pair_cls.reshape(n, k), big_a.reshape(n, k), big_b.reshape(n, k)
+        pair_cls, _, lines = _pair_terms(tset, pos, psi, nbr, airframe, dt)
+        pair_cls = pair_cls.reshape(n, k)
+        la, lb, na, nb = (x.reshape(n, k) for x in lines)
         off = (pair_cls == -2).sum(axis=1).astype(np.int64)
         act = pair_cls >= CONFLICT
         cls = np.where(act, pair_cls, 0).max(axis=1).astype(np.int8)
         for i in np.flatnonzero(cls > FREE):  # the oracle may loop over the UAVs that act
             tab = tset.tables[int(tset.pair[airframe[i], airframe[i]])]
             umax = float(tab.dynamics.u_max[0])
-            a, b = big_a[i, act[i]], big_b[i, act[i]]
-            lo, hi = _intersection(a, b, umax)
-            if cls[i] == CONFLICT and lo <= hi:
-                rates[i] = min(max(rates[i], lo), hi)
-            else:
-                rates[i] = maximin_rate(a, b, umax)
+            on = act[i]
+            rates[i] = _choose(
+                la[i, on], lb[i, on], na[i, on], nb[i, on], pair_cls[i, on] == EMERGENCY,
+                int(on.sum()), int(cls[i]), float(rates[i]), umax,
+            )  # fmt: skip
     return (rates, cls, off) if return_off_table else (rates, cls)
 
 
-def _intersection(a, b, umax):
-    """``[lo, hi]`` of u in ``[−umax, umax]`` with every ``a_p + b_p u ≥ 0`` (lo > hi: empty)."""
-    lo, hi = -umax, umax
-    for p in range(a.shape[0]):
-        if b[p] > 0.0:
-            lo = max(lo, -a[p] / b[p])
-        elif b[p] < 0.0:
-            hi = min(hi, -a[p] / b[p])
-        elif a[p] < 0.0:
-            return umax, -umax
-    return lo, hi
+def _compiled(*fns):
+    """Compiled twins of plain helpers that call one another: each twin's globals are a copy of
+    this module's in which the helpers' names are their twins, so the compiled ``_choose`` calls
+    compiled helpers while the plain ones stay the NumPy oracle's."""
+    names = dict(globals())
+    for fn in fns:
+        twin = types.FunctionType(fn.__code__, names, fn.__name__, fn.__defaults__)
+        twin.__qualname__ = fn.__qualname__ + "_compiled"
+        names[fn.__name__] = jit(inline="always")(twin)
+    return names[fns[-1].__name__]
 
 
-_envelope_jit = jit(inline="always")(_envelope)
-_intersection_jit = jit(inline="always")(_intersection)
-
-
-@jit
-def _maximin_kernel(a, b, m, umax):
-    best_u, best_f = -umax, _envelope_jit(a[:m], b[:m], -umax)
-    f = _envelope_jit(a[:m], b[:m], umax)
-    if f > best_f + TIE:
-        best_u, best_f = umax, f
-    for p in range(m):
-        if b[p] <= 0.0:
-            continue
-        for q in range(m):
-            if b[q] >= 0.0:
-                continue
-            u = (a[q] - a[p]) / (b[p] - b[q])
-            if -umax < u < umax:
-                f = _envelope_jit(a[:m], b[:m], u)
-                if f > best_f + TIE:
-                    best_u, best_f = u, f
-    return best_u
+_choose_jit = _compiled(_envelope, _maximin, _intersection, _choose)
 
 
 @jit(inline="always")
@@ -387,13 +459,13 @@ def _trilinear(t, ti, ix, iy, ip, fx, fy, fp, n_p):
 @kernel
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
-    gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, line_a, line_b, out_rates, out_cls,
-    out_off,
+    gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, n_tab, nx_tab, ny_tab, np_tab, dmax_n,
+    line_a, line_b, held_a, held_b, em, out_rates, out_cls, out_off,
 ):  # fmt: skip
     # pairs are the rows of nbr_a then nbr_b (mates, then threats); pair (i, j) is read on table
     # pair[airframe[i], airframe[j]]. A UAV with on[i] False is not filtered (rate NaN, class
     # free); its command is gain * dpsi saturated at rate_max. out_off[i] counts its pairs that
-    # are free only because they lie off the table. line_a, line_b [N, ka + kb]: scratch.
+    # are free only because they lie off the table. line_*, held_*, em [N, ka + kb]: scratch.
     n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
     two_pi = 2.0 * math.pi
     ka, kb = nbr_a.shape[1], nbr_b.shape[1]
@@ -426,15 +498,27 @@ def _air3d_filter(
             c = _trilinear(c_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             if c >= 0.0 and v >= 0.0:
                 continue  # free pair
+            # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval), on V and on V₀
+            cp, sp_ = vb[t] * math.cos(pr), vb[t] * math.sin(pr)
             gx = _trilinear(gx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             gy = _trilinear(gy_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             gp = _trilinear(gp_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-            # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval)
-            a = gx * (-va[t] + vb[t] * math.cos(pr)) + gy * vb[t] * math.sin(pr) - abs(gp) * dmax[t]
+            a = gx * (cp - va[t]) + gy * sp_ - abs(gp) * dmax[t]
             b = gx * yr - gy * xr - gp
             if dt > 0.0:
                 a, b = v + dt * a, dt * b
             line_a[i, m], line_b[i, m] = a, b
+            em[i, m] = v < 0.0
+            if v < 0.0:  # an emergency pair is held on the nominal game V₀
+                w = _trilinear(n_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+                gx = _trilinear(nx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+                gy = _trilinear(ny_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+                gp = _trilinear(np_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+                a = gx * (cp - va[t]) + gy * sp_ - abs(gp) * dmax_n[t]
+                b = gx * yr - gy * xr - gp
+                if dt > 0.0:
+                    a, b = w + dt * a, dt * b
+            held_a[i, m], held_b[i, m] = a, b
             m += 1
             u_i = umax[t]
             cls = max(cls, EMERGENCY if v < 0.0 else CONFLICT)
@@ -442,11 +526,7 @@ def _air3d_filter(
         out_off[i] = off
         rate = min(max(gain[i] * dpsi[i], -rate_max[i]), rate_max[i])
         if cls > 0:
-            lo_u, hi_u = _intersection_jit(line_a[i, :m], line_b[i, :m], u_i)
-            if cls == CONFLICT and lo_u <= hi_u:
-                rate = min(max(rate, lo_u), hi_u)
-            else:
-                rate = _maximin_kernel(line_a[i], line_b[i], m, u_i)
+            rate = _choose_jit(line_a[i], line_b[i], held_a[i], held_b[i], em[i], m, cls, rate, u_i)
         out_rates[i] = rate
 
 
@@ -477,10 +557,10 @@ def filter_commands(tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, 
     airframe = _airframes(tset, n, airframe)
     rates, cls, off = np.empty(n), np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64)
     width = max(1, mates.shape[1] + threats.shape[1])
-    line_a, line_b = np.empty((n, width)), np.empty((n, width))
+    scratch = [np.empty((n, width)) for _ in range(4)] + [np.empty((n, width), np.bool_)]
     _air3d_filter(
         pos, psi, mates, threats, on, airframe, gain, dpsi, rate_max, float(dt),
-        *tset.kernel_terms, line_a, line_b, rates, cls, off,
+        *tset.kernel_terms, *scratch, rates, cls, off,
     )  # fmt: skip
     return rates, cls, off
 

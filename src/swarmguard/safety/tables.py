@@ -2,8 +2,9 @@
 
 :class:`TableSpec` names the pair of airframes a table is for (plain numbers: this module knows
 nothing of scenario files); :func:`pair_tables` sizes the grid, inflates the collision radius, and
-loads or computes the victory domain V and the no-manoeuvre conflict table C through
-``reach.cache``. Both tables are cached: a warm cache solves nothing. :func:`table_set` gathers
+loads or computes the victory domain V, the no-manoeuvre conflict table C and the nominal
+victory domain V₀ (the other holds its course) through ``reach.cache``. All three are cached: a
+warm cache solves nothing. :func:`table_set` gathers
 the tables of every (UAV airframe, other airframe) pair of a run into one
 :class:`~swarmguard.safety.filter.TableSet`.
 """
@@ -39,6 +40,8 @@ class TableSpec:
         box_scale: how much the box's reach ahead, behind and to the side is grown from
             :func:`_box`'s first guess (set by :func:`pair_tables` until the unavoidable set lies
             inside the box).
+        nominal: also solve the pair's game against an other that holds its course (d_max = 0),
+            read for the pairs the worst case has lost (``SafetyTables.nominal``).
     """
 
     va: float
@@ -52,6 +55,7 @@ class TableSpec:
     climb: float | None = None
     climb_b: float | None = None
     box_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    nominal: bool = True
 
     @property
     def horizon(self) -> float:
@@ -156,11 +160,15 @@ def _solve(spec: TableSpec, cache_dir: Path | None, progress, store: bool) -> Sa
                            progress=progress, store=store)  # fmt: skip
     table_c, _ = cached_conflict(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,
                                  progress=progress, store=store)  # fmt: skip
+    nominal = None
+    if spec.nominal:  # the same game against an other that holds its course
+        nominal, _ = cached_domain(grid, replace(dyn, d_bound=0.0), r, spec.horizon, spec.preset,
+                                   cache_dir=cache_dir, progress=progress, store=store)  # fmt: skip
     clear = math.inf  # planar: every pair shares one altitude
     if spec.climb is not None:
         other = spec.climb if spec.climb_b is None else spec.climb_b
         clear = vertical_clearance(r, spec.climb, other, dom.horizon)
-    return SafetyTables(dom, table_c, dyn, vertical_clearance=clear)
+    return SafetyTables(dom, table_c, dyn, vertical_clearance=clear, nominal=nominal)
 
 
 def table_set(
