@@ -20,7 +20,10 @@ ROOT = Path(swarmguard.__file__).parent
 #: lowest first; a name is a top-level module or package of swarmguard
 LAYERS: list[tuple[str, set[str]]] = [
     ("ground", {"_jit", "arrays", "state", "params", "reach"}),
-    ("sensing and motion", {"kinematics", "neighbors", "waypoints", "metrics", "intruders"}),
+    (
+        "sensing and motion",
+        {"kinematics", "neighbors", "waypoints", "metrics", "intruders", "conflicts"},
+    ),
     ("decisions", {"rules", "mechanisms", "safety"}),
     ("scenarios", {"scenario", "scenarios", "budget", "encounters"}),
     ("controllers and records", {"controllers", "run"}),

@@ -108,8 +108,9 @@ def _parser() -> argparse.ArgumentParser:
         "folder name)",
     )  # fmt: skip
     r.add_argument(
-        "--controller", choices=["rules", "mpc-central", "mpc-distributed"],
-        help="who flies the swarms: the rules or a model-predictive baseline (CasADi/IPOPT)",
+        "--controller", choices=["rules", "mpc-central", "mpc-distributed", "orca", "mvp", "cbf"],
+        help="who flies the swarms: the rules, a model-predictive baseline (CasADi/IPOPT), or a "
+        "peer method on the rules' command (ORCA, MVP, a CBF filter)",
     )  # fmt: skip
     r.add_argument("--seed", type=_nonneg_int, help="override simulation.seed")
     r.add_argument("--duration", type=_positive(float), help="override simulation.duration [s]")
@@ -246,6 +247,45 @@ def _parser() -> argparse.ArgumentParser:
     rt.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the first flight")
     rt.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     rt.add_argument("--quiet", action="store_true", help="no progress and no table")
+    bl = xs.add_parser(
+        "baselines",
+        help="every method (rules + HJI filter, MPC, ORCA, MVP, CBF) on the same encounters: "
+        "collisions, LoS, NMAC, conflicts, extra path, decision time",
+    )
+    bl.add_argument("--out", type=str, default=Path("results/baselines"), help="results folder")
+    bl.add_argument(
+        "--methods", default="rules+hji/overall,rules+hji/member,mpc,orca,mvp,cbf",
+        help="comma-separated methods (default: all six)",
+    )  # fmt: skip
+    bl.add_argument(
+        "--builtin", default="head-on,crossing,crossing-135,intruder",
+        help="comma-separated built-in encounters ('' for none)",
+    )  # fmt: skip
+    bl.add_argument(
+        "--builtin-duration", type=_positive(float),
+        help="seconds flown per built-in encounter (default: the scenario's)",
+    )  # fmt: skip
+    bl.add_argument(
+        "--families", default="converging,intruders",
+        help="comma-separated planar families of generated encounters ('' for none)",
+    )  # fmt: skip
+    bl.add_argument(
+        "--n-generated", type=_positive(int), default=3, help="generated encounters per family"
+    )
+    bl.add_argument(
+        "--sizes", default="2,4,8,16,32,64,100,128",
+        help="super-conflict sizes N ('' for none)",
+    )  # fmt: skip
+    bl.add_argument(
+        "--max-n", type=_positive(int), default=128, help="largest super-conflict N flown"
+    )
+    bl.add_argument(
+        "--max-n-mpc", type=_positive(int), default=20,
+        help="the MPC flies only the cases of at most this many UAVs",
+    )  # fmt: skip
+    bl.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every encounter")
+    bl.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
+    bl.add_argument("--quiet", action="store_true", help="no progress and no table")
     return p
 
 
@@ -374,9 +414,12 @@ def _cmd_run(args, claim) -> int:
 
         controller = from_scenario(sc, state, params)
     try:
+        from .conflicts import ConflictSettings
+
         run = simulate(
             state, params, n_steps, record_every, metrics_every,
             progress=None if bar is None else progress, controller=controller,
+            conflicts=ConflictSettings(**sc.conflicts.model_dump()),
         )  # fmt: skip
     finally:
         if bar is not None:
@@ -440,6 +483,8 @@ def _cmd_experiment(args, claim) -> int:
         return _cmd_runtime(args, claim)
     if args.experiment == "encounters":
         return _cmd_encounters(args, claim)
+    if args.experiment == "baselines":
+        return _cmd_baselines(args, claim)
     from .budget import check_run
     from .experiments import encounter as enc
     from .plots import save_encounter_figures
@@ -504,6 +549,51 @@ def _cmd_encounters(args, claim) -> int:
     return _write_experiment(
         args, "encounters", rows, lambda folder: save_encounters_figures(folder, flights, rows),
         extra, 3,
+    )  # fmt: skip
+
+
+def _cmd_baselines(args, claim) -> int:
+    from . import budget
+    from .experiments import baselines as bl
+    from .io import markdown_table
+    from .scenario import ScenarioError
+
+    def subset(key, text, allowed, empty=True):
+        out = tuple(v.strip() for v in text.split(",") if v.strip())
+        if (
+            (not out and not empty)
+            or any(v not in allowed for v in out)
+            or len(set(out)) < len(out)
+        ):
+            raise ScenarioError(key, text, f"a comma-separated subset of {', '.join(allowed)}")
+        return out
+
+    methods = subset("--methods", args.methods, tuple(bl.METHODS), empty=False)
+    builtin = subset("--builtin", args.builtin, bl.BUILTIN)
+    families = subset("--families", args.families, bl.FAMILIES)
+    try:
+        sizes = [float(v) for v in args.sizes.split(",") if v.strip()]
+    except ValueError:
+        sizes = [math.nan]
+    if any(not (math.isfinite(v) and v == int(v) and v >= 2) for v in sizes):
+        raise ScenarioError("--sizes", args.sizes, "comma-separated whole sizes N >= 2")
+    sizes = [int(v) for v in sizes if v <= args.max_n]
+    if not (builtin or families or sizes):
+        raise ScenarioError("--builtin", args.builtin, "at least one encounter set")
+    largest = max([*sizes, 1])
+    budget.check(budget.flights_cost(largest, 300.0, len(sizes) + 1, len(methods), "--sizes"))
+    claim(args.out)
+    with _experiment_progress(args.quiet, "flight") as progress:
+        flights = bl.run_all(
+            methods, builtin, families, args.n_generated, sizes, args.max_n_mpc, args.seed,
+            args.builtin_duration, progress=progress,
+        )  # fmt: skip
+    rows, totals = bl.rows(flights), bl.totals(flights)
+    options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    extra = {"totals": totals, "options": options, "conflict_settings": flights[0].conflicts}
+    return _write_experiment(
+        args, "baselines", rows, lambda folder: bl.save_figures(folder, flights, totals), extra,
+        2, (markdown_table(totals, digits=2),),
     )  # fmt: skip
 
 

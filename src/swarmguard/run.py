@@ -44,6 +44,11 @@ class Run:
         step_time: ``[K]`` wall time of each step [s] when :func:`simulate` was asked to time them;
             decision_time ``[K]`` the part of each step that decides the commands (see
             :func:`step`'s ``clock``).
+        route_planned: ``[N]`` planned route length [m] (``conflicts.route_lengths``; NaN: no
+            route); route_done_path, route_done_t ``[N]`` the path flown [m] and the time [s]
+            when the UAV's route was completed (NaN: not completed).
+        conflicts: the run's ``conflicts.ConflictLog`` when :func:`simulate` was asked for the
+            conflict measures, else None.
     """
 
     swarm: np.ndarray
@@ -74,6 +79,10 @@ class Run:
     controller: dict | None = None
     step_time: np.ndarray | None = None
     decision_time: np.ndarray | None = None
+    route_planned: np.ndarray | None = None
+    route_done_path: np.ndarray | None = None
+    route_done_t: np.ndarray | None = None
+    conflicts: object = None
 
     def finish(self) -> Run:
         """Turn the recorded lists into arrays (called once by :func:`simulate`)."""
@@ -125,6 +134,10 @@ class Run:
         sensed pairs the decision layer called free only because they lay off its tables.
         """
         extra = {} if self.controller is None else {"controller": self.controller}
+        if self.conflicts is not None:
+            extra["conflicts"] = self.conflicts.summary()
+        if self.route_planned is not None:
+            extra["route"] = self.route_summary()
         mw = self.min_within.min(axis=0) if self.min_within.size else np.full(self.n_swarms, np.inf)
         m = self.member
         ns = int(self.n_member_swarms)
@@ -171,6 +184,23 @@ class Run:
             "threats_truncated_samples": int(np.count_nonzero(self.threats_truncated)),
             "off_table_pair_samples": int(self.off_table.sum()) if self.off_table.size else 0,
             **extra,
+        }
+
+    def route_summary(self) -> dict:
+        """The members' route efficiency: the share that completed their route, and, over those,
+        the extra path length flown against the planned route (mean [m] and relative [%]) and the
+        mean completion time [s]."""
+        m = self.member & np.isfinite(self.route_planned)
+        done = m & np.isfinite(self.route_done_path)
+        extra = self.route_done_path[done] - self.route_planned[done]
+        rel = extra / np.maximum(self.route_planned[done], 1e-9)
+        return {
+            "members_with_route": int(m.sum()),
+            "completed": float(done.sum() / m.sum()) if m.any() else None,
+            "mean_extra_path_m": float(extra.mean()) if done.any() else None,
+            "mean_extra_path_pct": float(100.0 * rel.mean()) if done.any() else None,
+            "max_extra_path_pct": float(100.0 * rel.max()) if done.any() else None,
+            "mean_completion_time_s": float(self.route_done_t[done].mean()) if done.any() else None,
         }
 
 

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from . import budget as _budget
+from . import conflicts as _conflicts
 from . import metrics as _metrics
 from ._jit import jit
 from .intruders import (
@@ -303,7 +304,10 @@ def _step(
     if clock is not None:
         clock.append(time.perf_counter() - decision_start)
     if controller is not None:
-        planned = controller.command(state, params, target, mates, threats)
+        if getattr(controller, "uses_rules", False):  # a peer method filters the rules' command
+            planned = controller.command(state, params, target, mates, threats, nominal=dpsi)
+        else:
+            planned = controller.command(state, params, target, mates, threats)
         override = planned if override is None else np.where(np.isnan(override), planned, override)
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override,
@@ -346,6 +350,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     controller=None,
     time_steps: bool = False,
+    conflicts=None,
 ) -> Run:
     """Run ``n_steps`` steps from ``state``.
 
@@ -357,6 +362,8 @@ def simulate(
             ``Run.controller``.
         time_steps: record the wall time of every step in ``Run.step_time``, and of its decision
             in ``Run.decision_time``.
+        conflicts: a ``conflicts.ConflictSettings``: accumulate the conflict measures (LoS, NMAC,
+            conflicts detected, CPA per pair) at every metric sample into ``Run.conflicts``.
     """
     if n_steps < 0 or record_every < 1 or metrics_every < 1:
         raise ValueError(
@@ -378,6 +385,13 @@ def simulate(
     pathang = np.zeros(state.n)
     length = np.zeros(state.n)
     tick = max(1, n_steps // 100)
+    log = None if conflicts is None else _conflicts.ConflictLog(conflicts, state.swarm, member)
+    # the route: planned length, and the path flown and time when it was completed (NaN: not yet)
+    planned = _conflicts.route_lengths(
+        params.route_origin, params.waypoints, params.waypoint_first, params.waypoint_last,
+        params.capture_radius,
+    )  # fmt: skip
+    done_path, done_t = np.full(state.n, np.nan), np.full(state.n, np.nan)
 
     def observe(s: SwarmState, k: int) -> None:
         if k % record_every == 0 or k == n_steps:
@@ -392,6 +406,8 @@ def simulate(
             run.min_across.append(m.min_across)
             run.collisions.append(m.collisions)
             run.scale.append(m.scale)
+            if log is not None:
+                log.update(s.t, s.pos, velocity(s.psi, s.gamma) * s.speed[:, None])
             mode = s.mode if s.mode is not None else np.zeros(s.n, np.int8)
             run.alert.append(np.bincount(s.swarm, weights=mode > 0, minlength=n_swarms) > 0)
             run.expanded.append(np.bincount(s.swarm, weights=mode == 3, minlength=n_swarms) > 0)
@@ -429,11 +445,15 @@ def simulate(
                 np.abs(wrap_angle(state.psi - track_heading(state.waypoint, params))) * params.dt
             )
         state = new
+        finished = np.isnan(done_t) & (state.waypoint > params.waypoint_last)
+        done_path[finished], done_t[finished] = length[finished], state.t
         observe(state, k)
         if progress is not None and (k % tick == 0 or k == n_steps):
             progress(k, n_steps)
     run.heading_change, run.path_change, run.path_length = heading, pathang, length
     run.peak_turn_rate, run.track_cost = peak, track
+    run.route_planned, run.route_done_path, run.route_done_t = planned, done_path, done_t
+    run.conflicts = log
     run.final = state
     if controller is not None:
         run.controller = controller.summary()

@@ -126,10 +126,10 @@ def _check_relations(sc: Scenario, source: str) -> None:
         if not sim.planar:
             raise ScenarioError(
                 "controller", sc.controller, "'rules' when simulation.planar = false "
-                "(the MPC controllers are planar)", source,
+                "(the MPC and peer controllers are planar)", source,
             )  # fmt: skip
         m = sc.mpc.step / sim.dt
-        if abs(m - round(m)) > 1e-6 or round(m) < 1:
+        if sc.controller.startswith("mpc") and (abs(m - round(m)) > 1e-6 or round(m) < 1):
             raise ScenarioError(
                 "mpc.step", sc.mpc.step, f"a whole multiple of simulation.dt ({sim.dt} s)", source
             )

@@ -14,11 +14,13 @@ from pydantic import BaseModel, ConfigDict, Field, model_serializer
 from ..rules import RULE_NAMES
 
 __all__ = [
+    "ConflictsConfig",
     "DistancesConfig",
     "IntruderConfig",
     "MPCConfig",
     "MemberWeightsConfig",
     "OverallWeightsConfig",
+    "PeersConfig",
     "Scenario",
     "ScenarioError",
     "SimulationConfig",
@@ -217,15 +219,51 @@ class MPCConfig(_Model):
     tol: float = Field(1e-4, gt=0)
 
 
+class PeersConfig(_Model):
+    """Options of the peer methods ``orca``, ``mvp`` and ``cbf`` (``controllers/orca.py``,
+    ``mvp.py``, ``cbf.py``; docs/model.md, "Peer methods"). SI units.
+
+    Attributes:
+        separation: the distance each method keeps [m]: ORCA's two agent radii, MVP's protected
+            zone radius, the CBF's collision-cone radius.
+        lookahead: ORCA's time horizon and MVP's conflict look-ahead [s].
+        mvp_margin: MVP's resolution factor on the protected zone (BlueSky's ``resofach``).
+        cbf_alpha: the CBF's class-K gain α [1/s] (the condition is ḣ ≥ −α h).
+        cbf_range: the CBF constrains the pairs closer than this [m].
+        cbf_slack_weight: weight of the slack of the relaxed QP flown when the QP is infeasible.
+    """
+
+    separation: float = Field(20.0, gt=0, le=MAX_LENGTH)
+    lookahead: float = Field(8.0, gt=0, le=1e4)
+    mvp_margin: float = Field(1.05, ge=1.0, le=10.0)
+    cbf_alpha: float = Field(1.0, gt=0, le=1e3)
+    cbf_range: float = Field(150.0, gt=0, le=MAX_LENGTH)
+    cbf_slack_weight: float = Field(1.0e6, gt=0)
+
+
+class ConflictsConfig(_Model):
+    """Thresholds of the conflict measures (``conflicts.py``; docs/model.md, "Conflict
+    measures"): the separation minimum [m], the NMAC threshold [m], the detector's look-ahead [s]
+    and the radius within which pairs of different groups have their CPA reported [m]."""
+
+    separation: float = Field(20.0, gt=0, le=MAX_LENGTH)
+    nmac: float = Field(10.0, gt=0, le=MAX_LENGTH)
+    lookahead: float = Field(8.0, gt=0, le=1e4)
+    encounter_radius: float = Field(150.0, gt=0, le=MAX_LENGTH)
+
+
 class Scenario(_Model):
     """A whole scenario file, validated."""
 
     name: str = "scenario"
     description: str = ""
-    #: who flies the swarms: the rules, or a model-predictive baseline (seed §5.3)
-    controller: Literal["rules", "mpc-central", "mpc-distributed"] = "rules"
+    #: who flies the swarms: the rules, a model-predictive baseline (seed §5.3), or a peer method
+    #: on the rules' command (ORCA, MVP, a CBF filter)
+    controller: Literal["rules", "mpc-central", "mpc-distributed", "orca", "mvp", "cbf"] = "rules"
     simulation: SimulationConfig = SimulationConfig()
     mpc: MPCConfig = MPCConfig()
+    peers: PeersConfig = PeersConfig()
+    conflicts: ConflictsConfig = ConflictsConfig()
     defaults: dict[str, Any] = Field(default_factory=dict)
     swarms: list[SwarmConfig] = Field(min_length=1)
     intruders: list[IntruderConfig] = Field(default_factory=list)
@@ -239,6 +277,9 @@ class Scenario(_Model):
             out.pop("controller")
         if "mpc" in out and self.mpc == MPCConfig():
             out.pop("mpc")
+        for key, default in (("peers", PeersConfig()), ("conflicts", ConflictsConfig())):
+            if key in out and getattr(self, key) == default:
+                out.pop(key)
         return out
 
     @property
