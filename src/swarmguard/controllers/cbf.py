@@ -9,12 +9,14 @@ protected radius (``separation``), the distance barrier h₀ = |p|² − r² has
 the turn rates (speed is constant: the turn rate moves the velocity, not the position). The
 high-order CBF takes
 
-    ψ₁ = ḣ₀ + α₁ h₀ = 2 p·v + α₁ (|p|² − r²),    α₁ = 1 / ``lookahead``,
+    ψ₁ = ḣ₀ + α₁ h₀ = 2 p·v + α₁ (|p|² − r²),    α₁ = ``cbf_alpha1``,
 
 and asks ψ̇₁ ≥ −α₂ ψ₁ (α₂ = ``cbf_alpha``). If h₀ ≥ 0 and ψ₁ ≥ 0 at the start and the condition
 holds throughout, both stay ≥ 0 (Xiao & Belta, Theorem 4): the pair never closes below r. ψ₁ ≥ 0
 reads "closing at most at the rate α₁ (|p|² − r²) / 2|p|": like ORCA's time horizon, 1/α₁ is how
-far ahead a closing pair counts. With n = (−sin ψ, cos ψ) and turn rates u,
+far ahead a closing pair counts. A pair closing at v_c has ψ₁ = 0 near |p| = 2 v_c / α₁ (160 m for
+two UAVs at 20 m/s head-on and α₁ = 0.5 1/s): ``cbf_range`` must reach beyond it, since a pair not
+yet constrained is not kept in the safe set. With n = (−sin ψ, cos ψ) and turn rates u,
 
     ψ̇₁ = 2 |v|² + 2 α₁ p·v + 2 p·(V_j u_j n_j − V_i u_i n_i),
 
@@ -99,7 +101,7 @@ def _least_violation(g, b, u_nom, rmax, w) -> float:
     return float(res.x)
 
 
-def filter_reference(u_nom, rmax, g, b, owner, w=1.0e6):
+def filter_reference(u_nom, rmax, g, b, owner, w=1.0):
     """Exact solutions ``(u [N], feasible [N] bool)`` of the per-UAV QPs: conditions ``g``, ``b``
     ``[K]`` of UAV ``owner`` ``[K]``; nominal ``u_nom`` and bounds ``rmax`` ``[N]`` [rad/s]."""
     n = u_nom.shape[0]
@@ -174,7 +176,7 @@ class CBFController(PeerController):
             lo[:k] = b
             lo[m], hi[m] = -rmax, rmax
             self._qp.update(q=np.array([-2.0 * u_nom]), l=lo, u=hi, Ax=col)
-            res = self._qp.solve()
+            res = self._qp.solve(raise_error=False)
             if res.info.status_val in (1, 2):  # solved, solved inaccurate
                 return float(np.clip(res.x[0], -rmax, rmax)), True
             self.solver_errors += 1  # a feasible QP OSQP did not solve: fly the relaxed one
@@ -185,7 +187,7 @@ class CBFController(PeerController):
         lo2[m], hi2[m] = -rmax, rmax
         lo2[m + 1] = 0.0
         self._relaxed.update(q=np.array([-2.0 * u_nom, 0.0]), l=lo2, u=hi2, Ax=ax)
-        res = self._relaxed.solve()
+        res = self._relaxed.solve(raise_error=False)
         ok = res.x is not None and np.isfinite(res.x[0])
         if not ok:
             self.solver_errors += 1
@@ -201,7 +203,7 @@ class CBFController(PeerController):
             return out
         g, b, psi1, h0 = constraints(
             pos, state.psi, state.speed, i, j, self.members[j], s.separation,
-            1.0 / s.lookahead, s.cbf_alpha,
+            s.cbf_alpha1, s.cbf_alpha,
         )  # fmt: skip
         self.h_min = min(self.h_min, float(h0.min()))
         self.psi1_min = min(self.psi1_min, float(psi1.min()))
