@@ -71,6 +71,7 @@ def test_orca_head_on_pair_sidesteps_reciprocally_to_the_right():
 def test_mvp_displacement_is_the_prescribed_one_and_resolves_the_conflict():
     dp, dv = np.array([[200.0, 10.0]]), np.array([[-40.0, 0.0]])
     t, d = cpa(dp, dv)
+    assert d[0] == pytest.approx(10.0)
     r = 21.0
     got = mvp_displacement(dp, dv, t, r)
     # (R / e - dcpa) along the miss vector, over tcpa, e = cos(asin(R/|d|) - asin(dcpa/|d|))
@@ -94,7 +95,9 @@ def test_mvp_controller_flies_the_heading_of_the_displaced_velocity():
     t, _ = cpa(dp[None], dv[None])
     disp = mvp_displacement(dp[None], dv[None], t, s.mvp_margin * s.separation)[0]
     want = np.arctan2(*(vel[0] - disp)[::-1])
-    expect = heading_rate(state.psi[:1], np.array([want]), params.k_psi[:1], params.psi_rate_max[:1])
+    expect = heading_rate(
+        state.psi[:1], np.array([want]), params.k_psi[:1], params.psi_rate_max[:1]
+    )
     assert rate[0] == pytest.approx(expect[0]) and rate[0] < 0  # a turns right, away from b
     assert ctrl.summary()["pair_conflicts"] == 2
     # without a conflict it is exactly the rules' command

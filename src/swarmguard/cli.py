@@ -262,8 +262,8 @@ def _parser() -> argparse.ArgumentParser:
         help="comma-separated built-in encounters ('' for none)",
     )  # fmt: skip
     bl.add_argument(
-        "--builtin-duration", type=_positive(float),
-        help="seconds flown per built-in encounter (default: the scenario's)",
+        "--max-duration", type=_positive(float),
+        help="cut every flight to at most this many seconds (default: each case's own)",
     )  # fmt: skip
     bl.add_argument(
         "--families", default="converging,intruders",
@@ -586,7 +586,7 @@ def _cmd_baselines(args, claim) -> int:
     with _experiment_progress(args.quiet, "flight") as progress:
         flights = bl.run_all(
             methods, builtin, families, args.n_generated, sizes, args.max_n_mpc, args.seed,
-            args.builtin_duration, progress=progress,
+            args.max_duration, progress=progress,
         )  # fmt: skip
     rows, totals = bl.rows(flights), bl.totals(flights)
     options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}

@@ -228,14 +228,12 @@ def fly(
 
 def _cases(
     builtin: Sequence[str], families: Sequence[str], n_generated: int, sizes: Sequence[int],
-    seed: int, builtin_duration: float | None,
+    seed: int, max_duration: float | None,
 ) -> list[tuple[str, str, dict, np.ndarray | None, int]]:  # fmt: skip
     """Every encounter set as (set, case, scenario dict, slot of each group, encounters)."""
     out = []
     for name in builtin:
         raw = load_scenario(name, {"simulation.seed": seed}).model_dump()
-        if builtin_duration is not None:
-            raw["simulation"]["duration"] = float(builtin_duration)
         out.append(("builtin", name, raw, None, 1))
     for fam in families:
         units = generate(fam, n_generated, seed)
@@ -243,6 +241,11 @@ def _cases(
         out.append(("generated", fam, sc.model_dump(), groups, len(units)))
     for n in sizes:
         out.append(("super", f"N={n}", super_conflict(n, seed), None, 1))
+    if max_duration is not None:  # every flight cut short (for quick looks and tests)
+        for case in out:
+            sim = case[2]["simulation"]
+            sim["duration"] = min(float(sim["duration"]), float(max_duration))
+            sim["record_interval"] = min(float(sim["record_interval"]), sim["duration"])
     return out
 
 
@@ -254,13 +257,14 @@ def run_all(
     methods: Sequence[str] = tuple(METHODS), builtin: Sequence[str] = BUILTIN,
     families: Sequence[str] = ("converging", "intruders"), n_generated: int = 6,
     sizes: Sequence[int] = DEFAULT_SIZES, max_n_mpc: int = 20, seed: int = 0,
-    builtin_duration: float | None = None, settings: ConflictSettings | None = None,
+    max_duration: float | None = None, settings: ConflictSettings | None = None,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> list[Flight]:  # fmt: skip
     """Fly every method on every encounter set (the module doc); ``progress(done, total, label)``
-    after each flight. The MPC flies only the cases of at most ``max_n_mpc`` UAVs."""
+    after each flight. The MPC flies only the cases of at most ``max_n_mpc`` UAVs;
+    ``max_duration`` [s] cuts every flight short (None: each case's own duration)."""
     settings = settings or ConflictSettings()
-    cases = _cases(builtin, families, n_generated, sizes, seed, builtin_duration)
+    cases = _cases(builtin, families, n_generated, sizes, seed, max_duration)
     jobs = [(c, m) for c in cases for m in methods if m != "mpc" or _n_uav(c[2]) <= max_n_mpc]
     out = []
     for k, ((set_name, case, raw, groups, n_enc), method) in enumerate(jobs):
