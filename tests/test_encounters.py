@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmguard.encounters import FAMILIES, GeneratedEncounter, generate
+from swarmguard.encounters import DETECTION, FAMILIES, GeneratedEncounter, generate
 from swarmguard.experiments import encounters as ge
 from swarmguard.metrics import stranded, wilson_interval
 from swarmguard.scenario import parse_scenario
@@ -46,12 +46,26 @@ def test_family_ranges():
     assert all(len({round(w[2]) for s in e.swarms for w in s["waypoints"]}) > 1 for e in three)
 
 
+@pytest.mark.parametrize("family", ["converging", "sizes", "speeds", "3d", "turns"])
+def test_swarms_end_as_far_apart_as_they_start(family):
+    # the routes go on past the conflict as long as they came to it: the destinations are not
+    # shared within detection (where the swarms would loiter in conflict to the end of the run)
+    for e in generate(family, 20, seed=3):
+        start = [np.asarray(s["center"][:2]) for s in e.swarms]
+        end = [np.asarray(s["waypoints"][-1][:2]) for s in e.swarms]
+        for i in range(len(e.swarms)):
+            for j in range(i):
+                d0 = np.linalg.norm(start[i] - start[j])
+                d1 = np.linalg.norm(end[i] - end[j])
+                assert d1 > min(0.7 * d0, DETECTION), (family, e.index, d0, d1)
+
+
 def test_every_family_is_a_real_conflict_without_evasion():
-    """With mechanism "none" and no filter most encounters collide (6 per family; the planar
+    """With mechanism "none" and no filter most encounters collide (8 per family; the planar
     families flown together in one world, the 3-D one in another; the first 110 s, by when
     every conflict point is passed)."""
-    planar = [e for f in FAMILIES if f not in ("3d", "alone") for e in generate(f, 6, seed=11)]
-    for units in (planar, generate("3d", 6, seed=11)):
+    planar = [e for f in FAMILIES if f not in ("3d", "alone") for e in generate(f, 8, seed=11)]
+    for units in (planar, generate("3d", 8, seed=11)):
         sc, groups, offsets = ge.pack(units, "none", "off", duration=110.0)
         flight = ge.fly(sc, groups, len(units), offsets)
         for family in dict.fromkeys(e.family for e in units):

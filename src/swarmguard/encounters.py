@@ -9,7 +9,10 @@ Every parameter is drawn from a wide, stated range (the ``RANGES`` table, in doc
 value is tuned to a case. What makes each encounter a real conflict is the geometry, not the luck of
 the draw: every swarm's route passes through the conflict point, its centroid arriving at the same
 time up to the drawn offset, and the drawn lateral and arrival-time offsets are at most half the
-smaller swarm's half-width (in m, or in s at its speed), so the undisturbed swarms overlap.
+smaller swarm's half-width (in m, or in s at its speed), so the undisturbed swarms overlap. Each
+route goes on past the conflict for as long as it took to reach it, so the swarms end as far
+apart as they started (beyond detection of each other, up to the 100 s cap): an encounter, not a
+destination shared within detection, where the swarms would loiter in conflict for good.
 
 The families:
 
@@ -61,7 +64,8 @@ RANGES = {
     "arrival-time offset": "+-0.5 x the smaller swarm's half-width / its speed",
     "time to the conflict": "40 s, longer where the swarms would start within detection + "
     "their spreads of each other (at most 100 s)",
-    "route past the conflict": "600 m",
+    "route past the conflict": "as long in time as the approach (each swarm at its speed): the "
+    "swarms end as far apart as they started",
     "speed": "20 m/s; speeds: 12-30 m/s, at least 6 m/s apart",
     "intruders": "0-3 (at least 1 with one swarm); 3d: 0-2",
     "intruder speed": "0.6-2.5 x the swarm's (1.3-2.5 x from behind)",
@@ -138,14 +142,16 @@ def _offsets(rng, counts, speed):
     return rng.uniform(-0.5, 0.5) * half, rng.uniform(-0.5, 0.5) * half / speed
 
 
-def _through(name, count, speed, bearing, lateral, arrive, z0=ALTITUDE, z_start=None, z_end=None):
+def _through(
+    name, count, speed, bearing, lateral, arrive, past, z0=ALTITUDE, z_start=None, z_end=None
+):  # fmt: skip
     """A swarm whose route passes the conflict point (shifted ``lateral`` m to its left) at time
-    ``arrive`` [s] on ``bearing``, and goes on 600 m."""
+    ``arrive`` [s] on ``bearing``, and goes on for ``past`` seconds at its speed."""
     u = _unit(bearing)
     n = np.array([-u[1], u[0], 0.0])
     p = n * lateral + np.array([0.0, 0.0, z0])
     start = p - u * speed * arrive
-    end = p + u * 600.0
+    end = p + u * speed * past
     if z_start is not None:
         start[2] = z_start
         end[2] = z_end
@@ -210,7 +216,9 @@ def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncount
         lead = _lead_time(bearings, [SPEED] * k, counts)
         for i in range(k):
             lat, dt = _offsets(rng, counts, SPEED)
-            swarms.append(_through(f"swarm{i}", counts[i], SPEED, bearings[i], lat, lead + dt))
+            swarms.append(
+                _through(f"swarm{i}", counts[i], SPEED, bearings[i], lat, lead + dt, lead)
+            )
         drawn = {"k": k, "counts": counts.tolist(), "bearings_deg": np.degrees(bearings).tolist()}
     elif family in ("sizes", "speeds"):
         if family == "sizes":
@@ -230,7 +238,9 @@ def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncount
         lead = _lead_time(pair, speeds, counts)
         for i, bearing in enumerate(pair):
             lat, dt = _offsets(rng, counts, speeds[i])
-            swarms.append(_through(f"swarm{i}", counts[i], speeds[i], bearing, lat, lead + dt))
+            swarms.append(
+                _through(f"swarm{i}", counts[i], speeds[i], bearing, lat, lead + dt, lead)
+            )
         drawn = {"counts": counts.tolist(), "speeds": speeds.tolist(),
                  "angle_deg": math.degrees(angle), "overtake": bool(overtake)}  # fmt: skip
     elif family == "intruders":
@@ -242,7 +252,9 @@ def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncount
         lead = _lead_time(bearings[:k], [SPEED] * k, counts)
         for i in range(k):
             lat, dt = _offsets(rng, counts, SPEED)
-            swarms.append(_through(f"swarm{i}", counts[i], SPEED, bearings[i], lat, lead + dt))
+            swarms.append(
+                _through(f"swarm{i}", counts[i], SPEED, bearings[i], lat, lead + dt, lead)
+            )
         half = 0.5 * _spread(int(counts[0]))
         for j in range(m):
             intruders.append(_intruder(rng, j, SPEED, b0, lead, False, half))
@@ -257,7 +269,7 @@ def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncount
             lat, dt = _offsets(rng, counts, SPEED)
             z = [ALTITUDE + rng.choice([-1.0, 1.0]) * rng.uniform(40.0, 150.0) for _ in range(2)]
             swarms.append(_through(f"swarm{i}", counts[i], SPEED, bearings[i], lat, lead + dt,
-                                   z_start=z[0], z_end=z[1]))  # fmt: skip
+                                   lead, z_start=z[0], z_end=z[1]))  # fmt: skip
         m = int(rng.integers(0, 3))
         half = 0.5 * _spread(int(counts.min()))
         for j in range(m):
@@ -275,14 +287,15 @@ def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncount
         p = np.array([0.0, 0.0, ALTITUDE])
         w = p - _unit(after) * before
         start = w - _unit(b0) * (SPEED * lead - before)
-        swarms.append(_swarm("swarm0", counts[0], SPEED, start, [w, p + _unit(after) * 600.0], b0))
-        swarms.append(_through("swarm1", counts[1], SPEED, cross, lat, lead + dt))
+        end = p + _unit(after) * SPEED * lead
+        swarms.append(_swarm("swarm0", counts[0], SPEED, start, [w, end], b0))
+        swarms.append(_through("swarm1", counts[1], SPEED, cross, lat, lead + dt, lead))
         drawn = {"counts": counts.tolist(), "turn_deg": math.degrees(turn),
                  "crossing_deg": math.degrees(cross - after)}  # fmt: skip
     elif family == "alone":
         count = ALONE_SIZES[index % len(ALONE_SIZES)]
         b0 = rng.uniform(-math.pi, math.pi)
-        swarms.append(_through("swarm0", count, SPEED, b0, 0.0, 40.0))
+        swarms.append(_through("swarm0", count, SPEED, b0, 0.0, 40.0, 40.0))
         drawn = {"counts": [count]}
     else:
         raise ValueError(f"expected a family in {FAMILIES}, got {family!r}")

@@ -15,8 +15,9 @@ Measures per encounter (docs/model.md, "Generated encounters"), from every step 
   of another group): exact every step below ``CLOSE_RADIUS``, sampled every ``SEP_EVERY`` steps
   out to ``MEASURE_RADIUS`` (larger separations are reported as none, "farther");
 - per swarm: route completed (the swarm captured its last waypoint) and when, against its
-  undisturbed time; stranded members (farther than ``STRANDED_M`` from their swarm's centroid at
-  the end); re-formed (after the last sample a threat was within detection, its scale back within
+  undisturbed time; stranded members (farther than ``STRANDED_M`` from their swarm's centroid when
+  the swarm arrived, i.e. captured its last waypoint, or at the end of the run if it never did);
+  re-formed (after the last sample a threat was within detection, its scale back within
   ``REFORM_FACTOR`` of its scale when the first threat came within detection, as in
   :mod:`.encounter`; swarms that never sensed a threat are not counted).
 """
@@ -30,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..encounters import DETECTION, GeneratedEncounter, generate
-from ..metrics import centroid_distances, close_pairs, stranded, swarm_scale, wilson_interval
+from ..metrics import centroid_distances, close_pairs, swarm_scale, wilson_interval
 from ..neighbors import ANY, OTHER, knn, mates_and_threats
 from ..scenario import Scenario, build, parse_scenario
 from ..simulate import step
@@ -50,7 +51,7 @@ __all__ = [
 
 MECHANISMS = ("overall", "member", "none")
 SAFETY = ("off", "filter")
-#: a member is stranded when, at the end, it is farther from its swarm's centroid than both
+#: a member is stranded when, as its swarm arrives, it is farther from its swarm's centroid than both
 #: STRANDED_M [m] and STRANDED_FACTOR times the largest member distance of the same swarm flown
 #: alone (a formed swarm of 100 spans about 600 m: its edge members are not stranded)
 STRANDED_M = 500.0
@@ -146,8 +147,8 @@ class Flight:
     stranded: np.ndarray
     reformed: np.ndarray
     undisturbed_t: np.ndarray | None = None
-    #: per member at the end: distance to its swarm's centroid [m] and its swarm; per swarm the
-    #: largest such distance (the final scale)
+    #: per member when its swarm arrived (or at the end, if it never did): distance to its
+    #: swarm's centroid [m] and its swarm; per swarm the largest such distance (the final scale)
     end_dist: np.ndarray | None = None
     end_swarm: np.ndarray | None = None
     final_scale: np.ndarray | None = None
@@ -201,6 +202,9 @@ def fly(
     rep = np.array([int(np.argmax(state.swarm == s)) for s in range(n_sw)], dtype=np.int64)
     last = params.waypoint_last[rep]
     done_t = np.full(n_sw, np.inf)
+    swarm_ids = np.where(member, state.swarm, 0)
+    end_swarm = swarm_ids[member]
+    arrive_dist = np.full(end_swarm.size, np.nan)  # each member's distance when its swarm arrived
     scales, present, frames, frame_t = [], [], [], []
 
     def observe(k):
@@ -234,7 +238,10 @@ def fly(
             np.minimum.at(min_within, slot[member], mates.dist[member, 0])
             np.minimum.at(min_across, slot[member], threats.dist[member, 0])
         newly = (state.waypoint[rep] > last) & ~np.isfinite(done_t)
-        done_t[newly] = state.t
+        if newly.any():
+            done_t[newly] = state.t
+            now = newly[end_swarm]
+            arrive_dist[now] = centroid_distances(state.pos[member], end_swarm, n_sw)[now]
         observe(k)
         if progress is not None and (k % 20 == 0 or k == steps):
             progress(k, steps)
@@ -247,10 +254,11 @@ def fly(
         if seen.size:
             pre = scales[seen[0], s]
             reformed[s] = float((scales[seen[-1] :, s] <= REFORM_FACTOR * pre).any())
-    swarm_ids = np.where(member, state.swarm, 0)
-    end_swarm = swarm_ids[member]
+    # at its swarm's arrival (past the last waypoint the route gives no target and the swarms
+    # drift), or at the end of the run for a swarm that never arrived
     end_dist = centroid_distances(state.pos[member], end_swarm, n_sw)
-    strand = stranded(state.pos[member], end_swarm, n_sw, STRANDED_M)
+    end_dist = np.where(np.isnan(arrive_dist), end_dist, arrive_dist)
+    strand = np.bincount(end_swarm[end_dist > STRANDED_M], minlength=n_sw)
     flight = Flight(
         sc.name.removesuffix("-world"), sc.swarms[0].mechanism, sc.swarms[0].safety,
         n_pairs > 0, n_pairs, min_within, min_across, slot_of_group[:n_sw], done_t, strand,
@@ -269,9 +277,10 @@ def fly(
 
 
 def stranded_against(flight: Flight, alone: Flight) -> np.ndarray:
-    """``[S]`` members of each swarm of ``flight`` stranded at the end: farther from their swarm's
-    centroid than both ``STRANDED_M`` and ``STRANDED_FACTOR`` times that swarm's final scale in
-    the undisturbed flight ``alone`` (the same swarms, flown alone)."""
+    """``[S]`` members of each swarm of ``flight`` stranded when it arrived (or at the end, if it
+    never did): farther from their swarm's centroid than both ``STRANDED_M`` and
+    ``STRANDED_FACTOR`` times that swarm's final scale in the undisturbed flight ``alone``
+    (the same swarms, flown alone)."""
     limit = np.maximum(STRANDED_M, STRANDED_FACTOR * alone.final_scale)
     far = flight.end_dist > limit[flight.end_swarm]
     return np.bincount(flight.end_swarm[far], minlength=limit.size)
