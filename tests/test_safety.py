@@ -231,6 +231,28 @@ def test_compiled_filter_matches_the_numpy_filter_with_a_faster_other(fast_table
     assert (c1 == EMERGENCY).sum() > 50 and (c1 == CONFLICT).sum() > 5
 
 
+def test_compiled_filter_matches_the_numpy_filter_on_speed_bands(tmp_path_factory):
+    # the compiled filter's band terms against the generic NumPy lines of Air3DBands
+    from swarmguard.neighbors import ANY, knn
+    from swarmguard.safety import filter_rates_air3d
+    from swarmguard.safety.tables import TableSpec, classed, pair_tables
+
+    spec = classed(TableSpec(va=18.0, ua=0.6, vb=27.0, ub=0.7, radius=5.0, n=25), 0.2)
+    assert spec.va_band > 1.0 and spec.vb_band > 1.0
+    tab = pair_tables(spec, tmp_path_factory.mktemp("band-tables"))
+    rng = np.random.default_rng(6)
+    n = 300
+    pos = np.c_[rng.uniform(0, 1500, (n, 2)), np.zeros(n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    nbr = knn(pos, 0, 150.0, 5, ANY).idx
+    cmd = rng.uniform(-1, 1, n)
+    r1, c1 = filter_rates(tab, pos, psi, nbr, cmd, 0.05)
+    r2, c2 = filter_rates_air3d(tab, pos, psi, nbr, cmd, 0.05)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(r1, r2, atol=1e-9)
+    assert (c1 == EMERGENCY).sum() > 20 and (c1 == CONFLICT).sum() > 5
+
+
 @pytest.mark.parametrize("dt", [0.0, 0.05])
 def test_compiled_filter_matches_the_numpy_filter(tables, dt):
     from swarmguard.neighbors import ANY, knn

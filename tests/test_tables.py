@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -169,3 +170,62 @@ def test_the_box_holds_the_unavoidable_set_of_a_faster_other(tmp_path, monkeypat
     tab = pair_tables(TableSpec(va=15.0, ua=0.5, vb=28.0, ub=0.667, radius=5.0, n=21))
     v = tab.victory.values
     assert min(v[0].min(), v[-1].min(), v[:, 0].min(), v[:, -1].min()) > 0.0
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    va=st.floats(1, 200),
+    vb=st.floats(1, 200),
+    ua=st.floats(0.01, 2.0),
+    ub=st.floats(0.0, 2.0),
+    climb=st.one_of(st.none(), st.floats(0, 30)),
+    width=st.floats(0.01, 0.5),
+)
+def test_a_classed_spec_covers_its_airframes(va, vb, ua, ub, climb, width):
+    from swarmguard.safety.tables import classed
+
+    spec = TableSpec(va=va, ua=ua, vb=vb, ub=ub, radius=5.0, climb=climb)
+    c = classed(spec, width)
+    assert abs(c.va - va) <= c.va_band * (1 + 1e-12) and abs(c.vb - vb) <= c.vb_band * (1 + 1e-12)
+    assert c.va_band <= 0.5 * width * c.va + 1e-9  # a class is (1 + w) wide: mid ± about w/2
+    assert 0 < c.ua <= ua and c.ub >= ub
+    assert (c.climb is None) == (climb is None) and (climb is None or c.climb >= climb)
+    assert classed(spec, 0.0) == spec
+    # airframes of one class share the spec
+    assert classed(replace(spec, va=c.va), width).va == c.va
+
+
+def test_speed_band_tables_are_conservative_for_every_speed_in_the_bands():
+    # the victory domain solved with both speeds as bounded disturbances lies inside the exact
+    # victory domain of every constant speed pair in the bands (on the same grid)
+    from swarmguard.reach import Grid, victory_domain
+    from swarmguard.reach.systems import Air3D, Air3DBands
+
+    g = Grid.from_bounds([-30, -40, 0], [100, 40, 2 * np.pi], (21, 21, 21), (False, False, True))
+    band = Air3DBands(va=20, vb=24, u_bound=0.6, d_bound=0.7, va_band=1.0, vb_band=2.0)
+    vb_ = victory_domain(g, band, 9.0, 3.0, settings="medium").values
+    exact = None
+    for va, vb in [(19.0, 22.0), (21.0, 26.0), (20.0, 24.0), (19.5, 25.5)]:
+        exact = victory_domain(g, Air3D(va=va, vb=vb, u_bound=0.6, d_bound=0.7), 9.0, 3.0,
+                               settings="medium").values  # fmt: skip
+        assert not ((vb_ >= 0) & (exact < 0)).any(), (va, vb)
+    assert (vb_ < 0).sum() > (exact < 0).sum()  # and strictly larger than one speed pair's
+
+
+def test_many_speeds_share_few_classed_tables(tmp_path, monkeypatch):
+    from swarmguard.scenario import parse_scenario
+    from swarmguard.scenario.world import table_specs
+
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
+    swarms = [
+        {"name": f"s{i}", "count": 2, "center": [i * 3000.0, 0.0, 100.0], "safety": "filter",
+         "uav": {"speed": 20.0 + 0.13 * i}}
+        for i in range(12)
+    ]  # fmt: skip
+    raw = {"name": "speeds", "swarms": swarms, "simulation": {"duration": 1.0}}
+    exact, _ = table_specs(parse_scenario(raw, "t"))
+    raw["simulation"]["safety_speed_classes"] = 0.1
+    grouped, _ = table_specs(parse_scenario(raw, "t"))
+    # 20.0-21.4 m/s spans two 10 % classes, and each class at most two turn-rate steps of
+    # 0.05 rad/s (the bound falls by about 7 % across a class): at most (2 x 2)^2 tables
+    assert len(set(exact.values())) == 144 and len(set(grouped.values())) <= 16

@@ -66,6 +66,9 @@ SEP_EVERY = 5
 #: steps between the samples of swarm scale and threat presence (and recorded frames: FRAME_EVERY)
 SCALE_EVERY = 10
 FRAME_EVERY = 20
+#: the packed worlds' ``simulation.safety_speed_classes``: speeds drawn at random would otherwise
+#: each need their own tables
+SPEED_CLASSES = 0.1
 #: the worst encounters kept as trajectories per flight
 KEEP_WORST = 3
 
@@ -123,7 +126,8 @@ def pack(
     raw = {
         "name": f"{units[0].family}-world",
         "simulation": {"duration": duration, "dt": dt, "planar": units[0].planar,
-                       "record_interval": duration, "seed": 0},
+                       "record_interval": duration, "seed": 0,
+                       "safety_speed_classes": SPEED_CLASSES},
         "swarms": swarms,
         "intruders": intruders,
     }  # fmt: skip

@@ -212,6 +212,8 @@ class TableSet:
             *(np.ascontiguousarray(np.stack([t.nominal_gradients[a] for t in ts]))
               for a in range(3)),
             np.array([float(t.nominal_dynamics.d_max[0]) for t in ts]),
+            np.array([float(getattr(t.dynamics, "va_band", 0.0)) for t in ts]),
+            np.array([float(getattr(t.dynamics, "vb_band", 0.0)) for t in ts]),
         )  # fmt: skip
 
 
@@ -460,7 +462,7 @@ def _trilinear(t, ti, ix, iy, ip, fx, fy, fp, n_p):
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
     gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, n_tab, nx_tab, ny_tab, np_tab, dmax_n,
-    line_a, line_b, held_a, held_b, em, out_rates, out_cls, out_off,
+    va_band, vb_band, line_a, line_b, held_a, held_b, em, out_rates, out_cls, out_off,
 ):  # fmt: skip
     # pairs are the rows of nbr_a then nbr_b (mates, then threats); pair (i, j) is read on table
     # pair[airframe[i], airframe[j]]. A UAV with on[i] False is not filtered (rate NaN, class
@@ -498,12 +500,15 @@ def _air3d_filter(
             c = _trilinear(c_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             if c >= 0.0 and v >= 0.0:
                 continue  # free pair
-            # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval), on V and on V₀
-            cp, sp_ = vb[t] * math.cos(pr), vb[t] * math.sin(pr)
+            # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval), on V and on V₀; the
+            # speed bands (Air3DBands) are two more disturbances
+            cr, sr = math.cos(pr), math.sin(pr)
+            cp, sp_ = vb[t] * cr, vb[t] * sr
             gx = _trilinear(gx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             gy = _trilinear(gy_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             gp = _trilinear(gp_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             a = gx * (cp - va[t]) + gy * sp_ - abs(gp) * dmax[t]
+            a -= va_band[t] * abs(gx) + vb_band[t] * abs(gx * cr + gy * sr)
             b = gx * yr - gy * xr - gp
             if dt > 0.0:
                 a, b = v + dt * a, dt * b
@@ -515,6 +520,7 @@ def _air3d_filter(
                 gy = _trilinear(ny_tab, t, ix, iy, ip, fx, fy, fp, n_p)
                 gp = _trilinear(np_tab, t, ix, iy, ip, fx, fy, fp, n_p)
                 a = gx * (cp - va[t]) + gy * sp_ - abs(gp) * dmax_n[t]
+                a -= va_band[t] * abs(gx) + vb_band[t] * abs(gx * cr + gy * sr)
                 b = gx * yr - gy * xr - gp
                 if dt > 0.0:
                     a, b = w + dt * a, dt * b

@@ -19,10 +19,18 @@ import numpy as np
 
 from ..reach.cache import cached_conflict, cached_domain, writable
 from ..reach.grid import Grid
-from ..reach.systems.air3d import Air3D
+from ..reach.systems.air3d import Air3D, Air3DBands
 from .filter import SafetyTables, TableSet, vertical_clearance
 
-__all__ = ["TableSpec", "pair_tables", "table_grid", "table_radius", "table_set"]
+__all__ = [
+    "TableSpec",
+    "classed",
+    "pair_tables",
+    "speed_class",
+    "table_grid",
+    "table_radius",
+    "table_set",
+]
 
 
 @dataclass(frozen=True)
@@ -42,6 +50,10 @@ class TableSpec:
             inside the box).
         nominal: also solve the pair's game against an other that holds its course (d_max = 0),
             read for the pairs the worst case has lost (``SafetyTables.nominal``).
+        va_band, vb_band: the speeds are known only to ``va ± va_band``, ``vb ± vb_band`` [m/s]
+            (a speed class, :func:`speed_class`): the tables are solved on
+            :class:`~swarmguard.reach.systems.air3d.Air3DBands`, conservative for every speed pair
+            inside the bands.
     """
 
     va: float
@@ -56,11 +68,53 @@ class TableSpec:
     climb_b: float | None = None
     box_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     nominal: bool = True
+    va_band: float = 0.0
+    vb_band: float = 0.0
 
     @property
     def horizon(self) -> float:
         """Half a full turn of the UAV [s]."""
         return math.pi / max(self.ua, 1e-6)
+
+
+def speed_class(speed: float, width: float) -> tuple[float, float]:
+    """The class of ``speed`` [m/s] among geometric classes of relative ``width`` (> 0):
+    ``[(1 + width)^k, (1 + width)^(k+1))`` holds it. Returns ``(mid, half-width)`` [m/s]."""
+    if not (speed > 0 and width > 0):
+        raise ValueError(f"expected speed > 0 and width > 0, got {speed}, {width}")
+    q = math.log1p(width)
+    k = math.floor(math.log(speed) / q)
+    lo, hi = math.exp(k * q), math.exp((k + 1) * q)
+    if speed < lo:  # round-off at a class edge
+        lo, hi = math.exp((k - 1) * q), lo
+    elif speed >= hi:
+        lo, hi = hi, math.exp((k + 2) * q)
+    return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+#: the steps a classed spec rounds the turn-rate bounds [rad/s] and climb rates [m/s] to
+TURN_STEP, CLIMB_STEP = 0.05, 0.5
+
+
+def classed(spec: TableSpec, width: float) -> TableSpec:
+    """A conservative spec of the class of ``spec``: both speeds replaced by their speed class
+    (:func:`speed_class`, as bands), the UAV's turn-rate bound rounded down and the other's up (to
+    :data:`TURN_STEP`), both climbs rounded up (to :data:`CLIMB_STEP`). Every pair of airframes in
+    the class is then covered by one table: the UAV is no faster to turn, the other no slower, the
+    speeds anywhere in their bands, and the vertical clearance no smaller. ``width = 0``: ``spec``.
+    """
+    if width == 0:
+        return spec
+    va, va_band = speed_class(spec.va, width)
+    vb, vb_band = speed_class(spec.vb, width)
+    ua = TURN_STEP * math.floor(spec.ua / TURN_STEP) if spec.ua >= TURN_STEP else spec.ua
+    ub = TURN_STEP * math.ceil(spec.ub / TURN_STEP)
+
+    def up(c):
+        return None if c is None else CLIMB_STEP * math.ceil(c / CLIMB_STEP)
+
+    return replace(spec, va=va, vb=vb, ua=ua, ub=ub, va_band=va_band, vb_band=vb_band,
+                   climb=up(spec.climb), climb_b=up(spec.climb_b))  # fmt: skip
 
 
 def _box(spec: TableSpec) -> tuple[float, float, float]:
@@ -72,8 +126,9 @@ def _box(spec: TableSpec) -> tuple[float, float, float]:
     the set touches (``spec.box_scale``). Every reach is capped by how far the pair can close
     within the horizon, ``(va + vb) T``: no state beyond it can be caught in time.
     """
-    reach_len = (spec.va + spec.vb) * spec.horizon
-    rho = max(spec.va / max(spec.ua, 1e-6), spec.vb / max(spec.ub, 1e-6))  # larger turn radius
+    va, vb = spec.va + spec.va_band, spec.vb + spec.vb_band  # the fastest in the bands
+    reach_len = (va + vb) * spec.horizon
+    rho = max(va / max(spec.ua, 1e-6), vb / max(spec.ub, 1e-6))  # larger turn radius
     sa, sb, ss = spec.box_scale
     ahead = min(reach_len, 3.5 * rho * sa)
     behind = min(reach_len, min(0.25 * reach_len, 0.75 * rho) * sb)
@@ -155,7 +210,11 @@ def pair_tables(
 def _solve(spec: TableSpec, cache_dir: Path | None, progress, store: bool) -> SafetyTables:
     r = table_radius(spec)
     grid = table_grid(spec, r)
-    dyn = Air3D(va=spec.va, vb=spec.vb, u_bound=spec.ua, d_bound=max(spec.ub, 1e-9))
+    game = dict(va=spec.va, vb=spec.vb, u_bound=spec.ua, d_bound=max(spec.ub, 1e-9))
+    if spec.va_band > 0 or spec.vb_band > 0:
+        dyn = Air3DBands(**game, va_band=spec.va_band, vb_band=spec.vb_band)
+    else:
+        dyn = Air3D(**game)
     dom, _ = cached_domain(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,
                            progress=progress, store=store)  # fmt: skip
     table_c, _ = cached_conflict(grid, dyn, r, spec.horizon, spec.preset, cache_dir=cache_dir,

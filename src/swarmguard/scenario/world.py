@@ -16,7 +16,7 @@ from ..mechanisms import MECHANISMS
 from ..params import FlightParams
 from ..rules import RULE_NAMES
 from ..rules.following import draw_partners
-from ..safety.tables import TableSpec, table_set
+from ..safety.tables import TableSpec, classed, table_set
 from ..state import SwarmState
 from .load import lattice_side
 from .schema import DistancesConfig, Scenario, SwarmConfig
@@ -225,7 +225,9 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
     Every sensed pair (i, j) is filtered on the table of (airframe of i, airframe of j): mates on
     their own airframe's table, a faster intruder on its own. The collision radius is the largest
     of the scenario, inflated by ``simulation.safety_margin`` and by at least one grid cell's
-    diagonal (``safety.tables.table_radius``). Off the plane, pairs at least
+    diagonal (``safety.tables.table_radius``). With ``simulation.safety_speed_classes`` > 0 each
+    spec is replaced by its class (``safety.tables.classed``): one conservative table for every
+    pair of airframes in the class. Off the plane, pairs at least
     :func:`~swarmguard.safety.vertical_clearance` apart in altitude (from both airframes' climb)
     are free.
     """
@@ -240,11 +242,12 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
     for a in sorted(filtering):
         va, ua, ca = labels[a]
         for b, (vb, ub, cb) in enumerate(labels):
-            specs[(a, b)] = TableSpec(
+            spec = TableSpec(
                 va=va, ua=ua, vb=vb, ub=ub, radius=radius, n=sim.safety_grid,
                 preset=sim.safety_preset, margin=sim.safety_margin, climb=ca,
                 climb_b=None if cb == ca else cb,
             )  # fmt: skip
+            specs[(a, b)] = classed(spec, sim.safety_speed_classes)
     return specs, labels
 
 

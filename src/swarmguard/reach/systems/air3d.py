@@ -11,7 +11,7 @@ import numpy as np
 from ..dynamics import ControlAffineDynamics
 from ..grid import Grid
 
-__all__ = ["Air3D", "straight_line_conflict"]
+__all__ = ["Air3D", "Air3DBands", "straight_line_conflict"]
 
 
 @dataclass(frozen=True)
@@ -69,3 +69,31 @@ def straight_line_conflict(grid: Grid, dynamics: Air3D, radius: float, horizon: 
     ww = (w * w).sum(-1)
     t = np.clip(-(p * w).sum(-1) / np.where(ww > 0, ww, 1.0), 0.0, horizon)
     return np.linalg.norm(p + w * t[..., None], axis=-1) - radius
+
+
+@dataclass(frozen=True)
+class Air3DBands(Air3D):
+    """Air3D with both speeds known only to a band: ``va ± va_band``, ``vb ± vb_band`` [m/s].
+
+    The speed errors are two more disturbance inputs (the other player picks them, within their
+    bounds, at every instant)::
+
+        x_r' = −(va + δa) + (vb + δb) cos ψ_r + u y_r,   y_r' = (vb + δb) sin ψ_r − u x_r
+
+    so a table solved for the bands' mid speeds is conservative for every constant pair of speeds
+    inside them: those are among the disturbance's choices.
+    """
+
+    va_band: float = 0.0
+    vb_band: float = 0.0
+
+    @property
+    def d_max(self) -> np.ndarray:  # type: ignore[override]
+        return np.array([self.d_bound, self.va_band, self.vb_band])
+
+    def disturbance_jacobian(self, x):
+        z, one = np.zeros_like(x[..., 0]), np.ones_like(x[..., 0])
+        c, s = np.cos(x[..., 2]), np.sin(x[..., 2])
+        return np.stack(
+            [np.stack([z, -one, c], -1), np.stack([z, z, s], -1), np.stack([one, z, z], -1)], -2
+        )
