@@ -153,3 +153,18 @@ def test_stranded_is_relative_to_the_undisturbed_spread():
     assert ge.stranded_against(flight([100.0, 600.0, 1000.0], 1000.0), alone).tolist() == [1]
     small = flight([50.0, 80.0], 80.0)  # a tight swarm: the 500 m floor applies
     assert ge.stranded_against(flight([50.0, 450.0, 520.0], 520.0), small).tolist() == [1]
+
+
+def test_a_small_campaign_per_family_is_safe_with_the_filter(tmp_path, monkeypatch):
+    """Issue 11: with the member mechanism and the filter, one encounter of every family (planar
+    families in one world, 3-D in another; 21^3 tables to keep the suite fast) has no collision.
+    Liveness is measured, not asserted: docs/results.md reports where it falls short (with
+    21^3 tables and two encounters per family, 3 of 27 swarms did not complete their route)."""
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
+    planar = [e for f in FAMILIES if f != "3d" for e in generate(f, 1, seed=5)]
+    for units in (planar, generate("3d", 1, seed=5)):
+        sc, groups, offsets = ge.pack(units, "member", "filter", safety_grid=21)
+        flight = ge.fly(sc, groups, len(units), offsets)
+        bad = [(e.family, e.index) for e, c in zip(units, flight.collided, strict=True) if c]
+        assert not bad, (bad, np.minimum(flight.min_within, flight.min_across).min())
+        assert np.minimum(flight.min_within, flight.min_across).min() > 5.0

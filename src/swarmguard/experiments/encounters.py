@@ -85,11 +85,12 @@ def _reach(e: GeneratedEncounter) -> float:
 
 def pack(
     units: list[GeneratedEncounter], mechanism: str, safety: str, dt: float = 0.05,
-    alone: bool = False, duration: float | None = None,
+    alone: bool = False, duration: float | None = None, safety_grid: int | None = None,
 ) -> tuple[Scenario, np.ndarray, np.ndarray]:  # fmt: skip
     """One scenario holding every encounter of ``units`` in its own slot (or, with ``alone``,
     every *swarm* of them in its own slot, intruders left out). ``duration`` [s] cuts the run
-    short (default: the longest encounter's).
+    short (default: the longest encounter's); ``safety_grid`` sets ``simulation.safety_grid``
+    (default: the scenario default).
 
     Returns ``(scenario, slot_of_group [G], offsets [M, 2])``: the slot (encounter) of every group
     (swarms, then intruders), and each slot's offset [m].
@@ -131,6 +132,8 @@ def pack(
         "swarms": swarms,
         "intruders": intruders,
     }  # fmt: skip
+    if safety_grid is not None:
+        raw["simulation"]["safety_grid"] = int(safety_grid)
     sc = parse_scenario(raw, "generated encounters")
     return sc, np.asarray(slot_s + slot_i, dtype=np.int64), np.asarray(offsets, dtype=float)
 
