@@ -150,6 +150,49 @@ def test_agent_death_follows_pettingzoo():
         pytest.fail("no agent terminated")
 
 
+def test_dict_api_hands_out_independent_objects():
+    """The dicts are built from the world's arrays in bulk: each agent still gets its own info
+    dict, and an observation kept from one step is not overwritten by the next."""
+    env = SwarmParallelEnv("crossing", shield=True, max_steps=100)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    kept, copies = [], []
+    for _ in range(20):
+        obs, rew, term, trunc, info = env.step(
+            {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+        )
+        assert list(obs) == list(rew) == list(term) == list(trunc) == list(info)
+        assert all(type(v) is bool for v in (*term.values(), *trunc.values()))
+        assert all(type(v) is float for v in rew.values())
+        assert all(
+            type(i["shield"]) is bool and type(i["safety_class"]) is int for i in info.values()
+        )
+        assert len({id(i) for i in info.values()}) == len(info)  # one dict per agent
+        first, second = list(info)[:2]
+        info[first]["mine"] = 1  # a wrapper may write into an agent's info...
+        assert "mine" not in info[second]  # ...without touching another's
+        kept.append(obs)
+        copies.append({a: o.copy() for a, o in obs.items()})
+    assert all(
+        np.array_equal(k[a], c[a]) for k, c in zip(kept, copies, strict=True) for a in k
+    )  # earlier observations keep their values
+    assert not np.array_equal(kept[0][first], kept[-1][first])  # and the world did move
+    _, _, _, _, info = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    assert all("mine" not in i for i in info.values())  # no template leaked a key
+
+
+def test_nan_and_infinite_actions_are_straight_and_clipped():
+    runs = []
+    for acts in ([[np.nan, np.inf], [-np.inf, np.nan]], [[0.0, 1.0], [-1.0, 0.0]]):
+        env = SwarmParallelEnv("crossing", max_steps=100)
+        env.reset()
+        a = np.resize(np.array(acts), (env.world.rows.size, 2))
+        for _ in range(10):
+            env.world.step(a)
+        runs.append(env.world.state.pos.copy())
+    assert np.array_equal(runs[0], runs[1])
+
+
 def test_rewards_weights_and_bad_options():
     with pytest.raises(ValueError, match="reward weight spacing"):
         RewardWeights(spacing=-1.0)

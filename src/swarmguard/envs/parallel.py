@@ -21,6 +21,7 @@ actions; ``infos[agent]["shield"]`` says whether it changed them.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import repeat
 from typing import ClassVar
 
 import numpy as np
@@ -32,6 +33,14 @@ from .reward import RewardWeights
 from .world import SwarmWorld
 
 __all__ = ["SwarmParallelEnv"]
+
+#: the shield's safety classes (0 free, 1 conflict, 2 emergency)
+_CLASSES = 3
+#: the info of an agent for each (shield acted, safety class), index ``shield * 3 + class``;
+#: every step hands out copies, never these
+_INFOS = np.empty(2 * _CLASSES, dtype=object)
+for _i in range(2 * _CLASSES):
+    _INFOS[_i] = {"shield": bool(_i // _CLASSES), "safety_class": _i % _CLASSES}
 
 
 def _learning_swarms(sc: Scenario, swarms: Sequence[int | str] | None):
@@ -109,6 +118,8 @@ class SwarmParallelEnv(ParallelEnv):
             a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents
         }
         self._rng = np.random.default_rng()
+        self._names: list[str] = []  # the agents _all_false is for
+        self._all_false: dict[str, bool] = {}
 
     @property
     def layout(self):
@@ -141,9 +152,9 @@ class SwarmParallelEnv(ParallelEnv):
     def _actions(self, actions: dict) -> np.ndarray:
         if len(actions) == len(self.agents) and list(actions) == self.agents:
             # the usual call: one action per live agent, in order (one array operation)
-            flat = np.concatenate(list(actions.values()), dtype=float)
+            flat = np.concatenate(list(actions.values()))
             if flat.shape == (2 * len(self.agents),):
-                return flat
+                return flat.astype(float)
         index = {a: i for i, a in enumerate(self.agents)}
         out = np.zeros((len(self.agents), 2))
         for a, v in actions.items():
@@ -151,27 +162,65 @@ class SwarmParallelEnv(ParallelEnv):
                 out[index[a]] = np.asarray(v, float).reshape(2)
         return out
 
+    def _keyed(self, names: list[str], values) -> dict:
+        """``dict(zip(names, values))``, filled into a copy of the cached dict of ``names`` (no
+        growing and rehashing of a new dict)."""
+        out = self._all_false.copy()
+        out.update(zip(names, values, strict=True))
+        return out
+
+    def _flags(self, names: list[str], flags: np.ndarray) -> dict[str, bool]:
+        """``{agent: bool}`` from ``[B]`` flags, as a copy of the cached all-False dict of
+        ``names`` with the (few) True entries set."""
+        if flags.all():
+            return dict.fromkeys(names, True)
+        out = self._all_false.copy()
+        for k in np.flatnonzero(flags).tolist():
+            out[names[k]] = True
+        return out
+
+    def _infos(self, names: list[str], result) -> dict[str, dict]:
+        """One fresh ``{"shield", "safety_class"}`` dict per agent (copies of the few possible
+        ones, no per-agent Python code), ``collided`` and ``left_area`` added for the
+        terminated."""
+        shield, cls = result.shield, result.safety_class
+        if not (shield.any() or cls.any()):
+            per_agent = map(dict.copy, repeat(_INFOS[0], len(names)))
+        elif cls.min() >= 0 and cls.max() < _CLASSES:
+            codes = shield.astype(np.int8) * np.int8(_CLASSES) + cls.astype(np.int8)
+            per_agent = map(dict.copy, _INFOS[codes].tolist())
+        else:  # a class without a template (not one the filter reports)
+            per_agent = (
+                {"shield": s, "safety_class": c}
+                for s, c in zip(shield.tolist(), cls.tolist(), strict=True)
+            )
+        infos = self._keyed(names, per_agent)
+        for k in np.flatnonzero(result.terminated).tolist():  # why they terminated
+            infos[names[k]]["collided"] = bool(result.collided[k])
+            infos[names[k]]["left_area"] = bool(result.left_area[k])
+        return infos
+
     def step(self, actions: dict):
-        """One step of every live agent (a missing action flies straight: rates 0)."""
+        """One step of every live agent (a missing action flies straight: rates 0).
+
+        The returned dicts are built from the world's ``[B]`` arrays without per-agent Python
+        code: each observation is a row (a view) of the step's ``[B, size]`` observation array,
+        which is allocated afresh every step and never written by the env again, so an
+        observation kept from an earlier step keeps its values; each agent gets its own
+        info dict."""
         names = self.agents
         result = self.world.step(self._actions(actions).reshape(-1, 2))
         if self.world.agents.size != len(names):  # some agents died (or the episode ended)
             self.agents = [self.possible_agents[a] for a in self.world.agents]
-        infos = {
-            a: {"shield": s, "safety_class": c}
-            for a, s, c in zip(
-                names, result.shield.tolist(), result.safety_class.tolist(), strict=True
-            )
-        }
-        for k in np.flatnonzero(result.terminated):  # why they terminated
-            infos[names[k]]["collided"] = bool(result.collided[k])
-            infos[names[k]]["left_area"] = bool(result.left_area[k])
+        if self._names != names:  # agents died or a new episode: one dict.fromkeys per change
+            self._names = list(names)
+            self._all_false = dict.fromkeys(names, False)
         return (
-            dict(zip(names, result.obs, strict=True)),
-            dict(zip(names, result.reward.tolist(), strict=True)),
-            dict(zip(names, result.terminated.tolist(), strict=True)),
-            dict(zip(names, result.truncated.tolist(), strict=True)),
-            infos,
+            self._keyed(names, result.obs),
+            self._keyed(names, result.reward.tolist()),
+            self._flags(names, result.terminated),
+            self._flags(names, result.truncated),
+            self._infos(names, result),
         )
 
     def rule_actions(self, filtered: bool = False) -> dict[str, np.ndarray]:

@@ -137,7 +137,8 @@ class _Learners:
         rp_cmd, rg_cmd = w.commanded_rates(state, params, w.pending)
         n = state.n
         rp, rg = np.full(n, np.nan), np.full(n, np.nan)
-        rp[rows], rg[rows] = rp_cmd, rg_cmd
+        sel = w.selection
+        rp[sel], rg[sel] = rp_cmd, rg_cmd
         self.shield = np.zeros(rows.size, bool)
         self.safety_class = np.zeros(rows.size, np.int8)
         if w.shield and rows.size:
@@ -276,14 +277,24 @@ class SwarmWorld:
         s = state
         return observe(
             self.layout, s.pos, s.psi, s.gamma, self.params.detection, target, self.rows,
-            mates[self.rows], threats[self.rows],
+            mates[self.selection], threats[self.selection],
         )  # fmt: skip
+
+    @property
+    def selection(self):
+        """Index the world's ``[N]`` arrays with this for the learners' ``[B]`` rows:
+        :attr:`rows`, or ``slice(None)`` when every UAV of the world learns (a view, not a
+        gather; the rows are sorted, so B = N means all of them in order)."""
+        return slice(None) if self.rows.size == self.state.n else self.rows
 
     def commanded_rates(self, state, params, actions):
         """The learners' commanded (heading, path-angle) rates ``[B]`` [rad/s] from their actions
         ``[B, 2]`` in [-1, 1], within the manoeuvre limits."""
-        rows = self.rows
-        a = np.clip(np.nan_to_num(actions, nan=0.0), -1.0, 1.0)
+        rows = self.selection
+        a = np.clip(actions, -1.0, 1.0)  # +-inf to +-1; a NaN (the clip keeps it) flies straight
+        nan = np.isnan(a)
+        if nan.any():
+            a[nan] = 0.0
         pmax, gmax = params.psi_rate_max[rows], params.gamma_rate_max[rows]
         if self.action == "rates":
             return a[:, 0] * pmax, a[:, 1] * gmax
@@ -310,12 +321,13 @@ class SwarmWorld:
             params.n_swarms,
         )  # fmt: skip
         collided, nearest = contacts(s1.pos, params.collision_radius, mates.idx, threats.idx)
-        rows = self.rows
+        rows, sel = self.rows, self.selection
         lo, hi = self.area
-        left = ((s1.pos[rows] < lo) | (s1.pos[rows] > hi)).any(axis=1)
+        pos = s1.pos[sel]
+        left = ((pos < lo) | (pos > hi)).any(axis=1)
         progress = progress_along_route(s0.pos, s1.pos, s1.waypoint, params, rows)
-        spacing = spacing_term(nearest[rows], params.min_interval[rows])
-        hit = collided[rows]
+        spacing = spacing_term(nearest[sel], params.min_interval[sel])
+        hit = collided[sel]
         reward = self.reward_weights.total(progress, spacing, hit, left & ~hit, shield)
         obs = self._observe(s1, target, mates.idx, threats.idx)
         self.steps += 1
