@@ -458,6 +458,25 @@ def _trilinear(t, ti, ix, iy, ip, fx, fy, fp, n_p):
     return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
 
 
+@jit(inline="always")
+def _air3d_line(
+    w, gx_tab, gy_tab, gp_tab, t, ix, iy, ip, fx, fy, fp, n_p, va, vb, dmax, va_band, vb_band, cr,
+    sr, xr, yr, dt,
+):  # fmt: skip
+    # air3D: min_d ∇W·f = a + b u (see reach.domain.safe_interval) for the table W of value w at
+    # the pair's cell; the speed bands (Air3DBands) are two more disturbances. With dt > 0, the
+    # first-order value after one step: w + dt (a + b u)
+    gx = _trilinear(gx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+    gy = _trilinear(gy_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+    gp = _trilinear(gp_tab, t, ix, iy, ip, fx, fy, fp, n_p)
+    a = gx * (vb * cr - va) + gy * vb * sr - abs(gp) * dmax
+    a -= va_band * abs(gx) + vb_band * abs(gx * cr + gy * sr)
+    b = gx * yr - gy * xr - gp
+    if dt > 0.0:
+        return w + dt * a, dt * b
+    return a, b
+
+
 @kernel
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
@@ -500,30 +519,20 @@ def _air3d_filter(
             c = _trilinear(c_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             if c >= 0.0 and v >= 0.0:
                 continue  # free pair
-            # air3D: min_d ∇V·f = a + b u (see reach.domain.safe_interval), on V and on V₀; the
-            # speed bands (Air3DBands) are two more disturbances
+            # the pair's line on V, and (an emergency pair) the line it is held on, on V₀
             cr, sr = math.cos(pr), math.sin(pr)
-            cp, sp_ = vb[t] * cr, vb[t] * sr
-            gx = _trilinear(gx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-            gy = _trilinear(gy_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-            gp = _trilinear(gp_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-            a = gx * (cp - va[t]) + gy * sp_ - abs(gp) * dmax[t]
-            a -= va_band[t] * abs(gx) + vb_band[t] * abs(gx * cr + gy * sr)
-            b = gx * yr - gy * xr - gp
-            if dt > 0.0:
-                a, b = v + dt * a, dt * b
+            a, b = _air3d_line(
+                v, gx_tab, gy_tab, gp_tab, t, ix, iy, ip, fx, fy, fp, n_p, va[t], vb[t], dmax[t],
+                va_band[t], vb_band[t], cr, sr, xr, yr, dt,
+            )  # fmt: skip
             line_a[i, m], line_b[i, m] = a, b
             em[i, m] = v < 0.0
-            if v < 0.0:  # an emergency pair is held on the nominal game V₀
+            if v < 0.0:
                 w = _trilinear(n_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-                gx = _trilinear(nx_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-                gy = _trilinear(ny_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-                gp = _trilinear(np_tab, t, ix, iy, ip, fx, fy, fp, n_p)
-                a = gx * (cp - va[t]) + gy * sp_ - abs(gp) * dmax_n[t]
-                a -= va_band[t] * abs(gx) + vb_band[t] * abs(gx * cr + gy * sr)
-                b = gx * yr - gy * xr - gp
-                if dt > 0.0:
-                    a, b = w + dt * a, dt * b
+                a, b = _air3d_line(
+                    w, nx_tab, ny_tab, np_tab, t, ix, iy, ip, fx, fy, fp, n_p, va[t], vb[t],
+                    dmax_n[t], va_band[t], vb_band[t], cr, sr, xr, yr, dt,
+                )  # fmt: skip
             held_a[i, m], held_b[i, m] = a, b
             m += 1
             u_i = umax[t]
