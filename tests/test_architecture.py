@@ -19,7 +19,7 @@ ROOT = Path(swarmguard.__file__).parent
 
 #: lowest first; a name is a top-level module or package of swarmguard
 LAYERS: list[tuple[str, set[str]]] = [
-    ("ground", {"_jit", "arrays", "state", "params", "reach"}),
+    ("ground", {"threads", "_jit", "arrays", "state", "params", "reach"}),
     (
         "sensing and motion",
         {"kinematics", "neighbors", "waypoints", "metrics", "intruders", "conflicts"},

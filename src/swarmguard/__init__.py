@@ -8,10 +8,15 @@ Public API::
     run = simulate(state, params, n_steps)   # many steps, recorded, with metrics
     df = load_run("results/crossing")        # a run folder as a pandas DataFrame
     ds = load_dataset("results/crossing")    # ... or an xarray Dataset (time x uav)
+    set_threads(1)                           # kernels' threads (default: the usable cores)
 """
 
 import logging as _logging
 
+# first: it sets Numba's threading environment before anything imports Numba
+from . import threads
+
+# isort: split
 from .data import load_dataset, load_metrics, load_run
 from .neighbors import Neighbors, knn, knn_reference
 from .params import FlightParams
@@ -19,6 +24,7 @@ from .rules import RULE_NAMES, RULES
 from .scenario import Scenario, ScenarioError, build, builtin_scenarios, load_scenario
 from .simulate import Run, simulate, step
 from .state import SwarmState
+from .threads import get_threads, set_threads
 
 __all__ = [
     "RULES",
@@ -31,14 +37,17 @@ __all__ = [
     "SwarmState",
     "build",
     "builtin_scenarios",
+    "get_threads",
     "knn",
     "knn_reference",
     "load_dataset",
     "load_metrics",
     "load_run",
     "load_scenario",
+    "set_threads",
     "simulate",
     "step",
+    "threads",
 ]
 
 __version__ = "0.1.0"

@@ -82,6 +82,11 @@ def _parser() -> argparse.ArgumentParser:
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )  # fmt: skip
     p.add_argument("--version", action="version", version=f"swarmguard {__version__}")
+    p.add_argument(
+        "--threads", type=_positive(int), metavar="N",
+        help="threads of the compiled kernels (default: the cores this process may use, or "
+        "SWARMGUARD_THREADS); 1 runs them serial",
+    )  # fmt: skip
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser(
@@ -921,6 +926,14 @@ def _terminate_as_interrupt():
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarmguard`` command; returns the exit status."""
     args = _parser().parse_args(argv)
+    from . import threads
+
+    try:  # before any kernel runs; a bad SWARMGUARD_THREADS is reported here too
+        if args.threads is not None or threads.ENV_ERROR is not None:
+            threads.set_threads(args.threads)
+    except ValueError as exc:
+        print(f"swarmguard: error: {exc}", file=sys.stderr)
+        return 2
     from .data import RunFolderError
     from .io import OutputError, reserve
     from .scenario import ScenarioError

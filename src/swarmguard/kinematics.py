@@ -70,7 +70,7 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return out - np.pi
 
 
-@kernel
+@kernel(cost=2)  # three trigonometric calls per UAV
 def _unit_velocity_kernel(psi, gamma, out):
     for i in prange(psi.shape[0]):
         cg = math.cos(gamma[i])
@@ -86,7 +86,7 @@ def unit_velocity(psi: np.ndarray, gamma: np.ndarray) -> np.ndarray:
     return out
 
 
-@kernel
+@kernel(cost=6)  # the turn-rate limits and one Euler step per UAV
 def _advance_kernel(
     pos, psi, gamma, speed, dpsi, dgamma, k_psi, k_gamma, psi_max, gamma_rate_max, gamma_max, dt,
     planar, override, override_gamma, out_pos, out_psi, out_gamma, out_rate_psi, out_rate_gamma,

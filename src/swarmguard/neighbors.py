@@ -129,7 +129,7 @@ def _brute_both(pos, group, radius, k):
     return idx_s, d2_s, count_s, seen_s > k, idx_o, d2_o, count_o, seen_o > k
 
 
-@kernel
+@kernel(cost=4, width=12)  # the cells around a UAV, each candidate in them
 def _grid_kernel(
     spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out, over
 ):

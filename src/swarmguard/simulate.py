@@ -18,6 +18,7 @@ import numpy as np
 from . import budget as _budget
 from . import conflicts as _conflicts
 from . import metrics as _metrics
+from . import threads as _threads
 from ._jit import jit
 from .intruders import (
     guided_rates,
@@ -220,7 +221,27 @@ def _step(
     clock: list | None = None,
 ) -> SwarmState:
     """:func:`step` without the input check (``simulate`` checks once, then feeds back step's own
-    output)."""
+    output). A compiled step above the parallel threshold is timed for the thread tuner
+    (``threads.TUNER``), which decides whether its kernels may use their parallel builds."""
+    if backend == "compiled":
+        token = _threads.TUNER.begin(state.n * (int(params.max_neighbors) + 4))
+        if token is not None:
+            t0 = time.perf_counter()
+            new = _step_body(state, params, rules, backend, controller, clock)
+            _threads.TUNER.end(token, time.perf_counter() - t0)
+            return new
+    return _step_body(state, params, rules, backend, controller, clock)
+
+
+def _step_body(
+    state: SwarmState,
+    params: FlightParams,
+    rules: Sequence[Rule],
+    backend: str,
+    controller=None,
+    clock: list | None = None,
+) -> SwarmState:
+    """The step itself (see :func:`_step`)."""
     if backend not in BACKENDS:
         raise ValueError(f"expected backend in {BACKENDS}, got {backend!r}")
     if params.weights.shape != (state.n, len(rules)):  # the table and the weights must agree

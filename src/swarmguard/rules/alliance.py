@@ -16,7 +16,7 @@ from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_direction
 __all__ = ["ALLIANCE"]
 
 
-@kernel
+@kernel(cost=2, width=3)  # reads each of k neighbours once
 def _kernel(vel, psi, gamma, nbr, out_psi, out_gamma, out_active):
     for i in prange(vel.shape[0]):
         sx = sy = sz = 0.0

@@ -16,7 +16,7 @@ from ..kinematics import _wrap, wrap_angle
 __all__ = ["blend", "blend_reference"]
 
 
-@kernel
+@kernel(cost=8)  # one pass over the R rules per UAV
 def _kernel(psi, gamma, psi_k, gamma_k, active_k, gain_k, weights, out_dpsi, out_dgamma):
     n_rules = psi_k.shape[0]
     for i in prange(psi.shape[0]):

@@ -14,7 +14,7 @@ from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_direction
 __all__ = ["COHESION"]
 
 
-@kernel
+@kernel(cost=2, width=3)  # reads each of k neighbours once
 def _kernel(pos, psi, gamma, nbr, out_psi, out_gamma, out_active):
     for i in prange(pos.shape[0]):
         sx = sy = sz = 0.0

@@ -38,7 +38,7 @@ __all__ = ["DISPERSION", "GAIN_MAX"]
 GAIN_MAX = 1e6
 
 
-@kernel
+@kernel(cost=4, width=5)  # each of k neighbours, with a square root
 def _kernel(
     pos, vel, speed, psi, gamma, nbr, dmin, rc, out_psi, out_gamma, out_active, out_gain
 ):  # fmt: skip

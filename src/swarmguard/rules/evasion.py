@@ -88,7 +88,7 @@ def _pair_miss(pos, speed, vel, i, j, ux, uy, uz):
     return miss, closing, rx, ry, rz
 
 
-@kernel
+@kernel(cost=4, width=5)  # each of k threats (candidates only for the threatened)
 def _kernel(
     pos, psi, gamma, speed, vel, tidx, tdist, d_e, rc, gmax, worst, out_psi, out_gamma,
     out_active, out_gain,

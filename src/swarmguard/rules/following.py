@@ -19,7 +19,7 @@ from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_direction
 __all__ = ["FOLLOWING", "draw_partners"]
 
 
-@kernel
+@kernel(cost=4, width=3)  # the partner, and each of k neighbours
 def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active):
     for i in prange(pos.shape[0]):
         dx = dy = dz = 0.0

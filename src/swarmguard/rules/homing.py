@@ -15,7 +15,7 @@ from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_direction
 __all__ = ["HOMING"]
 
 
-@kernel
+@kernel(cost=4)  # one bearing per UAV
 def _kernel(pos, psi, gamma, target, out_psi, out_gamma, out_active):
     for i in prange(pos.shape[0]):
         dx, dy, dz = target[i, 0] - pos[i, 0], target[i, 1] - pos[i, 1], target[i, 2] - pos[i, 2]
