@@ -7,7 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarmguard.neighbors import _BRUTE_FORCE_MAX_N, ANY, OTHER, SAME, knn, knn_reference
+from swarmguard.neighbors import (
+    _BRUTE_FORCE_MAX_N,
+    ANY,
+    OTHER,
+    SAME,
+    knn,
+    knn_reference,
+    mates_and_threats,
+)
 
 MODES = {"SAME": SAME, "OTHER": OTHER, "ANY": ANY}
 
@@ -318,7 +326,7 @@ def test_reference_breaks_ties_by_index():
 
 @pytest.mark.parametrize("n", [1, 2, 11, _BRUTE_FORCE_MAX_N, _BRUTE_FORCE_MAX_N + 1, 400])
 def test_mates_and_threats_is_both_pictures_in_one_call(n):
-    from swarmguard.neighbors import mates_and_threats, mates_and_threats_reference
+    from swarmguard.neighbors import mates_and_threats_reference
 
     rng = np.random.default_rng(n)
     pos = rng.uniform(0, 300, (n, 3))
@@ -377,3 +385,36 @@ def test_grid_truncation_matches_the_reference_at_the_k_boundary(n):
                 assert got.truncated.any() and not got.truncated.all()
             else:
                 assert not got.truncated.any() and (got.count == k).any()
+
+
+def _box_cells(pos, radius, k):
+    """Cells of the box the compiled set-up bins ``pos`` into, and its counting sort's capacity."""
+    from swarmguard.neighbors import _DENSE_CELLS_PER_UAV, _cell_size
+
+    n = pos.shape[0]
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    h = _cell_size(n, hi - lo, radius, k)
+    cells = int(np.prod(np.floor((hi - lo) / h).astype(np.int64) + 1))
+    return cells, _DENSE_CELLS_PER_UAV * n + 1024
+
+
+@pytest.mark.parametrize("layout", ["dense", "sparse"])
+def test_both_cell_sorts_of_the_set_up_match_the_reference(layout):
+    """The compiled set-up sorts by counting over the box's cells (dense box) or by a merge sort
+    of the keys (sparse box: two swarms 100 km apart); both give the reference's neighbours, and
+    a second call of the same N (reused workspace) on other positions is right too."""
+    rng = np.random.default_rng(3)
+    n, k, radius = 3000, 12, 200.0
+    group = rng.integers(0, 2, n)
+    for _ in range(2):
+        pos = rng.uniform(-1500.0, 1500.0, (n, 3))
+        if layout == "sparse":
+            pos[: n // 2, 0] += 1e5
+        cells, capacity = _box_cells(pos, radius, k)
+        assert (cells <= capacity) == (layout == "dense"), (cells, capacity)
+        for mode in (SAME, OTHER):
+            got = knn(pos, group, radius, k, mode)
+            assert_same_neighbors(got, knn_reference(pos, group, radius, k, mode))
+        both = mates_and_threats(pos, group, radius, k)  # one set-up for the two pictures
+        assert_same_neighbors(both[0], knn(pos, group, radius, k, SAME))
+        assert_same_neighbors(both[1], knn(pos, group, radius, k, OTHER))

@@ -14,6 +14,7 @@ unvisited cell can be. Small swarms use a direct O(N^2) scan. :func:`knn_referen
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,7 +132,7 @@ def _brute_both(pos, group, radius, k):
 
 @kernel(cost=4, width=12)  # the cells around a UAV, each candidate in them
 def _grid_kernel(
-    spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out, over
+    spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out, over, count
 ):
     # UAVs are visited, and candidates read, in cell order (``spos``, ``sgroup`` are sorted by cell):
     # the candidates of neighbouring UAVs then share cache lines, which is most of the speed.
@@ -143,6 +144,9 @@ def _grid_kernel(
     lox, loy, loz = lo[0], lo[1], lo[2]
     for qi in prange(n):
         i = order[qi]
+        for m in range(k):  # the row is this iteration's alone: set it here, in parallel
+            idx[i, m] = -1
+            d2out[i, m] = np.inf
         cx, cy, cz = cell[qi, 0], cell[qi, 1], cell[qi, 2]
         px, py, pz = spos[qi, 0], spos[qi, 1], spos[qi, 2]
         rmax = math.ceil(radius[qi] / h) + 1
@@ -195,6 +199,12 @@ def _grid_kernel(
                 break  # the shell already covers the whole grid
             r += 1
         over[i] = seen > k
+        c = 0
+        for m in range(k):  # squared distances -> distances, and the row's count
+            d2out[i, m] = math.sqrt(d2out[i, m])
+            if idx[i, m] >= 0:
+                c += 1
+        count[i] = c
 
 
 @jit
@@ -207,6 +217,104 @@ def _finish(d2, idx, count):
             if idx[i, m] >= 0:
                 c += 1
         count[i] = c
+
+
+@jit
+def _bounds(pos):
+    """Per-axis min and max of ``[N, 3]`` positions (one pass; N >= 1)."""
+    lo, hi = pos[0].copy(), pos[0].copy()
+    for i in range(1, pos.shape[0]):
+        for a in range(3):
+            v = pos[i, a]
+            if v < lo[a]:
+                lo[a] = v
+            elif v > hi[a]:
+                hi[a] = v
+    return lo, hi
+
+
+#: a counting sort over every cell of the box when it has at most this many cells per UAV (plus
+#: a constant); else a merge sort of the occupied cells' keys (a sparse box: swarms far apart)
+_DENSE_CELLS_PER_UAV = 4
+
+
+@jit
+def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
+    """Bin UAVs into cells of edge ``h`` from ``lo`` and reorder them by cell id (stable): fills
+    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and returns the number of
+    occupied cells. Same cells, order and runs as the NumPy ``argsort`` it replaces."""
+    key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
+    n = pos.shape[0]
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    for i in range(n):
+        cx = min(np.int64(math.floor((pos[i, 0] - lo[0]) / h)), nx - 1)
+        cy = min(np.int64(math.floor((pos[i, 1] - lo[1]) / h)), ny - 1)
+        cz = min(np.int64(math.floor((pos[i, 2] - lo[2]) / h)), nz - 1)
+        key[i] = (cx * ny + cy) * nz + cz
+    m = nx * ny * nz
+    n_ids = 0
+    if m <= counts.shape[0] - 1:  # counting sort: stable, O(N + cells)
+        cnt = counts[: m + 1]
+        cnt[:] = 0
+        for i in range(n):
+            cnt[key[i] + 1] += 1
+        for c in range(m):
+            if cnt[c + 1] > 0:
+                ids[n_ids] = c
+                starts[n_ids] = cnt[c]
+                n_ids += 1
+            cnt[c + 1] += cnt[c]
+        for i in range(n):
+            p = cnt[key[i]]
+            cnt[key[i]] = p + 1
+            order[p] = i
+    else:
+        order[:] = np.argsort(key, kind="mergesort")
+        prev = np.int64(-1)
+        for q in range(n):
+            kq = key[order[q]]
+            if kq != prev:
+                ids[n_ids] = kq
+                starts[n_ids] = q
+                n_ids += 1
+                prev = kq
+    starts[n_ids] = n
+    for q in range(n):
+        i = order[q]
+        kq = key[i]
+        spos[q, 0], spos[q, 1], spos[q, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+        sgroup[q] = group[i]
+        sr2[q] = radius[i] * radius[i]
+        srad[q] = radius[i]
+        scell[q, 2] = kq % nz
+        scell[q, 1] = (kq // nz) % ny
+        scell[q, 0] = kq // (nz * ny)
+    return n_ids
+
+
+class _Workspace:
+    """Scratch arrays of the compiled set-up, kept from one step to the next (per thread, per N):
+    the sort key, the order, the positions, groups, squared radii, radii and cells in cell order,
+    the occupied cells' ids and run starts, and the counting sort's counters.
+
+    Memory: 8 (key) + 8 (order) + 24 (positions) + 8 (group) + 16 (radii) + 24 (cells) + 8 (ids)
+    + 8 (starts) + 8 x 4 (counters) = 136 bytes per UAV, 136 MB at N = 1,000,000, held while the
+    thread lives (one N at a time: a new N replaces it)."""
+
+    _local = threading.local()
+
+    @classmethod
+    def get(cls, n: int) -> tuple:
+        ws = getattr(cls._local, "ws", None)
+        if ws is None or ws[0].shape[0] != n:
+            ws = (
+                np.empty(n, np.int64), np.empty(n, np.int64), np.empty((n, 3)),
+                np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty((n, 3), np.int64),
+                np.empty(n, np.int64), np.empty(n + 1, np.int64),
+                np.empty(_DENSE_CELLS_PER_UAV * n + 1025, np.int64),
+            )  # fmt: skip
+            cls._local.ws = ws
+        return ws
 
 
 def _cell_size(n: int, span: np.ndarray, rmax: float, k: int) -> float:
@@ -253,28 +361,33 @@ def knn(
     if n <= _BRUTE_FORCE_MAX_N:
         idx, d, count, over = _brute(pos, group, radius, mode, k)
         return Neighbors(idx=idx, dist=d, count=count, truncated=over)
-    idx = np.full((n, k), -1, dtype=np.int64)
-    d2 = np.full((n, k), np.inf)
-    count = np.zeros(n, dtype=np.int64)
-    over = np.zeros(n, dtype=np.bool_)
-    r2 = radius * radius
-    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    return _grid(pos, group, radius, k, (mode,))[0]
+
+
+def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]:
+    """The compiled search for N > the brute-force size: one set-up (bounds, cells, the sort by
+    cell: compiled, into a reused workspace), then one grid pass per mode."""
+    n = pos.shape[0]
+    lo, hi = _bounds(pos)
     h = _cell_size(n, hi - lo, float(radius.max()), k)
     span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
     while float(np.prod(span_cells.astype(float))) > 2.0**62:  # keep cell ids in int64
         h *= 2.0
         span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
-    cell = np.minimum(np.floor((pos - lo) / h).astype(np.int64), span_cells - 1)
-    key = (cell[:, 0] * span_cells[1] + cell[:, 1]) * span_cells[2] + cell[:, 2]
-    order = np.argsort(key, kind="stable")
-    skey = key[order]
-    first = np.flatnonzero(np.r_[True, skey[1:] != skey[:-1]])
-    _grid_kernel(
-        pos[order], group[order], r2[order], radius[order], mode, float(h), lo,
-        cell[order], skey[first], np.append(first, n), order, span_cells, idx, d2, over,
-    )  # fmt: skip
-    _finish(d2, idx, count)
-    return Neighbors(idx=idx, dist=d2, count=count, truncated=over)
+    ws = _Workspace.get(n)
+    n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
+    _, order, spos, sgroup, sr2, srad, scell, ids, starts, _ = ws
+    out = []
+    for mode in modes:
+        # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
+        idx, d2 = np.empty((n, k), np.int64), np.empty((n, k))
+        count, over = np.empty(n, np.int64), np.empty(n, np.bool_)
+        _grid_kernel(
+            spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
+            starts[: n_ids + 1], order, span_cells, idx, d2, over, count,
+        )  # fmt: skip
+        out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
+    return out
 
 
 def mates_and_threats(
@@ -286,7 +399,8 @@ def mates_and_threats(
     if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
         i_s, d_s, c_s, t_s, i_o, d_o, c_o, t_o = _brute_both(pos, group, radius, k)
         return Neighbors(i_s, d_s, c_s, t_s), Neighbors(i_o, d_o, c_o, t_o)
-    return knn(pos, group, radius, k, SAME), knn(pos, group, radius, k, OTHER)
+    same, other = _grid(pos, group, radius, k, (SAME, OTHER))  # one set-up for both
+    return same, other
 
 
 def mates_and_threats_reference(pos, group, radius, k: int) -> tuple[Neighbors, Neighbors]:
