@@ -51,6 +51,10 @@ _MARK = "@@STEP-BENCH-RESULT@@ "
 T_SMALL_N, T_SMALL_MS = 10, 0.1
 T_BIG_N, T_SPEEDUP, T_PEAK_MIB = 100_000, 2.0, 1024.0
 T_GROW_LO, T_GROW_HI, T_GROW_SLACK = 10_000, 100_000, 1.25
+#: issue 15: N = 1,000,000 within 11x the time of N = 100,000, under 2 GB (max RSS)
+T_MILLION_N, T_MILLION_RATIO, T_MILLION_MIB = 1_000_000, 11.0, 2048.0
+#: the reference backend is timed up to this N (a cKDTree step at 1,000,000 takes ~10 s)
+DEFAULT_REFERENCE_MAX = 100_000
 
 
 def repeats_for(n: int, repeats: int) -> int:
@@ -106,13 +110,14 @@ def _time_steps(state, params, backend: str, warmup: int, steps: int):
     return state, times
 
 
-def worker(n: int, repeats: int, warmup: int) -> dict:
+def worker(n: int, repeats: int, warmup: int, reference_max: int = DEFAULT_REFERENCE_MAX) -> dict:
     """Measure one N (meant to run in its own process). Returns a JSON-ready record."""
     import numba
 
-    from swarmguard import step
+    from swarmguard import step, threads
 
     rss_import = _max_rss_mib()
+    load_before = _loadavg()
     state0, params = _build(n)
     steps = repeats_for(n, repeats)
 
@@ -133,16 +138,21 @@ def worker(n: int, repeats: int, warmup: int) -> dict:
     tracemalloc.stop()
     rss_compiled = _max_rss_mib()
 
-    first_r = step(state0, params, backend="reference")
-    # same input, both backends: a sanity check that they compute the same step
-    diff_pos = float(np.max(np.abs(first_c.pos - first_r.pos))) if n else 0.0
-    _, r_times = _time_steps(first_r, params, "reference", max(warmup - 1, 0), steps)
+    ref_stats, speedup, diff_pos = None, None, None
+    if n <= reference_max:
+        first_r = step(state0, params, backend="reference")
+        # same input, both backends: a sanity check that they compute the same step
+        diff_pos = float(np.max(np.abs(first_c.pos - first_r.pos))) if n else 0.0
+        _, r_times = _time_steps(first_r, params, "reference", max(warmup - 1, 0), steps)
+        ref_stats, speedup = _stats(r_times), float(np.median(r_times) / np.median(c_times))
 
     return {
         "n": n,
         "compiled": _stats(c_times),
-        "reference": _stats(r_times),
-        "speedup": float(np.median(r_times) / np.median(c_times)),
+        "reference": ref_stats,
+        "speedup": speedup,
+        "loadavg_before": load_before,
+        "thread_settings": threads.settings().as_dict(),
         "first_call_ms": first_call_ms,
         "tracemalloc_peak_mib": peak_bytes / MIB,
         "max_rss_mib": rss_compiled,
@@ -172,6 +182,8 @@ def _run_worker(n: int, args: argparse.Namespace) -> dict:
         str(args.repeats),
         "--warmup",
         str(args.warmup),
+        "--reference-max",
+        str(args.reference_max),
     ]
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
     if proc.returncode != 0:
@@ -265,7 +277,7 @@ def checks(by_n: dict[int, dict]) -> list[dict]:
 
     r = by_n.get(T_BIG_N)
     name = f"N={T_BIG_N:,} compiled >= {T_SPEEDUP:g}x faster than reference"
-    if r is None:
+    if r is None or r["speedup"] is None:
         out.append(_check(name, None, f"N={T_BIG_N} not measured"))
     else:
         c, ref = r["compiled"]["median_ms"], r["reference"]["median_ms"]
@@ -301,6 +313,26 @@ def checks(by_n: dict[int, dict]) -> list[dict]:
                 f"(1.25 x N log N ratio {bound / T_GROW_SLACK:.2f})",
             )
         )
+    hi, big = by_n.get(T_GROW_HI), by_n.get(T_MILLION_N)
+    name = f"N={T_MILLION_N:,} within {T_MILLION_RATIO:g}x the time of N={T_GROW_HI:,}"
+    if hi is None or big is None:
+        out.append(_check(name, None, f"N={T_GROW_HI} and N={T_MILLION_N} both needed"))
+    else:
+        ratio = big["compiled"]["median_ms"] / hi["compiled"]["median_ms"]
+        out.append(
+            _check(
+                name,
+                ratio <= T_MILLION_RATIO,
+                f"{big['compiled']['median_ms']:.0f} / {hi['compiled']['median_ms']:.1f} ms "
+                f"= {ratio:.2f}x",
+            )
+        )
+    name = f"N={T_MILLION_N:,} compiled max RSS < 2 GB"
+    if big is None:
+        out.append(_check(name, None, f"N={T_MILLION_N} not measured"))
+    else:
+        rss = big["max_rss_mib"]
+        out.append(_check(name, rss < T_MILLION_MIB, f"process max RSS {rss:.0f} MB"))
     return out
 
 
@@ -332,9 +364,12 @@ def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str
     ]
     for r in results:
         c, ref = r["compiled"], r["reference"]
+        if ref is None:  # above --reference-max
+            ref = {"median_ms": float("nan"), "iqr_ms": float("nan")}
+        sp = float("nan") if r["speedup"] is None else r["speedup"]
         lines.append(
             f"| {r['n']:,} | {_fmt(c['median_ms'])} | {_fmt(c['iqr_ms'])} "
-            f"| {_fmt(ref['median_ms'])} | {_fmt(ref['iqr_ms'])} | {r['speedup']:.2f} "
+            f"| {_fmt(ref['median_ms'])} | {_fmt(ref['iqr_ms'])} | {sp:.2f} "
             f"| {r['tracemalloc_peak_mib']:.2f} | {r['max_rss_mib']:.0f} | {c['steps']} |"
         )
     lines += [
@@ -353,7 +388,9 @@ def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str
             f"- N={r['n']:,}: first call {r['first_call_ms']:.1f} ms, RSS after imports "
             f"{r['rss_after_import_mib']:.0f} MB, after first step "
             f"{r['rss_after_first_step_mib']:.0f} MB, "
-            f"|Δpos| {r['max_abs_pos_diff_first_step_m']:.2e} m"
+            f"|Δpos| {r['max_abs_pos_diff_first_step_m'] or 0.0:.2e} m, load before "
+            f"{r['loadavg_before']}, threads {r['thread_settings']['threads']} "
+            f"({r['thread_settings']['layer_loaded']})"
         )
     lines += ["", "## Checks", "", *_lines(check_rows)]
     return "\n".join(lines)
@@ -398,13 +435,19 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="measure every N in this process (faster start; max RSS is then cumulative)",
     )
+    ap.add_argument(
+        "--reference-max",
+        type=int,
+        default=DEFAULT_REFERENCE_MAX,
+        help=f"time the reference backend up to this N (default {DEFAULT_REFERENCE_MAX:,})",
+    )
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.repeats < 1 or args.warmup < 1:
         ap.error("--repeats and --warmup must be >= 1")
 
     if args.worker is not None:
-        rec = worker(args.worker, args.repeats, args.warmup)
+        rec = worker(args.worker, args.repeats, args.warmup, args.reference_max)
         print(_MARK + json.dumps(rec), flush=True)
         return 0
 
@@ -413,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.sizes:
         print(f"measuring N={n:,} ...", file=sys.stderr, flush=True)
         if args.in_process:
-            results.append(worker(n, args.repeats, args.warmup))
+            results.append(worker(n, args.repeats, args.warmup, args.reference_max))
         else:
             results.append(_run_worker(n, args))
     info["loadavg_end"] = _loadavg()

@@ -46,7 +46,7 @@ def test_a_target_not_measured_is_visible_but_does_not_fail():
 
 
 def test_every_benchmark_with_a_target_uses_the_shared_helper():
-    for name in ("step", "hji", "runtime", "safety_step", "size_study"):
+    for name in ("step", "hji", "runtime", "safety_step", "size_study", "threads"):
         text = (BENCHMARKS / f"{name}.py").read_text()
         assert "from targets import" in text and "exit_status(" in text, name
         assert "def exit_status" not in text, name
@@ -83,3 +83,47 @@ def test_a_benchmark_script_exits_1_on_a_failed_target(tmp_path):
     for arg, code in (("pass", 0), ("fail", 1)):
         done = subprocess.run([sys.executable, str(script), arg], capture_output=True, text=True)
         assert done.returncode == code, done.stderr
+
+
+def test_threads_benchmark_checks_busy_and_idle():
+    bench = pytest.importorskip(
+        "threads"
+    )  # benchmarks/threads.py (the package's is swarmguard.threads)
+    row = lambda n, one, two: {"n": n, "one_ms": one, "two_ms": two, "speedup": one / two}  # noqa: E731
+    res = {
+        "blocks": {
+            "busy": {"rows": [row(1000, 1.0, 1.05), row(10_000, 10.0, 12.0)]},
+            "idle": {"rows": [row(10_000, 10.0, 9.0), row(100_000, 100.0, 55.0)]},
+        }
+    }
+    lines = bench.checks(res)
+    status, err = _status(lines)
+    assert status == 1
+    assert err.count("TARGET FAILED") == 1 and "busy, N=10,000" in err  # +20 % > +10 %
+    assert [line.split(":")[0] for line in lines] == ["- PASS", "- FAIL", "- PASS"]  # idle 1.82x
+    res["blocks"]["idle"]["rows"] = [row(100_000, 100.0, 70.0)]  # 1.43x < 1.6x
+    assert "idle, N=100,000" in _status(bench.checks(res))[1]
+
+
+def test_step_benchmark_checks_the_million():
+    step = pytest.importorskip("step")
+    rec = lambda n, ms, rss: {"n": n, "compiled": {"median_ms": ms}, "max_rss_mib": rss}  # noqa: E731
+    lines = [x for x in step._lines(step.checks({100_000: rec(100_000, 100.0, 300.0) | {
+        "reference": None, "speedup": None, "tracemalloc_peak_mib": 50.0},
+        1_000_000: rec(1_000_000, 1200.0, 1500.0)}))]  # fmt: skip
+    million = [x for x in lines if "1,000,000" in x]
+    assert million == [
+        "- FAIL: N=1,000,000 within 11x the time of N=100,000: 1200 / 100.0 ms = 12.00x",
+        "- PASS: N=1,000,000 compiled max RSS < 2 GB: process max RSS 1500 MB",
+    ]
+    assert any(x.startswith("- SKIP: N=100,000 compiled >= 2x") for x in lines)  # no reference
+
+
+def test_hji_checks_against_hj_reachability():
+    hji = pytest.importorskip("hji")
+    rows = [{"n": 51, "preset": "high", "fused": True, "wall_s": 2.0}]
+    assert all(ok is None for _, ok in hji.hj_checks(rows, []))  # not installed: not measured
+    theirs = [{"n": 51, "wall_s": 5.0, "sign_agreement": 0.9995}]
+    (speed, ok_speed), (sign, ok_sign) = hji.hj_checks(rows, theirs)
+    assert not ok_speed and "5.00 / 2.00 s = 2.50x" in speed  # 2.5x < 3x
+    assert ok_sign and "99.9500%" in sign
