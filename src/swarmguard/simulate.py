@@ -39,6 +39,7 @@ from .neighbors import (
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .rules.following import draw_partners
+from .rules.fused import rules_and_blend
 from .run import Run
 from .safety.filter import filter_commands, filter_commands_reference
 from .state import TRUNCATED_MATES, TRUNCATED_THREATS, SwarmState, velocity
@@ -293,26 +294,21 @@ def _step_body(
         evasion_distance=params.evasion,
         gamma_max=params.gamma_max,
     )
-    # every rule writes its row of these [R, N] arrays
-    r_n = (len(rules), n)
-    psi_k, gamma_k = np.empty(r_n), np.empty(r_n)
-    active_k, gain_k = np.empty(r_n, dtype=np.bool_), np.ones(r_n)
     silent = params.silent_rules if len(rules) == len(params.rule_names) else None
-    for r, rule in enumerate(rules):
-        if silent is not None and silent[r]:
-            # weight 0 everywhere: the rule cannot matter
-            psi_k[r], gamma_k[r], active_k[r] = state.psi, state.gamma, False
-            continue
-        if ref:
-            o = rule.reference(sense)
-            psi_k[r], gamma_k[r], active_k[r] = o.psi, o.gamma, o.active
-            if o.gain is not None:
-                gain_k[r] = o.gain
-        else:
-            rule.fn(sense, RuleOutput(psi_k[r], gamma_k[r], active_k[r], gain_k[r]))
-    dpsi, dgamma = (blend_reference if ref else blend)(
-        psi_k, gamma_k, active_k, gain_k, decision.weights, state.psi, state.gamma
-    )
+    if (
+        not ref and FUSED_RULES and (rules is RULES or tuple(rules) == RULES)
+        and (not _threads.STATE.parallel
+             or n * (int(params.max_neighbors) + 4) < _threads.STATE.min_work)
+    ):  # fmt: skip
+        # below the parallel threshold: the six rules and the blend in one compiled call
+        _, (dpsi, dgamma) = rules_and_blend(
+            sense.pos, sense.vel, sense.speed, sense.psi, sense.gamma, sense.swarm, sense.mates,
+            sense.partner, sense.target, sense.min_interval, sense.collision_radius,
+            sense.threats, sense.evasion_distance, sense.gamma_max, sense.common, silent,
+            decision.weights,
+        )  # fmt: skip
+    else:
+        dpsi, dgamma = _rules_and_blend(sense, rules, silent, ref, decision.weights)
     safety_class = off_table = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
@@ -366,6 +362,36 @@ def _step_body(
         off_table=off_table,
     )
     return new
+
+
+#: the default rule table below the parallel threshold runs as one compiled call
+#: (``rules.fused``); False: always the multi-call path (the fused call's test oracle)
+FUSED_RULES = True
+
+
+def _rules_and_blend(sense: Sense, rules: Sequence[Rule], silent, ref: bool, weights):
+    """Each rule of ``rules`` in turn, then the blend: the multi-call path (and the reference)."""
+    state = sense  # its psi and gamma are the state's
+    n = sense.psi.shape[0]
+    # every rule writes its row of these [R, N] arrays
+    r_n = (len(rules), n)
+    psi_k, gamma_k = np.empty(r_n), np.empty(r_n)
+    active_k, gain_k = np.empty(r_n, dtype=np.bool_), np.ones(r_n)
+    for r, rule in enumerate(rules):
+        if silent is not None and silent[r]:
+            # weight 0 everywhere: the rule cannot matter
+            psi_k[r], gamma_k[r], active_k[r] = state.psi, state.gamma, False
+            continue
+        if ref:
+            o = rule.reference(sense)
+            psi_k[r], gamma_k[r], active_k[r] = o.psi, o.gamma, o.active
+            if o.gain is not None:
+                gain_k[r] = o.gain
+        else:
+            rule.fn(sense, RuleOutput(psi_k[r], gamma_k[r], active_k[r], gain_k[r]))
+    return (blend_reference if ref else blend)(
+        psi_k, gamma_k, active_k, gain_k, weights, state.psi, state.gamma
+    )
 
 
 def simulate(

@@ -1,0 +1,95 @@
+"""The fused small-N rule step (``rules.fused``): the six rules and the blend in one compiled call
+give the same bits as the multi-call step, and the reference's values, over whole flights."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+import swarmguard
+from swarmguard.rules import RULE_NAMES
+from swarmguard.rules.fused import ORDER
+from swarmguard.scenario import parse_scenario
+
+STEPS = 300
+#: steps flown before the comparison: the swarms meet about 1,450-1,600 steps in
+APPROACH = 1_400
+#: the module (``swarmguard.simulate`` the attribute is the function)
+sim = importlib.import_module("swarmguard.simulate")
+
+
+def _crossing(mechanism: str, count: int, silent: str | None = None):
+    """The built-in crossing (two swarms at 90°) with ``count`` UAVs each, flying ``mechanism``,
+    flown until just before they meet; ``silent``: a rule given weight 0 (the step skips it)."""
+    raw = swarmguard.load_scenario("crossing").model_dump()
+    for s in raw["swarms"]:
+        s["mechanism"] = mechanism
+        s["count"] = count
+        if silent is not None:
+            s["weights"][silent] = 0.0
+    state, params = swarmguard.build(parse_scenario(raw))
+    for _ in range(APPROACH):
+        state = swarmguard.step(state, params)
+    return state, params
+
+
+def _fly(state, params, backend="compiled"):
+    out = []
+    for _ in range(STEPS):
+        state = swarmguard.step(state, params, backend=backend)
+        out.append(state)
+    return out
+
+
+def test_the_fused_call_computes_the_default_table():
+    assert ORDER == RULE_NAMES
+
+
+@pytest.mark.parametrize(
+    ("mechanism", "count", "silent"),
+    [("member", 8, None), ("overall", 8, None), ("member", 60, "following"), ("none", 8, None)],
+)
+def test_fused_step_equals_the_multi_call_step_and_the_reference(
+    monkeypatch, mechanism, count, silent
+):
+    state, params = _crossing(mechanism, count, silent)
+    calls = []
+    fused = sim.rules_and_blend
+
+    def counted(*args):
+        calls.append(1)
+        return fused(*args)
+
+    monkeypatch.setattr(sim, "rules_and_blend", counted)
+    one = _fly(state, params)
+    assert len(calls) == STEPS  # every step took the fused path
+    monkeypatch.setattr(sim, "FUSED_RULES", False)
+    many = _fly(state, params)
+    assert len(calls) == STEPS  # ... and none of these
+    ref = _fly(state, params, "reference")
+    for a, b, r in zip(one, many, ref, strict=True):
+        for f in ("pos", "psi", "gamma", "waypoint", "partner", "mode"):
+            x, y = getattr(a, f), getattr(b, f)
+            assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f  # bit for bit
+        np.testing.assert_allclose(a.pos, r.pos, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (a.psi - r.psi))), 0.0, atol=1e-9)
+        np.testing.assert_array_equal(a.mode, r.mode)
+    end = one[-1]
+    turned = np.abs(np.angle(np.exp(1j * (end.psi - state.psi))))
+    assert (turned > 1e-3).any()  # the rules steered
+    if mechanism != "none":
+        assert any((s.mode != 0).any() for s in one)  # the mechanism switched: evasion in force
+
+
+def test_other_rule_tables_and_large_swarms_take_the_multi_call_path(monkeypatch):
+    state, params = _crossing("member", 8)
+    monkeypatch.setattr(sim, "rules_and_blend", lambda *a: pytest.fail("fused for a custom table"))
+    rules = tuple(reversed(swarmguard.RULES))
+    swarmguard.step(state, params, rules=rules)  # another order: not the fused table
+    if swarmguard.get_threads() < 2:
+        return  # one thread: every step is below the threshold
+    monkeypatch.setattr(swarmguard.threads.STATE, "min_work", 1)  # "above the threshold"
+    monkeypatch.setattr(swarmguard.threads.STATE, "tune", False)  # parallel builds allowed
+    swarmguard.step(state, params)
