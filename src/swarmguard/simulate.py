@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 import time
 import weakref
 from collections.abc import Callable, Sequence
@@ -305,7 +306,7 @@ def _step_body(
             sense.pos, sense.vel, sense.speed, sense.psi, sense.gamma, sense.swarm, sense.mates,
             sense.partner, sense.target, sense.min_interval, sense.collision_radius,
             sense.threats, sense.evasion_distance, sense.gamma_max, sense.common, silent,
-            decision.weights,
+            decision.weights, _rule_rows(len(rules), n),
         )  # fmt: skip
     else:
         dpsi, dgamma = _rules_and_blend(sense, rules, silent, ref, decision.weights)
@@ -369,14 +370,31 @@ def _step_body(
 FUSED_RULES = True
 
 
+_ROWS = threading.local()
+
+
+def _rule_rows(r: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ``[R, N]`` rows every rule writes (angles, active, gain = 1), kept from step to step
+    per thread: nothing the step returns refers to them, and fresh pages for 6 x 25 bytes per
+    UAV cost more than the rules at a million UAVs on a loaded machine (page faults)."""
+    rows = getattr(_ROWS, "rows", None)
+    if rows is None or rows[0].shape != (r, n):
+        rows = _ROWS.rows = (
+            np.empty((r, n)),
+            np.empty((r, n)),
+            np.empty((r, n), np.bool_),
+            np.empty((r, n)),
+        )
+    rows[3].fill(1.0)
+    return rows
+
+
 def _rules_and_blend(sense: Sense, rules: Sequence[Rule], silent, ref: bool, weights):
     """Each rule of ``rules`` in turn, then the blend: the multi-call path (and the reference)."""
     state = sense  # its psi and gamma are the state's
     n = sense.psi.shape[0]
     # every rule writes its row of these [R, N] arrays
-    r_n = (len(rules), n)
-    psi_k, gamma_k = np.empty(r_n), np.empty(r_n)
-    active_k, gain_k = np.empty(r_n, dtype=np.bool_), np.ones(r_n)
+    psi_k, gamma_k, active_k, gain_k = _rule_rows(len(rules), n)
     for r, rule in enumerate(rules):
         if silent is not None and silent[r]:
             # weight 0 everywhere: the rule cannot matter

@@ -88,18 +88,20 @@ def _fused(
 
 def rules_and_blend(
     pos, vel, speed, psi, gamma, swarm, mates, partner, target, min_interval, collision_radius,
-    threats, evasion_distance, gamma_max, common, silent, weights,
+    threats, evasion_distance, gamma_max, common, silent, weights, rows=None,
 ):  # fmt: skip
     """The rule rows ``(psi_k, gamma_k, active_k, gain_k)`` (``[6, N]`` each, rows in
     :data:`ORDER`) and the blend's ``(dpsi, dgamma)`` (``[N]`` [rad]) in one compiled call.
 
     Args are the step's ``Sense`` fields (``mates``, ``threats``: :class:`Neighbors`), ``silent``
-    the ``[6]`` bool rules to skip (or None), ``weights`` the ``[N, 6]`` rule weights in force.
+    the ``[6]`` bool rules to skip (or None), ``weights`` the ``[N, 6]`` rule weights in force,
+    ``rows`` the four ``[6, N]`` row arrays to write (gain filled with 1), or None (new ones).
     """
     n = psi.shape[0]
-    r_n = (len(ORDER), n)
-    psi_k, gamma_k = np.empty(r_n), np.empty(r_n)
-    active_k, gain_k = np.empty(r_n, dtype=np.bool_), np.ones(r_n)
+    if rows is None:
+        r_n = (len(ORDER), n)
+        rows = np.empty(r_n), np.empty(r_n), np.empty(r_n, dtype=np.bool_), np.ones(r_n)
+    psi_k, gamma_k, active_k, gain_k = rows
     dpsi, dgamma = np.empty(n), np.empty(n)
     worst = np.empty((n, 2 * evasion._N_CAND + 1))
     if silent is None:
