@@ -65,7 +65,11 @@ def test_set_threads_checks_and_applies(restore):
     assert swarmguard.set_threads(1) == 1 == swarmguard.get_threads() == numba.get_num_threads()
     assert threads.STATE.parallel is False  # one thread: never a parallel launch
     s = threads.settings()
-    assert s.threads == 1 and s.pool == threads._POOL and s.layer in ("tbb", "omp", "workqueue")
+    assert (
+        s.threads == 1
+        and s.pool == threads._POOL
+        and s.layer in ("default", "tbb", "omp", "workqueue")
+    )
     assert s.as_dict()["parallel_min_work"] == threads.PARALLEL_MIN_WORK
 
 

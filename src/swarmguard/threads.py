@@ -14,8 +14,9 @@ benchmarks/threads.py, see benchmarks/README.md):
 - **Threading layer**: TBB when its library loads (work stealing: the master thread takes the
   chunks of a worker that is not running, and an idle worker sleeps instead of spinning), else
   OpenMP with a passive wait policy (``OMP_WAIT_POLICY=PASSIVE``, ``KMP_BLOCKTIME=0``: a waiting
-  thread sleeps instead of spinning on a core another process needs), else Numba's workqueue. A
-  layer or policy the user chose (``NUMBA_THREADING_LAYER``, ``OMP_WAIT_POLICY``) is kept.
+  thread sleeps instead of spinning on a core another process needs), else Numba's workqueue:
+  Numba's own default order, once TBB's runtime is loadable (:func:`_load_tbb`). A layer or
+  policy the user chose (``NUMBA_THREADING_LAYER``, ``OMP_WAIT_POLICY``) is kept.
 - **Parallel threshold by work**: a kernel runs its parallel build when its work, N times its cost
   per UAV (about the neighbours each UAV visits), reaches :data:`PARALLEL_MIN_WORK`, not at a fixed N.
   And on top, :class:`Tuner` (used by ``simulate.step``) times steps with the parallel builds on and
@@ -117,9 +118,9 @@ def _load_tbb() -> bool:
         return False
 
 
-def _configure() -> tuple[int, int, str]:
-    """Pool size, default thread count and preferred layer; sets the environment for Numba and
-    OpenMP (only what the user left unset)."""
+def _configure() -> int:
+    """The default thread count; sets the environment for Numba and OpenMP (only what the user
+    left unset) and makes TBB loadable."""
     global ENV_ERROR
     usable = usable_cpus()
     try:
@@ -129,38 +130,32 @@ def _configure() -> tuple[int, int, str]:
     default = wanted if wanted is not None else usable
     # Numba's pool: its size is the most set_threads can ask for later (read when Numba loads)
     os.environ.setdefault("NUMBA_NUM_THREADS", str(default))
+    # read by OpenMP when Numba first loads it (the first parallel call), if that layer is used
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     os.environ.setdefault("KMP_BLOCKTIME", "0")
-    layer = os.environ.get("NUMBA_THREADING_LAYER", "")
-    if not layer or layer == "default":
-        layer = "tbb" if _load_tbb() else "omp"
-    elif layer == "tbb":
-        _load_tbb()
-    if "numba" not in sys.modules:
-        os.environ.setdefault("NUMBA_THREADING_LAYER", layer)
-    return default, layer
+    # Numba's own order, when the user chose none, is TBB, then OpenMP, then workqueue: making
+    # TBB loadable is all it takes (the layer is not written into the environment, where child
+    # processes without swarmguard's loader would inherit a layer they cannot load)
+    if os.environ.get("NUMBA_THREADING_LAYER", "default") in (
+        "default",
+        "tbb",
+        "safe",
+        "threadsafe",
+    ):
+        global TBB_LOADED
+        TBB_LOADED = _load_tbb()
+    return default
 
 
-_DEFAULT, _LAYER = _configure()
+#: whether TBB's runtime was found and loaded (Numba then picks the TBB layer by default)
+TBB_LOADED = False
+_DEFAULT = _configure()
 
 import numba  # noqa: E402  (after the environment is set)
 
 #: Numba's pool (NUMBA_NUM_THREADS as Numba read it: ours, or the user's, or Numba's own default
 #: when Numba was imported before swarmguard)
 _POOL = int(numba.config.NUMBA_NUM_THREADS)
-
-if numba.config.THREADING_LAYER in ("", "default"):  # numba was imported before us: still in time
-    numba.config.THREADING_LAYER = _LAYER
-# a layer that fails to load falls back in this order rather than raising
-if numba.config.THREADING_LAYER == "tbb":
-    try:
-        from numba.np.ufunc.parallel import _check_tbb_version_compatible
-
-        _check_tbb_version_compatible()
-        import numba.np.ufunc.tbbpool
-    except ImportError:
-        numba.config.THREADING_LAYER = "omp"
-        _LAYER = "omp"
 
 
 @dataclass
@@ -223,6 +218,7 @@ class ThreadSettings:
     cgroup_quota: float | None
     layer: str
     layer_loaded: str | None
+    tbb_loaded: bool
     omp_wait_policy: str | None
     kmp_blocktime: str | None
     parallel_min_work: int
@@ -240,7 +236,7 @@ def settings() -> ThreadSettings:
         loaded = None
     return ThreadSettings(
         threads=STATE.threads, pool=_POOL, usable_cpus=usable_cpus(), cgroup_quota=_cgroup_quota(),
-        layer=str(numba.config.THREADING_LAYER), layer_loaded=loaded,
+        layer=str(numba.config.THREADING_LAYER), layer_loaded=loaded, tbb_loaded=TBB_LOADED,
         omp_wait_policy=os.environ.get("OMP_WAIT_POLICY"),
         kmp_blocktime=os.environ.get("KMP_BLOCKTIME"), parallel_min_work=STATE.min_work,
         tune=STATE.tune,
