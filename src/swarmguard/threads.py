@@ -3,7 +3,7 @@
 The kernels' parallel builds (``_jit.kernel``) split a loop over UAVs between threads. On a machine
 whose cores are shared that can lose: a parallel region ends only when its slowest thread does, and a
 thread descheduled by another process holds it up for a scheduler time slice (ms), so ten regions a
-step can cost more than the step. Three choices here keep that from happening (measured in
+step can cost more than the step. Four choices here keep that from happening (measured in
 benchmarks/threads.py, see benchmarks/README.md):
 
 - **Thread count** = the cores this process may really use: its CPU affinity
@@ -48,8 +48,9 @@ __all__ = [
 ENV = "SWARMGUARD_THREADS"
 #: the message for a bad ``SWARMGUARD_THREADS`` (the default count is used instead), else None
 ENV_ERROR: str | None = None
-#: a kernel goes parallel from this much work (UAVs x cost per UAV; see ``_jit.kernel``). About
-#: 2,000 UAVs of the rule kernels with k = 12 neighbours: below it one thread wins even idle.
+#: a kernel goes parallel from this much work (UAVs x cost per UAV; see ``_jit.kernel``): about
+#: 2,000 UAVs of a rule kernel with k = 12 neighbours, close to the fixed 2,048 UAVs of before
+#: (chosen then from idle measurements, not re-measured per kernel)
 PARALLEL_MIN_WORK = 24_000
 
 
@@ -246,8 +247,9 @@ def settings() -> ThreadSettings:
 class Tuner:
     """Chooses, per swarm size, whether the step's kernels may go parallel, from timed steps.
 
-    Each size class (N rounded to a power of two) starts with a trial: ``trial`` steps with the
-    parallel builds allowed and ``trial`` without, alternating so a change of load hits both. The
+    Each size class (the work N x (k + 4) rounded to a power of two) starts with a trial:
+    ``trial`` steps with the parallel builds allowed and ``trial`` without, alternating so a
+    change of load hits both. The
     faster median wins (parallel must win by ``margin``: ties go to one thread, which leaves the
     other core to whoever needs it) and is kept for ``period`` steps, then a new trial, since the
     load changes. Steps below the work threshold or on one thread are not timed at all. A trial
