@@ -278,37 +278,38 @@ def _step_body(
     # the swarm's decision: from the sensed picture and the route target to commanded rates
     decision_start = time.perf_counter() if clock is not None else 0.0
     decision = (decide_reference if ref else decide)(state.swarm, threats, params)
-    sense = Sense(
-        pos=state.pos,
-        vel=velocity(state.psi, state.gamma) if ref else unit_velocity(state.psi, state.gamma),
-        psi=state.psi,
-        gamma=state.gamma,
-        swarm=state.swarm,
-        mates=mates,
-        target=target,
-        partner=state.partner,
-        min_interval=decision.min_interval,
-        collision_radius=params.collision_radius,
-        speed=state.speed,
-        threats=threats,
-        common=decision.common,
-        evasion_distance=params.evasion,
-        gamma_max=params.gamma_max,
-    )
     silent = params.silent_rules if len(rules) == len(params.rule_names) else None
     if (
         not ref and FUSED_RULES and (rules is RULES or tuple(rules) == RULES)
         and (not _threads.STATE.parallel
              or n * (int(params.max_neighbors) + 4) < _threads.STATE.min_work)
     ):  # fmt: skip
-        # below the parallel threshold: the six rules and the blend in one compiled call
+        # below the parallel threshold: the flight directions, the six rules and the blend in
+        # one compiled call, from the same fields a Sense record would hold (none is built)
         _, (dpsi, dgamma) = rules_and_blend(
-            sense.pos, sense.vel, sense.speed, sense.psi, sense.gamma, sense.swarm, sense.mates,
-            sense.partner, sense.target, sense.min_interval, sense.collision_radius,
-            sense.threats, sense.evasion_distance, sense.gamma_max, sense.common, silent,
-            decision.weights, _rule_rows(len(rules), n),
+            state.pos, None, state.speed, state.psi, state.gamma, state.swarm, mates,
+            state.partner, target, decision.min_interval, params.collision_radius, threats,
+            params.evasion, params.gamma_max, decision.common, silent, decision.weights,
+            _rule_rows(len(rules), n),
         )  # fmt: skip
     else:
+        sense = Sense(
+            pos=state.pos,
+            vel=velocity(state.psi, state.gamma) if ref else unit_velocity(state.psi, state.gamma),
+            psi=state.psi,
+            gamma=state.gamma,
+            swarm=state.swarm,
+            mates=mates,
+            target=target,
+            partner=state.partner,
+            min_interval=decision.min_interval,
+            collision_radius=params.collision_radius,
+            speed=state.speed,
+            threats=threats,
+            common=decision.common,
+            evasion_distance=params.evasion,
+            gamma_max=params.gamma_max,
+        )
         dpsi, dgamma = _rules_and_blend(sense, rules, silent, ref, decision.weights)
     safety_class = off_table = None
     if params.safety_tables is not None:

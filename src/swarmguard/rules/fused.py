@@ -2,11 +2,12 @@
 
 At N = 10 a step is almost all fixed cost per compiled call (1.5–4 µs of dispatch each, whatever it
 computes), and the rule table alone makes seven (six rules, the blend) with Python between them.
-:func:`rules_and_blend` runs the same seven kernels, their serial builds, from one compiled
-function: one dispatch. It is what the step uses below the parallel threshold for the default rule
-table; above it, or for any other table, the step calls each rule in turn (the multi-call path),
-and the NumPy reference stays the oracle of both. The kernels are the very functions the
-multi-call path runs, so the two give identical bits (tests/test_fused.py).
+:func:`rules_and_blend` runs the same seven kernels, their serial builds, and the flight
+directions before them, from one compiled function: one dispatch. It is what the step uses below
+the parallel threshold for the default rule table; above it, or for any other table, the step
+calls each rule in turn (the multi-call path), and the NumPy reference stays the oracle of both.
+The kernels are the very functions the multi-call path runs, so the two give identical bits
+(tests/test_fused.py).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import jit
+from ..kinematics import _unit_velocity_kernel
 from . import alliance, cohesion, dispersion, evasion, following, homing
 from .blend import _kernel as _blend_kernel
 
@@ -30,6 +32,7 @@ _alliance = alliance._kernel.serial
 _evasion = evasion._kernel.serial
 _share = evasion._share
 _blend = _blend_kernel.serial
+_unit_velocity = _unit_velocity_kernel.serial
 
 
 @jit
@@ -43,9 +46,11 @@ def _silence(r, psi, gamma, psi_k, gamma_k, active_k):
 
 @jit
 def _fused(
-    pos, vel, speed, psi, gamma, swarm, mates, partner, target, dmin, rc, tidx, tdist, d_e, gmax,
-    common, silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
+    unit, pos, vel, speed, psi, gamma, swarm, mates, partner, target, dmin, rc, tidx, tdist, d_e,
+    gmax, common, silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
 ):  # fmt: skip
+    if unit:  # the flight directions, as kinematics.unit_velocity computes them
+        _unit_velocity(psi, gamma, vel)
     if silent[0]:
         _silence(0, psi, gamma, psi_k, gamma_k, active_k)
     else:
@@ -96,8 +101,12 @@ def rules_and_blend(
     Args are the step's ``Sense`` fields (``mates``, ``threats``: :class:`Neighbors`), ``silent``
     the ``[6]`` bool rules to skip (or None), ``weights`` the ``[N, 6]`` rule weights in force,
     ``rows`` the four ``[6, N]`` row arrays to write (gain filled with 1), or None (new ones).
+    ``vel`` None: the unit flight directions are computed inside the call (eqs 1–3, V = 1).
     """
     n = psi.shape[0]
+    unit = vel is None
+    if unit:
+        vel = np.empty((n, 3))
     if rows is None:
         r_n = (len(ORDER), n)
         rows = np.empty(r_n), np.empty(r_n), np.empty(r_n, dtype=np.bool_), np.ones(r_n)
@@ -107,7 +116,7 @@ def rules_and_blend(
     if silent is None:
         silent = np.zeros(len(ORDER), np.bool_)
     _fused(
-        pos, vel, speed, psi, gamma, swarm, mates.idx, partner, target, min_interval,
+        unit, pos, vel, speed, psi, gamma, swarm, mates.idx, partner, target, min_interval,
         collision_radius, threats.idx, threats.dist, evasion_distance, gamma_max, common,
         silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
     )  # fmt: skip
