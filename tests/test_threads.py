@@ -159,3 +159,31 @@ def test_cli_reports_a_bad_environment_value(restore, monkeypatch, capsys):
         "swarmguard: error: SWARMGUARD_THREADS: expected an integer >= 1, got 'x'\n"
     )
     assert main(["--threads", "1", "scenarios"]) == 0  # the option overrides the variable
+
+
+def test_the_environment_sets_the_count_and_the_pool_at_import():
+    """In a fresh process: SWARMGUARD_THREADS=1 sizes Numba's pool and the count; a bad value
+    leaves the default in force, is reported by set_threads, and the import does not fail."""
+    import subprocess
+    import sys
+
+    code = (
+        "import swarmguard as sg, numba\n"
+        "s = sg.threads.settings()\n"
+        "print(s.threads, s.pool, numba.config.NUMBA_NUM_THREADS, sg.threads.STATE.parallel)\n"
+        "try:\n    sg.set_threads()\nexcept ValueError as e:\n    print('error', e)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_NUM_THREADS", threads.ENV)}
+
+    def run(value):
+        out = subprocess.run(
+            [sys.executable, "-c", code], env={**env, threads.ENV: value}, capture_output=True,
+            text=True, check=True, timeout=120,
+        )  # fmt: skip
+        return out.stdout.split("\n")
+
+    assert run("1")[0] == "1 1 1 False"  # one thread: the pool too, and never parallel
+    lines = run("zero")
+    usable = threads.usable_cpus()
+    assert lines[0] == f"{usable} {usable} {usable} {usable > 1}"
+    assert lines[1] == "error SWARMGUARD_THREADS: expected an integer >= 1, got 'zero'"
