@@ -51,17 +51,12 @@ class Neighbors:
             k nearest and the others were dropped (the capacity bound of docs/model.md §3). Like
             jax-md's ``did_buffer_overflow``, the search reports it instead of hiding it. None
             where a caller built the record by hand.
-        order: ``[N]`` the UAVs in the search's cell order (a permutation): kernels that read
-            every UAV's neighbours visit the UAVs in this order, so that consecutive UAVs share
-            neighbours and their rows stay in the cache (it matters from ~10⁵ UAVs on). None:
-            index order (the brute-force search, or a record built by hand).
     """
 
     idx: Ids
     dist: Distances
     count: Ids
     truncated: Bools | None = None
-    order: Ids | None = None
 
 
 @jit(inline="always")
@@ -382,7 +377,6 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
     ws = _Workspace.get(n)
     n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
     _, order, spos, sgroup, sr2, srad, scell, ids, starts, _ = ws
-    visit = order.copy()  # the workspace's is overwritten by the next search
     out = []
     for mode in modes:
         # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
@@ -392,7 +386,7 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
             spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
             starts[: n_ids + 1], order, span_cells, idx, d2, over, count,
         )  # fmt: skip
-        out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over, order=visit))
+        out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
     return out
 
 

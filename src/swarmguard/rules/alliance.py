@@ -11,15 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import kernel, prange
-from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions, visit_order
+from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["ALLIANCE"]
 
 
 @kernel(cost=2, width=3)  # reads each of k neighbours once
-def _kernel(vel, psi, gamma, nbr, out_psi, out_gamma, out_active, order):
-    for qi in prange(vel.shape[0]):
-        i = order[qi]  # cell order: neighbours' rows stay in the cache
+def _kernel(vel, psi, gamma, nbr, out_psi, out_gamma, out_active):
+    for i in prange(vel.shape[0]):
         sx = sy = sz = 0.0
         m = 0
         for q in range(nbr.shape[1]):
@@ -38,16 +37,7 @@ def _kernel(vel, psi, gamma, nbr, out_psi, out_gamma, out_active, order):
 
 def alliance(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
     out = RuleOutput.empty(s.pos.shape[0]) if out is None else out
-    _kernel(
-        s.vel,
-        s.psi,
-        s.gamma,
-        s.mates.idx,
-        out.psi,
-        out.gamma,
-        out.active,
-        visit_order(s.mates, s.pos.shape[0]),
-    )
+    _kernel(s.vel, s.psi, s.gamma, s.mates.idx, out.psi, out.gamma, out.active)
     return out
 
 

@@ -8,7 +8,6 @@ simulator composes, so adding a rule is one new module plus one line in that tab
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -98,19 +97,6 @@ class Rule:
 
 #: below this length a direction vector is "nothing to act on"
 EPS = 1e-9
-
-
-@functools.lru_cache(maxsize=8)
-def _index_order(n: int) -> np.ndarray:
-    out = np.arange(n, dtype=np.int64)
-    out.flags.writeable = False
-    return out
-
-
-def visit_order(nb: Neighbors, n: int) -> np.ndarray:
-    """``[N]`` the order a neighbour-reading kernel visits the UAVs in: the search's cell order
-    (``Neighbors.order``) or, without one, index order. Each UAV's result is the same either way."""
-    return nb.order if nb.order is not None else _index_order(n)
 
 
 @jit(inline="always")

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from .._jit import kernel, prange
-from .base import EPS, Rule, RuleOutput, Sense, angles_of_reference, visit_order
+from .base import EPS, Rule, RuleOutput, Sense, angles_of_reference
 
 __all__ = ["DISPERSION", "GAIN_MAX"]
 
@@ -40,10 +40,9 @@ GAIN_MAX = 1e6
 
 @kernel(cost=4, width=5)  # each of k neighbours, with a square root
 def _kernel(
-    pos, vel, speed, psi, gamma, nbr, dmin, rc, out_psi, out_gamma, out_active, out_gain, order
+    pos, vel, speed, psi, gamma, nbr, dmin, rc, out_psi, out_gamma, out_active, out_gain
 ):  # fmt: skip
-    for qi in prange(pos.shape[0]):
-        i = order[qi]  # cell order: neighbours' rows stay in the cache
+    for i in prange(pos.shape[0]):
         out_psi[i], out_gamma[i], out_active[i], out_gain[i] = psi[i], gamma[i], False, 1.0
         tau = dmin[i] / speed[i]
         span = dmin[i] - rc[i]
@@ -90,7 +89,7 @@ def dispersion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
         out = RuleOutput(out.psi, out.gamma, out.active, np.ones(n))
     _kernel(
         s.pos, s.vel, s.speed, s.psi, s.gamma, s.mates.idx, s.min_interval, s.collision_radius,
-        out.psi, out.gamma, out.active, out.gain, visit_order(s.mates, s.pos.shape[0]),
+        out.psi, out.gamma, out.active, out.gain,
     )  # fmt: skip
     return out
 

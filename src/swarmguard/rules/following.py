@@ -14,15 +14,14 @@ import math
 import numpy as np
 
 from .._jit import kernel, prange
-from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions, visit_order
+from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["FOLLOWING", "draw_partners"]
 
 
 @kernel(cost=4, width=3)  # the partner, and each of k neighbours
-def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active, order):
-    for qi in prange(pos.shape[0]):
-        i = order[qi]  # cell order: neighbours' rows stay in the cache
+def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active):
+    for i in prange(pos.shape[0]):
         dx = dy = dz = 0.0
         for j in (nbr[i, 0], partner[i]):
             if j < 0 or j == i:
@@ -41,17 +40,7 @@ def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active, order
 
 def following(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
     out = RuleOutput.empty(s.pos.shape[0]) if out is None else out
-    _kernel(
-        s.pos,
-        s.psi,
-        s.gamma,
-        s.mates.idx,
-        s.partner,
-        out.psi,
-        out.gamma,
-        out.active,
-        visit_order(s.mates, s.pos.shape[0]),
-    )
+    _kernel(s.pos, s.psi, s.gamma, s.mates.idx, s.partner, out.psi, out.gamma, out.active)
     return out
 
 

@@ -17,7 +17,6 @@ import numpy as np
 from .._jit import jit
 from ..kinematics import _unit_velocity_kernel
 from . import alliance, cohesion, dispersion, evasion, following, homing
-from .base import visit_order
 from .blend import _kernel as _blend_kernel
 
 __all__ = ["ORDER", "rules_and_blend"]
@@ -48,18 +47,18 @@ def _silence(r, psi, gamma, psi_k, gamma_k, active_k):
 @jit
 def _fused(
     unit, pos, vel, speed, psi, gamma, swarm, mates, partner, target, dmin, rc, tidx, tdist, d_e,
-    gmax, common, silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma, order,
+    gmax, common, silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
 ):  # fmt: skip
     if unit:  # the flight directions, as kinematics.unit_velocity computes them
         _unit_velocity(psi, gamma, vel)
     if silent[0]:
         _silence(0, psi, gamma, psi_k, gamma_k, active_k)
     else:
-        _cohesion(pos, psi, gamma, mates, psi_k[0], gamma_k[0], active_k[0], order)
+        _cohesion(pos, psi, gamma, mates, psi_k[0], gamma_k[0], active_k[0])
     if silent[1]:
         _silence(1, psi, gamma, psi_k, gamma_k, active_k)
     else:
-        _following(pos, psi, gamma, mates, partner, psi_k[1], gamma_k[1], active_k[1], order)
+        _following(pos, psi, gamma, mates, partner, psi_k[1], gamma_k[1], active_k[1])
     if silent[2]:
         _silence(2, psi, gamma, psi_k, gamma_k, active_k)
     else:
@@ -69,12 +68,12 @@ def _fused(
     else:
         _dispersion(
             pos, vel, speed, psi, gamma, mates, dmin, rc, psi_k[3], gamma_k[3], active_k[3],
-            gain_k[3], order,
+            gain_k[3],
         )  # fmt: skip
     if silent[4]:
         _silence(4, psi, gamma, psi_k, gamma_k, active_k)
     else:
-        _alliance(vel, psi, gamma, mates, psi_k[4], gamma_k[4], active_k[4], order)
+        _alliance(vel, psi, gamma, mates, psi_k[4], gamma_k[4], active_k[4])
     if silent[5]:
         _silence(5, psi, gamma, psi_k, gamma_k, active_k)
     else:
@@ -120,6 +119,5 @@ def rules_and_blend(
         unit, pos, vel, speed, psi, gamma, swarm, mates.idx, partner, target, min_interval,
         collision_radius, threats.idx, threats.dist, evasion_distance, gamma_max, common,
         silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
-        visit_order(mates, n),
     )  # fmt: skip
     return (psi_k, gamma_k, active_k, gain_k), (dpsi, dgamma)
