@@ -185,7 +185,9 @@ def set_threads(n: int | None = None, *, tune: bool | None = None) -> int:
     ``SWARMGUARD_THREADS``); 1 runs every kernel serial. ``tune`` turns the step's
     serial/parallel tuner on or off. Returns the count now in force.
 
-    Numba's thread count is per calling thread: call this from the thread that steps.
+    Numba's thread count is per calling thread: call this from the thread that steps. The rest
+    (the count the dispatch and the tuner see, the tuner's choices) is one per process, so
+    several Python threads stepping at once should all use the same count.
     """
     if n is None:
         if ENV_ERROR is not None:
