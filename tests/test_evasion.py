@@ -17,9 +17,12 @@ from swarmguard.state import velocity
 EVASION = rule("evasion")
 
 
-def sense(pos, psi, swarm, speed=20.0, evasion=150.0, rc=5.0, common=False, detection=500.0):
+def sense(
+    pos, psi, swarm, speed=20.0, evasion=150.0, rc=5.0, common=False, detection=500.0, target=None
+):
     pos = np.asarray(pos, dtype=float)
     n = pos.shape[0]
+    target = np.full((n, 3), np.nan) if target is None else np.asarray(target, dtype=float)
 
     def full(v, dtype=float):
         return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=dtype), (n,)))
@@ -27,7 +30,7 @@ def sense(pos, psi, swarm, speed=20.0, evasion=150.0, rc=5.0, common=False, dete
     psi, gamma, swarm = full(psi), np.zeros(n), full(swarm, np.int64)
     return Sense(
         pos=pos, vel=velocity(psi, gamma), psi=psi, gamma=gamma, swarm=swarm,
-        mates=knn(pos, swarm, detection, 8, SAME), target=np.full((n, 3), np.nan),
+        mates=knn(pos, swarm, detection, 8, SAME), target=target,
         partner=full(-1, np.int64), min_interval=full(60.0), collision_radius=full(rc),
         speed=full(speed), threats=knn(pos, swarm, detection, 8, OTHER), common=full(common, bool),
         evasion_distance=full(evasion), gamma_max=full(0.5),
@@ -212,10 +215,16 @@ def test_compiled_evasion_matches_its_numpy_twin_on_random_pictures():
     rng = np.random.default_rng(11)
     n = 400
     pos = np.c_[rng.uniform(0, 600, (n, 2)), rng.uniform(90, 110, n)]
-    s = sense(pos, rng.uniform(-np.pi, np.pi, n), rng.integers(0, 4, n))
+    # half the UAVs with a route target (the preferred heading), half without
+    target = pos + rng.normal(0.0, 300.0, (n, 3))
+    target[rng.random(n) < 0.5] = np.nan
+    s = sense(pos, rng.uniform(-np.pi, np.pi, n), rng.integers(0, 4, n), target=target)
     a, b = EVASION.fn(s), EVASION.reference(s)
     np.testing.assert_array_equal(a.active, b.active)
     assert 50 < a.active.sum() < n
+    # the route preference changed some choices, so the oracle checked that path too
+    plain = EVASION.fn(sense(pos, s.psi, s.swarm))
+    assert (np.abs(plain.psi - a.psi) > 1e-9).sum() > 5
     np.testing.assert_allclose(a.psi, b.psi, atol=1e-12)
     np.testing.assert_allclose(a.gamma, b.gamma, atol=1e-12)
     np.testing.assert_allclose(a.gain, b.gain, rtol=1e-12)
@@ -267,3 +276,37 @@ def test_shallow_convergence_stays_clear(angle):
     state, params = build(_lone_pair(angle))
     run = simulate(state, params, 3000, 100, 4)
     assert run.summary()["min_separation_across_m"] > MISS_FACTOR * 5.0
+
+
+def _overtaking(target_bearing):
+    # UAV 0 flies east at 20 m/s and overtakes UAV 1 (another swarm, east at 10 m/s), 5 m to its
+    # left: a conflict with traffic the same way. Its route target lies at ``target_bearing``.
+    t = 500.0 * np.array([math.cos(target_bearing), math.sin(target_bearing), 0.0])
+    s = sense([[0.0, 0.0, 0.0], [60.0, 5.0, 0.0]], [0.0, 0.0], [0, 1], target=[t, [np.nan] * 3])
+    s.speed[1] = 10.0
+    return s
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_traffic_the_same_way_is_resolved_toward_the_route(impl):
+    # without a route: the seed's right turn; with the route to the north-east: a left turn
+    plain = getattr(EVASION, impl)(_overtaking(math.nan))
+    routed = getattr(EVASION, impl)(_overtaking(math.radians(45.0)))
+    assert plain.active[0] and routed.active[0]
+    assert math.sin(plain.psi[0]) < 0 < math.sin(routed.psi[0])
+    # and the route-side heading is conflict-free: it misses by at least R_s
+    s = _overtaking(math.radians(45.0))
+    u = np.array([math.cos(routed.psi[0]), math.sin(routed.psi[0]), 0.0]) * 20.0
+    r, w = s.pos[1] - s.pos[0], s.vel[1] * 10.0 - u
+    t = min(max(-(r @ w) / (w @ w), 0.0), 20.0)
+    assert np.linalg.norm(r + w * t) >= MISS_FACTOR * 5.0 - 1e-9
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_opposing_traffic_turns_right_whatever_the_route(impl):
+    # head-on, with UAV 0's route to the north-east (its left): it still turns right
+    t = [[500.0, 500.0, 0.0], [-500.0, -500.0, 0.0]]
+    s = sense([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]], [0.0, math.pi], [0, 1], target=t)
+    out = getattr(EVASION, impl)(s)
+    assert out.active.all()
+    assert math.sin(out.psi[0]) < 0 < math.sin(out.psi[1])

@@ -11,10 +11,32 @@ p_j, velocity v_j) is checked against straight flight at ψ_c, over a horizon T_
 
     r = p_j - p_i,   w = v_j - V u(ψ_c),   t* = -(r·w)/|w|^2,   miss = |r + w t*|
 
-The pair is in conflict when 0 < t* < T_h and miss < R_s. The evasive heading ψ_e is the candidate
-closest to the current heading (in steps of 5°, both ways) with no conflict. If every candidate is
-in conflict, it is the one with the largest smallest miss distance. Ties go to the right turn, so
-two UAVs meeting head-on both turn right, as the rules of the air say.
+The pair is in conflict when 0 < t* < T_h and miss < R_s. Candidates are the current heading and
+steps of 5° both ways. Which conflict-free candidate is flown depends on the nearest conflicting
+threat:
+
+- **Opposing traffic** (the threat's velocity has a negative component along the UAV's): the seed's
+  choice, the conflict-free candidate closest to the current heading. Ties go to the right turn,
+  so two UAVs meeting head-on both turn right, as the rules of the air say.
+- **Traffic the same way** (a positive component): the conflict-free candidate that makes the
+  smallest total turn from the current heading ψ through ψ_e to the preferred heading ψ_p, the
+  heading to the UAV's homing target (its route), counted in candidate steps:
+  ``cost(ψ_c) = |ψ_c - ψ| + |ψ_c - ψ_p|``. Ties go to the one nearer ψ_p, then to the right
+  turn. Every candidate between ψ and ψ_p costs the same, so of those the UAV takes the one
+  nearest its route; on its route (ψ = ψ_p) this is the seed's choice again. With no target,
+  ψ_p = ψ.
+
+Both prefer a candidate whose guard band is conflict-free too. If every candidate is in conflict,
+ψ_e is the one with the largest smallest miss distance (nearest ψ first, right first).
+
+Why the route for traffic the same way (issue 11): a member pushed into another swarm's stream
+flies parallel to it. Each turn back toward its route is in conflict with the stream, and the free
+heading nearest the current one is the stream's again. Traced in generated encounters, such
+members flew 80 s in the other swarm's stream and ended 1.6 km from their own. This is the
+preferred-velocity choice of velocity-obstacle methods, kept to the seed's heading candidates.
+Why not for opposing traffic: with the route preference there, two members meeting nearly head-on
+each turned toward its own route, to the same side of the world, and collided (traced in a
+5-swarm converging encounter); the right-turn order keeps head-on resolutions reciprocal.
 
 **Vertical transformation** (eqs 30–31): ``γ_e = -γ_max sin(ε)``, with ε the elevation of the
 nearest conflicting threat. The UAV climbs from a threat below and dives from one above.
@@ -90,7 +112,7 @@ def _pair_miss(pos, speed, vel, i, j, ux, uy, uz):
 
 @kernel
 def _kernel(
-    pos, psi, gamma, speed, vel, tidx, tdist, d_e, rc, gmax, worst, out_psi, out_gamma,
+    pos, psi, gamma, speed, vel, target, tidx, tdist, d_e, rc, gmax, worst, out_psi, out_gamma,
     out_active, out_gain,
 ):  # fmt: skip
     # worst [N, 2 _N_CAND + 1]: scratch, the smallest miss of each candidate (inf: conflict-free),
@@ -103,7 +125,7 @@ def _kernel(
             continue
         rs = MISS_FACTOR * rc[i]
         cg = math.cos(gamma[i])
-        near_d, near_elev = math.inf, 0.0
+        near_d, near_elev, near_j = math.inf, 0.0, -1
         for col in range(n_c):
             pc = psi[i] + (col - _N_CAND) * STEP
             ux, uy, uz = cg * math.cos(pc), cg * math.sin(pc), math.sin(gamma[i])
@@ -116,7 +138,7 @@ def _kernel(
                 if closing and miss < rs:
                     w_min = min(w_min, miss)
                     if col == _N_CAND and tdist[i, q] < near_d:
-                        near_d = tdist[i, q]
+                        near_d, near_j = tdist[i, q], j
                         near_elev = math.atan2(rz, math.hypot(rx, ry))
             worst[i, col] = w_min
         # the nearest threat in conflict with a heading of the guard band around the current one
@@ -124,7 +146,7 @@ def _kernel(
             for g in range(1, GUARD + 1):
                 for col in (_N_CAND - g, _N_CAND + g):
                     if worst[i, col] < math.inf:
-                        near_d, near_elev = _nearest_conflict(
+                        near_d, near_elev, near_j = _nearest_conflict(
                             pos, psi[i] + (col - _N_CAND) * STEP, gamma[i], speed, vel, tidx,
                             tdist, d_e[i], rs, i,
                         )  # fmt: skip
@@ -133,28 +155,37 @@ def _kernel(
                     break
         if near_d == math.inf:
             continue  # every heading of the guard band is conflict-free: nothing to evade
-        # candidates in order of |deviation|: 0, -step, +step, -2 step, ... (right turn first);
-        # the first that is clear (itself and its guard band conflict-free), else the first
-        # conflict-free, else the one with the largest smallest miss
-        best_psi, best_miss, found = psi[i], -1.0, False
+        # the clear candidate (itself and its guard band conflict-free) of least key, else the
+        # conflict-free one of least key (_route_key), else the one with the largest smallest
+        # miss, in order of |deviation| (0, -step, +step, ...: right turn first)
+        o = 0  # opposing traffic: the seed's order (the free heading nearest ψ, right first)
+        if vel[i, 0] * vel[near_j, 0] + vel[i, 1] * vel[near_j, 1] + vel[i, 2] * vel[near_j, 2] > 0:
+            o = _preferred_steps(pos, psi, target, i)  # traffic the same way: toward the route
+        best_clear, best_free = -_N_CAND - 1, -_N_CAND - 1
+        key_clear, key_free = 1 << 30, 1 << 30
+        best_psi, best_miss = psi[i], -1.0
         for m in range(n_c):
             half = (m + 1) // 2
             d = 0 if m == 0 else (-half if m % 2 == 1 else half)
             col = d + _N_CAND
-            pc = psi[i] + d * STEP
             if worst[i, col] == math.inf:
+                key = _route_key(d, o)
                 ok = True
                 for g in range(-GUARD, GUARD + 1):
                     c2 = col + g
                     if 0 <= c2 < n_c and worst[i, c2] < math.inf:
                         ok = False
-                if ok:
-                    best_psi, found = pc, True
-                    break
-                if not found:
-                    best_psi, found = pc, True
-            elif not found and worst[i, col] > best_miss:
-                best_psi, best_miss = pc, worst[i, col]
+                if ok and key < key_clear:
+                    best_clear, key_clear = d, key
+                if key < key_free:
+                    best_free, key_free = d, key
+            elif worst[i, col] > best_miss:
+                best_psi, best_miss = psi[i] + d * STEP, worst[i, col]
+        found = best_free >= -_N_CAND
+        if best_clear >= -_N_CAND:
+            best_psi = psi[i] + best_clear * STEP
+        elif found:
+            best_psi = psi[i] + best_free * STEP
         out_psi[i] = _wrap(best_psi)
         out_gamma[i] = -gmax[i] * math.sin(near_elev)
         out_active[i] = True
@@ -166,8 +197,29 @@ def _kernel(
 
 
 @jit(inline="always")
+def _preferred_steps(pos, psi, target, i):
+    """ψ_p − ψ in candidate steps, rounded (0 without a target)."""
+    dx, dy = target[i, 0] - pos[i, 0], target[i, 1] - pos[i, 1]
+    if not dx * dx + dy * dy > 1e-18:  # NaN (no target) fails too
+        return 0
+    return int(round(_wrap(math.atan2(dy, dx) - psi[i]) / STEP))
+
+
+@jit(inline="always")
+def _route_key(d, o):
+    """Order of candidate ``d`` (steps from ψ) for a preferred heading ``o`` steps from ψ: the
+    total turn |d| + |d − o| (on the circle of 2 _N_CAND steps), then |d − o|, then the right turn,
+    as one integer (smaller first)."""
+    full = 2 * _N_CAND
+    to_pref = abs(d - o) % full
+    to_pref = min(to_pref, full - to_pref)
+    right = 0 if d <= 0 else 1
+    return ((abs(d) + to_pref) * (full + 1) + to_pref) * 2 + right
+
+
+@jit(inline="always")
 def _nearest_conflict(pos, pc, gam, speed, vel, tidx, tdist, d_e, rs, i):
-    """Distance and elevation of the nearest threat in conflict with heading ``pc``."""
+    """Distance, elevation and index of the nearest threat in conflict with heading ``pc``."""
     cg = math.cos(gam)
     ux, uy, uz = cg * math.cos(pc), cg * math.sin(pc), math.sin(gam)
     for q in range(tidx.shape[1]):
@@ -176,8 +228,8 @@ def _nearest_conflict(pos, pc, gam, speed, vel, tidx, tdist, d_e, rs, i):
             break
         miss, closing, rx, ry, rz = _pair_miss(pos, speed, vel, i, j, ux, uy, uz)
         if closing and miss < rs:
-            return tdist[i, q], math.atan2(rz, math.hypot(rx, ry))
-    return math.inf, 0.0
+            return tdist[i, q], math.atan2(rz, math.hypot(rx, ry)), j
+    return math.inf, 0.0, -1
 
 
 @jit
@@ -204,8 +256,9 @@ def evasion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
         out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_), np.ones(n))
     worst = np.empty((n, 2 * _N_CAND + 1))
     _kernel(
-        s.pos, s.psi, s.gamma, s.speed, s.vel, s.threats.idx, s.threats.dist, s.evasion_distance,
-        s.collision_radius, s.gamma_max, worst, out.psi, out.gamma, out.active, out.gain,
+        s.pos, s.psi, s.gamma, s.speed, s.vel, s.target, s.threats.idx, s.threats.dist,
+        s.evasion_distance, s.collision_radius, s.gamma_max, worst, out.psi, out.gamma,
+        out.active, out.gain,
     )  # fmt: skip
     if s.common.any():
         n_swarms = int(s.swarm.max()) + 1
@@ -261,21 +314,35 @@ def evasion_reference(s: Sense) -> RuleOutput:
         np.arange(half.size) == 0, 0, np.where(np.arange(half.size) % 2 == 1, -half, half)
     )
     order = order + _N_CAND  # columns in order of |deviation|, right turn first
-    clear_o, free_o, worst_o = band[:, order], free[:, order], worst[:, order]
-    first_clear = np.where(clear_o.any(axis=1), clear_o.argmax(axis=1), -1)
-    first_free = np.where(free_o.any(axis=1), free_o.argmax(axis=1), -1)
-    best_any = np.argmax(np.where(free_o, -np.inf, worst_o), axis=1)
+    # the route key of every candidate (see _route_key): total turn, then turn to ψ_p, then right
+    tx, ty = s.target[:, 0] - s.pos[:, 0], s.target[:, 1] - s.pos[:, 1]
+    with np.errstate(invalid="ignore"):
+        has = tx * tx + ty * ty > 1e-18
+    pref = np.arctan2(np.where(has, ty, 0.0), np.where(has, tx, 1.0))
+    near_j = np.maximum(idx[rows, near_q], 0)
+    same_way = (s.vel * s.vel[near_j]).sum(axis=1) > 0.0  # else opposing: the seed's order
+    o = np.where(has & same_way, np.round(wrap_angle(pref - s.psi) / STEP), 0).astype(np.int64)
+    full = 2 * _N_CAND
+    to_pref = np.abs(dev[None, :] - o[:, None]) % full
+    to_pref = np.minimum(to_pref, full - to_pref)
+    key = ((np.abs(dev)[None, :] + to_pref) * (full + 1) + to_pref) * 2 + (dev > 0)[None, :]
+    big = np.iinfo(np.int64).max
+    clear_c, free_c = np.where(band, key, big), np.where(free, key, big)
+    best_clear = np.argmin(clear_c, axis=1)
+    best_free = np.argmin(free_c, axis=1)
+    worst_o = worst[:, order]
+    best_any = order[np.argmax(np.where(free[:, order], -np.inf, worst_o), axis=1)]
     choice = np.where(
-        first_clear >= 0, first_clear, np.where(first_free >= 0, first_free, best_any)
+        band.any(axis=1), best_clear, np.where(free.any(axis=1), best_free, best_any)
     )
-    psi_e = wrap_angle(pc[rows, order[choice]])
+    psi_e = wrap_angle(pc[rows, choice])
     rn = r[rows, near_q]
     elev = np.arctan2(rn[:, 2], np.hypot(rn[:, 0], rn[:, 1]))
     gap = near_d - s.collision_radius
     span = s.evasion_distance - near_d
     with np.errstate(divide="ignore", invalid="ignore"):
         gain = np.where(gap * GAIN_MAX <= span, GAIN_MAX, span / gap)
-    gain = np.where(first_free >= 0, gain, np.maximum(gain, 1.0))
+    gain = np.where(free.any(axis=1), gain, np.maximum(gain, 1.0))
     out_psi = np.where(active, psi_e, s.psi)
     out_gain = np.where(active, gain, 1.0)
     if s.common.any():
