@@ -22,10 +22,9 @@ from swarmguard.experiments.encounter import (
 from swarmguard.run import Run
 from swarmguard.scenario import parse_scenario
 
-#: member swarms not back within REFORM_FACTOR by the end of the 300 s run since issue 11's
-#: dispersion (docs/results.md, simulation 1): the cold flock keeps the wide shape for longer.
-#: The doc's verdict is checked against the table by test_results_md_table_is_what_the_experiment_gives
-NOT_REFORMED = {("crossing", "member")}
+#: encounters whose swarms are not back within REFORM_FACTOR by the end of the 300 s run (none
+#: since evasion prefers the route for traffic the same way, docs/results.md simulation 1)
+NOT_REFORMED: set[tuple[str, str]] = set()
 
 
 @pytest.fixture(scope="module")
