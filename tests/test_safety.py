@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from swarmguard.reach import Air3D, Grid, conflict, victory_domain
 from swarmguard.safety import CONFLICT, EMERGENCY, FREE, SafetyTables, filter_rates, relative_states
@@ -419,3 +421,66 @@ def test_maximin_rate_weighs_every_pair():
     # two pairs pulling opposite ways: the crossing of their lines, not one pair's bang-bang
     u = maximin_rate(np.array([-1.0, -1.0]), np.array([1.0, -3.0]), 1.0)
     assert u == pytest.approx(0.0)  # the lines -1 + u and -1 - 3u cross at u = 0
+
+
+def test_vertical_hold_matches_its_oracle_and_holds_some_pairs(tables):
+    # 3-D pictures: altitude gaps up to 60 m (clearance 80 m); climbs of unequal airframes
+    from swarmguard.neighbors import OTHER, SAME, knn
+    from swarmguard.safety import filter_commands, filter_commands_reference
+
+    rng = np.random.default_rng(21)
+    n = 300
+    pos = np.c_[rng.uniform(0, 120, (n, 2)), rng.uniform(0, 60, n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    swarm = (np.arange(n) % 3).astype(np.int64)
+    mates, threats = knn(pos, swarm, 40.0, 4, SAME).idx, knn(pos, swarm, 40.0, 3, OTHER).idx
+    on = np.ones(n, bool)
+    gain, dpsi, rmax = rng.uniform(0.5, 2, n), rng.uniform(-2, 2, n), np.full(n, 0.8)
+    gmax = np.where(swarm == 1, 0.35, 0.52)
+    vertical = (rng.uniform(-0.5, 0.5, n) * gmax, gmax, np.full(n, 0.4),
+                rng.uniform(15.0, 25.0, n), np.full(n, 5.0))  # fmt: skip
+    tab = dataclasses.replace(tables, vertical_clearance=80.0)
+    args = (tab, pos, psi, mates, threats, on, gain, dpsi, rmax, 0.05)
+    r1, c1, o1, g1 = filter_commands_reference(*args, vertical=vertical)
+    r2, c2, o2, g2 = filter_commands(*args, vertical=vertical)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_allclose(r1, r2, atol=1e-12)
+    np.testing.assert_array_equal(g1, g2)  # NaN (not held) alike, and ±rate alike
+    held = np.isfinite(g2)
+    assert 10 < held.sum() < (c2 > FREE).sum()  # both paths taken
+    np.testing.assert_array_equal(np.abs(g2[held]), 0.4)
+    # a held UAV whose every acting pair is held keeps its rule command: fewer rates changed
+    plain, _, _ = filter_commands(*args)
+    command = np.clip(gain * dpsi, -rmax, rmax)
+    assert (np.abs(r2 - command) > 1e-12).sum() < (np.abs(plain - command) > 1e-12).sum()
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    dz=st.floats(-80.0, 80.0), gamma=st.floats(-0.5, 0.5), grm=st.floats(0.1, 1.0),
+    speed=st.floats(10.0, 40.0), other=st.floats(5.0, 40.0), gmax_b=st.floats(0.0, 0.5),
+)  # fmt: skip
+def test_a_held_pair_never_closes_within_the_collision_radius(dz, gamma, grm, speed, other, gmax_b):
+    """Soundness of hold_direction: the UAV turns its path angle away at its full rate (as the
+    simulator's advance does, with the hard stop at the bound); the other climbs toward it at
+    its full climb rate from the start. When the pair is held, the gap never drops below R."""
+    from swarmguard.safety import hold_direction
+
+    gmax_a, dt, radius = 0.5, 0.05, 5.0
+    climb_a, climb_b = speed * math.sin(gmax_a), other * math.sin(gmax_b)
+    s = int(hold_direction(dz, gamma, gmax_a, grm, speed, climb_a, climb_b, radius, dt))
+    if s == 0:
+        return
+    assert s == (-1 if dz > 0 else 1)
+    gap, g = abs(dz), gamma
+    for _ in range(2000):
+        rg = s * grm
+        if g + rg * dt > gmax_a:
+            rg = (gmax_a - g) / dt
+        elif g + rg * dt < -gmax_a:
+            rg = (-gmax_a - g) / dt
+        gm = g + 0.5 * rg * dt  # the advance kernel's midpoint
+        own_toward = speed * math.sin(gm) * (-s)  # positive: own moves toward the other
+        gap -= (own_toward + climb_b) * dt
+        g += rg * dt
+        assert gap >= radius - 1e-9

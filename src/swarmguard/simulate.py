@@ -295,13 +295,26 @@ def _step(
     safety_class = off_table = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
-        filtered, safety_class, off_table = (filter_commands_reference if ref else filter_commands)(
+        # in 3-D, the pairs the UAV can keep vertically apart are held on its path angle
+        vertical = None
+        if not params.planar:
+            vertical = (state.gamma, params.gamma_max, params.gamma_rate_max, state.speed,
+                        params.collision_radius)  # fmt: skip
+        out = (filter_commands_reference if ref else filter_commands)(
             params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
-            params.k_psi, dpsi, params.psi_rate_max, params.dt, params.safety_airframe,
+            params.k_psi, dpsi, params.psi_rate_max, params.dt, params.safety_airframe, vertical,
         )  # fmt: skip
+        filtered, safety_class, off_table = out[:3]
         override = (
             filtered if override is None else np.where(np.isnan(override), filtered, override)
         )
+        if vertical is not None:
+            held = out[3]
+            override_gamma = (
+                held
+                if override_gamma is None
+                else np.where(np.isnan(override_gamma), held, override_gamma)
+            )
     if clock is not None:
         clock.append(time.perf_counter() - decision_start)
     if controller is not None:

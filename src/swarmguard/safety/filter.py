@@ -53,6 +53,7 @@ __all__ = [
     "filter_rates_air3d",
     "maximin_rate",
     "relative_states",
+    "hold_direction",
     "vertical_clearance",
 ]
 
@@ -380,6 +381,26 @@ def _airframes(tset: TableSet, n: int, airframe) -> np.ndarray:
     return airframe
 
 
+def hold_direction(dz, gamma, gamma_max, gamma_rate_max, speed, climb, climb_other, radius, dt):
+    """The vertical hold of a pair (docs/model.md §10): +1 (climb) or -1 (dive) if the UAV can
+    keep the pair vertically apart by turning its path angle away at its full rate, 0 if not.
+
+    ``dz`` = z_other − z_own [m]. The UAV moves away from the other (dives from one above). Its
+    path angle reaches the bound ``s·gamma_max`` in ``t_r = (gamma_max − s·gamma)/gamma_rate_max``
+    [s]; until then the gap shrinks at most by ``climb_other·t_r`` (the other closing at its full
+    climb rate), by ``speed·g²/(2 gamma_rate_max)`` while the UAV still points toward the other
+    (g = −s·gamma > 0, since sin γ ≤ γ), and by one step of both at full climb. After it the gap
+    cannot shrink if ``climb >= climb_other``. The pair is held if its gap less that loss is still
+    at least ``radius``: the collision ball lies inside {|Δz| < R}. Scalars or broadcast arrays."""
+    s = np.where(np.asarray(dz) > 0.0, -1.0, 1.0)
+    g = -s * gamma
+    t_r = (gamma_max + g) / gamma_rate_max
+    loss = climb_other * t_r + speed * np.maximum(g, 0.0) ** 2 / (2.0 * gamma_rate_max)
+    loss = loss + (climb + climb_other) * dt
+    ok = (climb >= climb_other) & (gamma_rate_max > 0.0) & (np.abs(dz) >= radius + loss)
+    return np.where(ok, s, 0.0).astype(np.int64)
+
+
 def filter_rates(
     tables,
     pos: np.ndarray,
@@ -389,6 +410,7 @@ def filter_rates(
     dt: float,
     return_off_table: bool = False,
     airframe: np.ndarray | None = None,
+    vertical: tuple | None = None,
 ):
     """Filter the commanded heading rates ``[N]`` [rad/s] on the pairs in ``nbr`` ``[N, k]``.
 
@@ -403,11 +425,18 @@ def filter_rates(
     intersection, the command is projected onto it; otherwise (an emergency pair, or no common
     safe rate) the UAV flies :func:`maximin_rate`.
 
+    ``vertical`` = ``(gamma, gamma_max, gamma_rate_max, speed, radius)``, each ``[N]`` (rad, rad,
+    rad/s, m/s, m), turns on the vertical hold (3-D runs): a conflict or emergency pair that
+    :func:`hold_direction` can keep vertically apart is left out of the lines, and the UAV turns
+    its path angle away from it at its full rate, provided every such pair asks the same way
+    (otherwise none is held).
+
     Returns:
         ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair);
         with ``return_off_table``, also ``off_table [N]`` (int64): each UAV's pairs that were free
         only because their relative state lay off the tables' box (vertically cleared pairs are
-        not counted).
+        not counted); with ``vertical``, last, the path-angle rates ``[N]`` [rad/s] of the held
+        UAVs (NaN: not held).
     """
     tset = TableSet.of(tables)
     n, k = nbr.shape
@@ -415,6 +444,7 @@ def filter_rates(
     rates = command.astype(float).copy()
     cls = np.zeros(n, dtype=np.int8)
     off = np.zeros(n, dtype=np.int64)
+    grate = np.full(n, np.nan)
     if n and k:
         pair_cls, _, lines = _pair_terms(tset, pos, psi, nbr, airframe, dt)
         pair_cls = pair_cls.reshape(n, k)
@@ -425,12 +455,28 @@ def filter_rates(
         for i in np.flatnonzero(cls > FREE):  # the oracle may loop over the UAVs that act
             tab = tset.tables[int(tset.pair[airframe[i], airframe[i]])]
             umax = float(tab.dynamics.u_max[0])
-            on = act[i]
+            on = act[i].copy()
+            if vertical is not None:
+                gam, gmax, grm, spd, rad = vertical
+                j = nbr[i, on]
+                climb = spd * np.sin(gmax)
+                hold = hold_direction(
+                    pos[j, 2] - pos[i, 2], gam[i], gmax[i], grm[i], spd[i], climb[i], climb[j],
+                    np.maximum(rad[i], rad[j]), dt,
+                )  # fmt: skip
+                dirs = set(np.unique(hold[hold != 0]).tolist())
+                if len(dirs) == 1:  # every holdable pair asks the same way: hold them
+                    grate[i] = dirs.pop() * grm[i]
+                    on[np.flatnonzero(on)[hold != 0]] = False
+                    if not on.any():
+                        continue  # the rule command stands
+            em = pair_cls[i, on] == EMERGENCY
             rates[i] = _choose(
-                la[i, on], lb[i, on], na[i, on], nb[i, on], pair_cls[i, on] == EMERGENCY,
-                int(on.sum()), int(cls[i]), float(rates[i]), umax,
+                la[i, on], lb[i, on], na[i, on], nb[i, on], em, int(on.sum()),
+                EMERGENCY if em.any() else CONFLICT, float(rates[i]), umax,
             )  # fmt: skip
-    return (rates, cls, off) if return_off_table else (rates, cls)
+    out = (rates, cls, off) if return_off_table else (rates, cls)
+    return out + (grate,) if vertical is not None else out
 
 
 def _compiled(*fns):
@@ -477,20 +523,38 @@ def _air3d_line(
     return a, b
 
 
+@jit(inline="always")
+def _hold(dz, gamma, gmax, grm, speed, climb, climb_other, radius, dt):
+    """Scalar twin of :func:`hold_direction`."""
+    s = -1.0 if dz > 0.0 else 1.0
+    g = -s * gamma
+    t_r = (gmax + g) / grm if grm > 0.0 else math.inf
+    gp = max(g, 0.0)
+    loss = climb_other * t_r + (speed * gp * gp / (2.0 * grm) if grm > 0.0 else 0.0)
+    loss += (climb + climb_other) * dt
+    if climb >= climb_other and grm > 0.0 and abs(dz) >= radius + loss:
+        return int(s)
+    return 0
+
+
 @kernel
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
     gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, n_tab, nx_tab, ny_tab, np_tab, dmax_n,
-    va_band, vb_band, line_a, line_b, held_a, held_b, em, out_rates, out_cls, out_off,
+    va_band, vb_band, line_a, line_b, held_a, held_b, em, vert, gamma, gmax, grm, speed, rc, hold,
+    out_rates, out_cls, out_off, out_grate,
 ):  # fmt: skip
     # pairs are the rows of nbr_a then nbr_b (mates, then threats); pair (i, j) is read on table
     # pair[airframe[i], airframe[j]]. A UAV with on[i] False is not filtered (rate NaN, class
     # free); its command is gain * dpsi saturated at rate_max. out_off[i] counts its pairs that
-    # are free only because they lie off the table. line_*, held_*, em [N, ka + kb]: scratch.
+    # are free only because they lie off the table. line_*, held_*, em, hold [N, ka + kb]:
+    # scratch. With vert, the vertical hold (hold_direction): out_grate[i] is the path-angle rate
+    # of a held UAV (NaN: not held).
     n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
     two_pi = 2.0 * math.pi
     ka, kb = nbr_a.shape[1], nbr_b.shape[1]
     for i in prange(pos.shape[0]):
+        out_grate[i] = math.nan
         if not on[i]:
             out_rates[i], out_cls[i], out_off[i] = math.nan, 0, 0
             continue
@@ -534,13 +598,37 @@ def _air3d_filter(
                     dmax_n[t], va_band[t], vb_band[t], cr, sr, xr, yr, dt,
                 )  # fmt: skip
             held_a[i, m], held_b[i, m] = a, b
+            hold[i, m] = 0
+            if vert:
+                hold[i, m] = _hold(
+                    pos[j, 2] - pos[i, 2], gamma[i], gmax[i], grm[i], speed[i],
+                    speed[i] * math.sin(gmax[i]), speed[j] * math.sin(gmax[j]), max(rc[i], rc[j]),
+                    dt,
+                )  # fmt: skip
             m += 1
             u_i = umax[t]
             cls = max(cls, EMERGENCY if v < 0.0 else CONFLICT)
         out_cls[i] = cls
         out_off[i] = off
         rate = min(max(gain[i] * dpsi[i], -rate_max[i]), rate_max[i])
-        if cls > 0:
+        if cls > 0 and vert:
+            up, down = False, False
+            for q in range(m):
+                up = up or hold[i, q] > 0
+                down = down or hold[i, q] < 0
+            if up != down:  # every holdable pair asks the same way: hold them, keep the rest
+                out_grate[i] = grm[i] if up else -grm[i]
+                kept, cls = 0, CONFLICT
+                for q in range(m):
+                    if hold[i, q] == 0:
+                        line_a[i, kept], line_b[i, kept] = line_a[i, q], line_b[i, q]
+                        held_a[i, kept], held_b[i, kept] = held_a[i, q], held_b[i, q]
+                        em[i, kept] = em[i, q]
+                        if em[i, q]:
+                            cls = EMERGENCY
+                        kept += 1
+                m = kept
+        if cls > 0 and m > 0:
             rate = _choose_jit(line_a[i], line_b[i], held_a[i], held_b[i], em[i], m, cls, rate, u_i)
         out_rates[i] = rate
 
@@ -555,7 +643,9 @@ def filter_rates_air3d(tables, pos, psi, nbr, command, dt, return_off_table=Fals
     return out if return_off_table else out[:2]
 
 
-def filter_commands(tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None):
+def filter_commands(
+    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None
+):
     """The decision layer as one compiled call, for the simulator: UAV i's command
     ``clip(gain·dpsi, ±rate_max)`` [rad/s] is filtered on its pairs ``mates`` ``[N, k]`` and
     ``threats`` ``[N, k']`` if ``on[i]``, each pair on the table of its two airframes
@@ -564,29 +654,41 @@ def filter_commands(tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, 
     Returns:
         ``(rates [N], class [N], off_table [N])``: the filtered rates (NaN where ``on`` is False:
         not filtered), each UAV's class, and the number of its pairs that were free only because
-        they lay off the tables' box (int64, 0 where ``on`` is False).
+        they lay off the tables' box (int64, 0 where ``on`` is False); with ``vertical`` (see
+        :func:`filter_rates`), last, the held UAVs' path-angle rates ``[N]`` (NaN: not held).
         :func:`filter_commands_reference` is its NumPy oracle.
     """
     tset = TableSet.of(tables)
     n = pos.shape[0]
     airframe = _airframes(tset, n, airframe)
     rates, cls, off = np.empty(n), np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64)
+    grate = np.empty(n)
     width = max(1, mates.shape[1] + threats.shape[1])
     scratch = [np.empty((n, width)) for _ in range(4)] + [np.empty((n, width), np.bool_)]
+    if vertical is None:
+        zero = np.zeros(n)
+        vert = (False, zero, zero, zero, zero, zero)
+    else:
+        vert = (True, *(np.ascontiguousarray(v, dtype=float) for v in vertical))
     _air3d_filter(
         pos, psi, mates, threats, on, airframe, gain, dpsi, rate_max, float(dt),
-        *tset.kernel_terms, *scratch, rates, cls, off,
+        *tset.kernel_terms, *scratch, *vert, np.empty((n, width), np.int64), rates, cls, off,
+        grate,
     )  # fmt: skip
-    return rates, cls, off
+    return (rates, cls, off) if vertical is None else (rates, cls, off, grate)
 
 
 def filter_commands_reference(
-    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None
+    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None
 ):
     """NumPy oracle of :func:`filter_commands` (through :func:`filter_rates`)."""
     command = np.clip(gain * dpsi, -rate_max, rate_max)
     pairs = np.where(on[:, None], np.concatenate([mates, threats], axis=1), -1)
-    rates, cls, off = filter_rates(
-        tables, pos, psi, pairs, command, dt, return_off_table=True, airframe=airframe
-    )
-    return np.where(on, rates, np.nan), cls, off
+    out = filter_rates(
+        tables, pos, psi, pairs, command, dt, return_off_table=True, airframe=airframe,
+        vertical=vertical,
+    )  # fmt: skip
+    rates, cls, off = out[:3]
+    if vertical is None:
+        return np.where(on, rates, np.nan), cls, off
+    return np.where(on, rates, np.nan), cls, off, np.where(on, out[3], np.nan)
