@@ -441,8 +441,8 @@ def test_vertical_hold_matches_its_oracle_and_holds_some_pairs(tables):
                 rng.uniform(15.0, 25.0, n), np.full(n, 5.0))  # fmt: skip
     tab = dataclasses.replace(tables, vertical_clearance=80.0)
     args = (tab, pos, psi, mates, threats, on, gain, dpsi, rmax, 0.05)
-    r1, c1, o1, g1 = filter_commands_reference(*args, vertical=vertical)
-    r2, c2, o2, g2 = filter_commands(*args, vertical=vertical)
+    r1, c1, _, g1 = filter_commands_reference(*args, vertical=vertical)
+    r2, c2, _, g2 = filter_commands(*args, vertical=vertical)
     np.testing.assert_array_equal(c1, c2)
     np.testing.assert_allclose(r1, r2, atol=1e-12)
     np.testing.assert_array_equal(g1, g2)  # NaN (not held) alike, and ±rate alike

@@ -202,7 +202,7 @@ def _preferred_steps(pos, psi, target, i):
     dx, dy = target[i, 0] - pos[i, 0], target[i, 1] - pos[i, 1]
     if not dx * dx + dy * dy > 1e-18:  # NaN (no target) fails too
         return 0
-    return int(round(_wrap(math.atan2(dy, dx) - psi[i]) / STEP))
+    return round(_wrap(math.atan2(dy, dx) - psi[i]) / STEP)
 
 
 @jit(inline="always")
@@ -332,9 +332,7 @@ def evasion_reference(s: Sense) -> RuleOutput:
     best_free = np.argmin(free_c, axis=1)
     worst_o = worst[:, order]
     best_any = order[np.argmax(np.where(free[:, order], -np.inf, worst_o), axis=1)]
-    choice = np.where(
-        band.any(axis=1), best_clear, np.where(free.any(axis=1), best_free, best_any)
-    )
+    choice = np.where(band.any(axis=1), best_clear, np.where(free.any(axis=1), best_free, best_any))
     psi_e = wrap_angle(pc[rows, choice])
     rn = r[rows, near_q]
     elev = np.arctan2(rn[:, 2], np.hypot(rn[:, 0], rn[:, 1]))

@@ -51,9 +51,9 @@ __all__ = [
     "filter_commands_reference",
     "filter_rates",
     "filter_rates_air3d",
+    "hold_direction",
     "maximin_rate",
     "relative_states",
-    "hold_direction",
     "vertical_clearance",
 ]
 
@@ -476,7 +476,7 @@ def filter_rates(
                 EMERGENCY if em.any() else CONFLICT, float(rates[i]), umax,
             )  # fmt: skip
     out = (rates, cls, off) if return_off_table else (rates, cls)
-    return out + (grate,) if vertical is not None else out
+    return (*out, grate) if vertical is not None else out
 
 
 def _compiled(*fns):
