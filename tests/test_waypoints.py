@@ -137,3 +137,39 @@ def test_route_is_capture_then_targets():
     wr, tr = route_reference(pos, swarm, waypoint, wps, first, last, origin, look, radius, n_swarms)
     np.testing.assert_array_equal(wp, wr)
     np.testing.assert_allclose(tgt, tr, atol=1e-9)
+
+
+@pytest.mark.parametrize("impl", [targets, targets_reference])
+def test_a_holding_swarm_homes_on_its_last_waypoint_once_done(impl):
+    # the test_direct_targets picture with UAV 4 (past the end of its route) holding, and UAV 3
+    # (no route) holding: only a UAV whose route is done homes on its last waypoint
+    pos = np.zeros((5, 3))
+    swarm = np.array([0, 0, 1, 2, 0])
+    waypoint = np.array([0, 1, 2, -1, 2])
+    first = np.array([0, 0, 2, -1, 0])
+    last = np.array([1, 1, 2, -1, 1])
+    hold = np.array([True, False, True, True, True])
+    args = (pos, swarm, waypoint, WAYPOINTS, first, last, np.zeros((5, 3)), np.zeros(5), 3)
+    t = impl(*args, hold)
+    np.testing.assert_array_equal(t[[0, 1, 2, 4]], WAYPOINTS[[0, 1, 2, 1]])
+    assert np.isnan(t[3]).all()
+    np.testing.assert_array_equal(impl(*args, None)[:3], t[:3])  # no hold: as before
+    assert np.isnan(impl(*args, None)[4]).all()
+
+
+def test_a_holding_swarm_loiters_at_its_destination():
+    from swarmguard import build
+    from swarmguard.scenario import parse_scenario
+    from swarmguard.simulate import step
+
+    ends = {}
+    for hold in (True, False):
+        # one UAV: homing alone steers (in a flock, the other rules can cancel a target behind)
+        swarm = {"count": 1, "center": [0.0, 0.0, 100.0], "waypoints": [[400.0, 0.0, 100.0]],
+                 "hold": hold}  # fmt: skip
+        state, params = build(parse_scenario({"simulation": {"duration": 60.0}, "swarms": [swarm]}))
+        for _ in range(1200):
+            state = step(state, params)
+        ends[hold] = np.linalg.norm(state.pos[:, :2].mean(axis=0) - [400.0, 0.0])
+        assert (state.waypoint == 1).all()  # arrived either way
+    assert ends[True] < 150.0 < ends[False]  # 60 s at 20 m/s: it would be far past

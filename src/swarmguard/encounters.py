@@ -120,6 +120,7 @@ def _swarm(name, count, speed, start, waypoints, heading) -> dict:
         "name": name, "count": int(count), "spread": round(_spread(count), 3),
         "center": [float(v) for v in start], "heading_deg": math.degrees(heading),
         "waypoints": [[float(v) for v in w] for w in waypoints], "uav": {"speed": float(speed)},
+        "hold": True,  # loiter at the destination: stragglers can find the swarm again
     }  # fmt: skip
 
 

@@ -57,6 +57,8 @@ class FlightParams:
             for every UAV).
         guided: ``[N]`` bool, an intruder that follows its waypoints (``intruders.guided_rates``);
             None: none does.
+        route_hold: ``[N]`` bool, the UAV's swarm holds (loiters) on its last waypoint once its
+            route is done (``waypoints.route``); None: no swarm holds.
     """
 
     dt: float
@@ -94,6 +96,7 @@ class FlightParams:
     safety_tables: object = None
     safety_airframe: np.ndarray | None = None
     guided: np.ndarray | None = None
+    route_hold: np.ndarray | None = None
 
     @property
     def n(self) -> int:

@@ -240,7 +240,7 @@ def _step(
     waypoint, target = (route_reference if ref else route)(
         state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
         params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
-        params.n_swarms,
+        params.n_swarms, params.route_hold,
     )  # fmt: skip
     override = override_gamma = None
     if params.any_scripted:  # intruders fly their script, not a decision

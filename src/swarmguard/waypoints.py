@@ -3,7 +3,8 @@
 A swarm follows its route of waypoints (the seed's "tracking signal", eqs 18–19). The swarm, not
 each member, captures a waypoint. When the swarm's centroid comes inside the capture radius, every
 member moves on to the next waypoint. Past the last one the route is done and the target is NaN
-(homing goes quiet).
+(homing goes quiet), unless the swarm *holds* (``hold``, per UAV): then every member keeps homing
+on the last waypoint itself, so the swarm loiters at its destination and its stragglers join it.
 
 The homing target comes in two kinds (``lookahead``, per swarm):
 
@@ -55,10 +56,16 @@ def _centroids(pos, swarm, n_swarms):
 
 
 @jit
-def _targets_kernel(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, out):
+def _targets_kernel(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, hold, out
+):  # fmt: skip
     cen = _centroids(pos, swarm, n_swarms)
     for i in range(pos.shape[0]):
         w = waypoint[i]
+        if hold[i] and last[i] >= 0 and w == last[i] + 1:
+            for a in range(3):  # the route is done: loiter on its last waypoint
+                out[i, a] = waypoints[last[i], a]
+            continue
         if not (0 <= w <= last[i]):
             out[i, 0] = out[i, 1] = out[i, 2] = np.nan
             continue
@@ -85,28 +92,40 @@ def _targets_kernel(pos, swarm, waypoint, waypoints, first, last, origin, lookah
         out[i, 2] = pos[i, 2] + pz - cen[s, 2]
 
 
-def targets(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms: int):
+def _holds(hold, n: int) -> np.ndarray:
+    return np.zeros(n, np.bool_) if hold is None else np.ascontiguousarray(hold, dtype=np.bool_)
+
+
+def targets(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms: int, hold=None
+):
     """Homing target ``[N, 3]`` [m] of every UAV; NaN rows where there is none (compiled).
 
     Args:
         pos: ``[N, 3]`` [m]; swarm: ``[N]``; waypoint, first, last: ``[N]`` route indices.
         waypoints: ``[W, 3]`` [m]; origin: ``[N, 3]`` start of each route [m];
         lookahead: ``[N]`` [m] (0: home on the waypoint itself).
+        hold: ``[N]`` bool, or None (no UAV holds): past its last waypoint the UAV homes on it.
     """
     out = np.empty((pos.shape[0], 3))
     _targets_kernel(
         pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead,
-        int(n_swarms), out,
+        int(n_swarms), _holds(hold, pos.shape[0]), out,
     )  # fmt: skip
     return out
 
 
-def targets_reference(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms):
+def targets_reference(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, hold=None
+):
     """NumPy oracle of :func:`targets`."""
     n = pos.shape[0]
     live = (waypoint >= 0) & (waypoint <= last)
-    if waypoints.shape[0] == 0 or not live.any():
+    held = _holds(hold, n) & (last >= 0) & (waypoint == last + 1)
+    if waypoints.shape[0] == 0:
         return np.full((n, 3), np.nan)
+    if not live.any():
+        return np.where(held[:, None], waypoints[np.maximum(last, 0)], np.nan)
     w = np.where(live, waypoint, 0)
     b = waypoints[w]
     a = np.where((w > first)[:, None], waypoints[np.maximum(w - 1, 0)], origin)
@@ -118,7 +137,8 @@ def targets_reference(pos, swarm, waypoint, waypoints, first, last, origin, look
     follow = pos + (a + along[:, None] * u) - cen
     direct = (lookahead <= 0) | (length <= 0)
     out = np.where(direct[:, None], b, follow)
-    return np.where(live[:, None], out, np.nan)
+    out = np.where(live[:, None], out, np.nan)
+    return np.where(held[:, None], waypoints[np.maximum(last, 0)], out)
 
 
 @jit
@@ -164,13 +184,19 @@ def capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms: i
 
 @jit
 def _route_kernel(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, wp_out, tgt
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, hold,
+    wp_out, tgt,
 ):  # fmt: skip
     _capture_kernel(pos, swarm, waypoint, waypoints, radius, last, n_swarms, wp_out)
-    _targets_kernel(pos, swarm, wp_out, waypoints, first, last, origin, lookahead, n_swarms, tgt)
+    _targets_kernel(
+        pos, swarm, wp_out, waypoints, first, last, origin, lookahead, n_swarms, hold, tgt
+    )
 
 
-def route(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms: int):
+def route(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms: int,
+    hold=None,
+):  # fmt: skip
     """Capture, then the homing targets of the (possibly advanced) waypoints, in one compiled call.
 
     The simulator calls this at the start of a step: a waypoint the swarm reached during the last
@@ -183,18 +209,18 @@ def route(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radiu
     tgt = np.empty((pos.shape[0], 3))
     _route_kernel(
         pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead, radius,
-        int(n_swarms), wp_out, tgt,
+        int(n_swarms), _holds(hold, pos.shape[0]), wp_out, tgt,
     )  # fmt: skip
     return wp_out, tgt
 
 
 def route_reference(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, hold=None
 ):
     """NumPy oracle of :func:`route`."""
     wp = capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms)
     return wp, targets_reference(
-        pos, swarm, wp, waypoints, first, last, origin, lookahead, n_swarms
+        pos, swarm, wp, waypoints, first, last, origin, lookahead, n_swarms, hold
     )
 
 

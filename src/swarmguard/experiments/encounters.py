@@ -15,8 +15,10 @@ Measures per encounter (docs/model.md, "Generated encounters"), from every step 
   of another group): exact every step below ``CLOSE_RADIUS``, sampled every ``SEP_EVERY`` steps
   out to ``MEASURE_RADIUS`` (larger separations are reported as none, "farther");
 - per swarm: route completed (the swarm captured its last waypoint) and when, against its
-  undisturbed time; stranded members (farther than ``STRANDED_M`` from their swarm's centroid when
-  the swarm arrived, i.e. captured its last waypoint, or at the end of the run if it never did);
+  undisturbed time; stranded members (farther than ``STRANDED_M`` from their swarm's centroid at
+  the end of the run; generated swarms hold at their destination once there, so a straggler that
+  finds its swarm again is not stranded), and, as a second count, the members that far when the
+  swarm arrived (captured its last waypoint; at the end if it never did);
   re-formed (after the last sample a threat was within detection, its scale back within
   ``REFORM_FACTOR`` of its scale when the first threat came within detection, as in
   :mod:`.encounter`; swarms that never sensed a threat are not counted).
@@ -51,7 +53,7 @@ __all__ = [
 
 MECHANISMS = ("overall", "member", "none")
 SAFETY = ("off", "filter")
-#: a member is stranded when, as its swarm arrives, it is farther from its swarm's centroid than both
+#: a member is stranded when, at the end of the run, it is farther from its swarm's centroid than both
 #: STRANDED_M [m] and STRANDED_FACTOR times the largest member distance of the same swarm flown
 #: alone (a formed swarm of 100 spans about 600 m: its edge members are not stranded)
 STRANDED_M = 500.0
@@ -154,11 +156,15 @@ class Flight:
     stranded: np.ndarray
     reformed: np.ndarray
     undisturbed_t: np.ndarray | None = None
-    #: per member when its swarm arrived (or at the end, if it never did): distance to its
-    #: swarm's centroid [m] and its swarm; per swarm the largest such distance (the final scale)
+    #: per member at the end of the run: distance to its swarm's centroid [m] and its swarm; per
+    #: swarm the largest such distance (the final scale)
     end_dist: np.ndarray | None = None
     end_swarm: np.ndarray | None = None
     final_scale: np.ndarray | None = None
+    #: per member when its swarm arrived (at the end if it never did) [m], and per swarm the
+    #: members stranded then
+    arrive_dist: np.ndarray | None = None
+    stranded_arrival: np.ndarray | None = None
     worst: dict = field(default_factory=dict)
 
     def encounter_rows(self) -> list[dict]:
@@ -261,16 +267,16 @@ def fly(
         if seen.size:
             pre = scales[seen[0], s]
             reformed[s] = float((scales[seen[-1] :, s] <= REFORM_FACTOR * pre).any())
-    # at its swarm's arrival (past the last waypoint the route gives no target and the swarms
-    # drift), or at the end of the run for a swarm that never arrived
+    # at the end of the run, and at the swarm's arrival (at the end for one that never arrived)
     end_dist = centroid_distances(state.pos[member], end_swarm, n_sw)
-    end_dist = np.where(np.isnan(arrive_dist), end_dist, arrive_dist)
+    arrive_dist = np.where(np.isnan(arrive_dist), end_dist, arrive_dist)
     strand = np.bincount(end_swarm[end_dist > STRANDED_M], minlength=n_sw)
     flight = Flight(
         sc.name.removesuffix("-world"), sc.swarms[0].mechanism, sc.swarms[0].safety,
         n_pairs > 0, n_pairs, min_within, min_across, slot_of_group[:n_sw], done_t, strand,
         reformed, end_dist=end_dist, end_swarm=end_swarm,
-        final_scale=_max_by(end_dist, end_swarm, n_sw),
+        final_scale=_max_by(end_dist, end_swarm, n_sw), arrive_dist=arrive_dist,
+        stranded_arrival=np.bincount(end_swarm[arrive_dist > STRANDED_M], minlength=n_sw),
     )  # fmt: skip
     # the worst encounters as trajectories in their own frame: most pairs, then closest
     order = np.lexsort((np.minimum(min_within, min_across), -n_pairs))[:KEEP_WORST]
@@ -283,13 +289,14 @@ def fly(
     return flight
 
 
-def stranded_against(flight: Flight, alone: Flight) -> np.ndarray:
-    """``[S]`` members of each swarm of ``flight`` stranded when it arrived (or at the end, if it
-    never did): farther from their swarm's centroid than both ``STRANDED_M`` and
-    ``STRANDED_FACTOR`` times that swarm's final scale in the undisturbed flight ``alone``
-    (the same swarms, flown alone)."""
+def stranded_against(flight: Flight, alone: Flight, arrival: bool = False) -> np.ndarray:
+    """``[S]`` members of each swarm of ``flight`` stranded at the end of the run (with
+    ``arrival``: when the swarm arrived, or at the end if it never did): farther from their
+    swarm's centroid than both ``STRANDED_M`` and ``STRANDED_FACTOR`` times that swarm's final
+    scale in the undisturbed flight ``alone`` (the same swarms, flown alone)."""
     limit = np.maximum(STRANDED_M, STRANDED_FACTOR * alone.final_scale)
-    far = flight.end_dist > limit[flight.end_swarm]
+    dist = flight.arrive_dist if arrival else flight.end_dist
+    far = dist > limit[flight.end_swarm]
     return np.bincount(flight.end_swarm[far], minlength=limit.size)
 
 
@@ -323,6 +330,7 @@ def run(
         f.family = family
         f.undisturbed_t = alone.done_t
         f.stranded = stranded_against(f, alone)
+        f.stranded_arrival = stranded_against(f, alone, arrival=True)
         out.append(f)
     return out
 
@@ -356,6 +364,9 @@ def rows(flights: list[Flight]) -> list[dict]:
             "median_time_ratio": float(np.median(ratio[known][done])) if done.any() else math.nan,
             "stranded_members": int(f.stranded.sum()),
             "encounters_stranding": int(np.bincount(f.swarm_slot, f.stranded > 0, m).astype(bool).sum()),
+            "stranded_at_arrival": (
+                int(f.stranded_arrival.sum()) if f.stranded_arrival is not None else 0
+            ),
             "reformed": float(f.reformed[met].mean()) if met.any() else math.nan,
         })  # fmt: skip
     return out

@@ -89,6 +89,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
     base = DistancesConfig()
     scripted, rate, window = [np.zeros(sc.n_uav - len(sc.intruders), bool)], [], []
     guided = [np.zeros(sc.n_uav - len(sc.intruders), bool)]
+    hold = [np.full(s.count, s.hold, bool) for s in sc.swarms] + [np.zeros(len(sc.intruders), bool)]
     for k, it in enumerate(sc.intruders):
         sid = len(sc.swarms) + k
         pos.append(np.asarray([it.start], dtype=float))
@@ -163,6 +164,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         safety_tables=_tables(sc),
         safety_airframe=airframes(sc)[1],
         guided=np.concatenate(guided),
+        route_hold=np.concatenate(hold) if any(s.hold for s in sc.swarms) else None,
         **arr,
     )
     return state, params
