@@ -158,8 +158,10 @@ def test_stranded_is_relative_to_the_undisturbed_spread():
 def test_a_small_campaign_per_family_is_safe_with_the_filter(tmp_path, monkeypatch):
     """Issue 11: with the member mechanism and the filter, one encounter of every family (planar
     families in one world, 3-D in another; 21^3 tables to keep the suite fast) has no collision.
-    Liveness is measured, not asserted: docs/results.md reports where it falls short (with
-    21^3 tables and two encounters per family, 3 of 27 swarms did not complete their route)."""
+    Liveness is asserted in 3-D, where the vertical hold made it (before it, the filter held
+    stacked members side by side: 39 % of routes done in time on 8 encounters). In the plane it is
+    measured, not asserted: with these coarse tables the `sizes` encounter (20 against 80) does
+    not complete, where the default tables do (docs/results.md)."""
     monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
     planar = [e for f in FAMILIES if f != "3d" for e in generate(f, 1, seed=5)]
     for units in (planar, generate("3d", 1, seed=5)):
@@ -168,3 +170,9 @@ def test_a_small_campaign_per_family_is_safe_with_the_filter(tmp_path, monkeypat
         bad = [(e.family, e.index) for e, c in zip(units, flight.collided, strict=True) if c]
         assert not bad, (bad, np.minimum(flight.min_within, flight.min_across).min())
         assert np.minimum(flight.min_within, flight.min_across).min() > 5.0
+    # 3-D liveness: every swarm within 1.5x its undisturbed time, none of its members stranded
+    sc, groups, _ = ge.pack(units, "none", "off", alone=True, safety_grid=21)
+    alone = ge.fly(sc, groups, groups.size)
+    flight.undisturbed_t = alone.done_t
+    assert (flight.time_ratio() <= ge.COMPLETION_FACTOR).all(), flight.time_ratio()
+    assert ge.stranded_against(flight, alone).sum() == 0
