@@ -228,24 +228,22 @@ class PeersConfig(_Model):
 
     Attributes:
         separation: the distance each method keeps [m]: ORCA's two agent radii, MVP's protected
-            zone radius, the CBF's collision-cone radius.
-        lookahead: ORCA's time horizon and MVP's conflict look-ahead [s].
+            zone radius, the CBF barrier's radius r.
+        lookahead: ORCA's time horizon, MVP's conflict look-ahead and the CBF barrier's [s].
         mvp_margin: MVP's resolution factor on the protected zone (BlueSky's ``resofach``).
-        cbf_alpha1: the high-order CBF's first gain α₁ [1/s]: ψ₁ = ḣ₀ + α₁ h₀ (1/α₁ is how
-            far ahead a closing pair counts).
-        cbf_alpha: its second gain α₂ [1/s]: the condition is ψ̇₁ ≥ −α₂ ψ₁.
-        cbf_range: the CBF constrains the pairs closer than this [m]; it should exceed
-            2 v_close / α₁ (the distance where ψ₁ = 0 for a pair closing at v_close), or pairs
-            enter it already unsafe.
+        cbf_alpha: the CBF's gain α [1/s]: the condition on the CPA barrier h is ḣ ≥ −α h (1/α
+            is how fast a pair may approach conflict); the barrier's look-ahead is ``lookahead``.
+        cbf_range: the CBF constrains the pairs closer than this [m]. Pairs farther than
+            separation + lookahead × (the largest closing speed) cannot be in conflict within the
+            look-ahead (340 m for 20 m/s UAVs and the defaults).
         cbf_slack_weight: weight of the slack of the relaxed QP flown when the QP is infeasible.
     """
 
     separation: float = Field(20.0, gt=0, le=MAX_LENGTH)
     lookahead: float = Field(8.0, gt=0, le=1e4)
     mvp_margin: float = Field(1.05, ge=1.0, le=10.0)
-    cbf_alpha1: float = Field(0.5, gt=0, le=1e3)
     cbf_alpha: float = Field(1.0, gt=0, le=1e3)
-    cbf_range: float = Field(300.0, gt=0, le=MAX_LENGTH)
+    cbf_range: float = Field(400.0, gt=0, le=MAX_LENGTH)
     cbf_slack_weight: float = Field(1.0, gt=0)
 
 
