@@ -1,5 +1,6 @@
 """The peer methods against their reference behaviour on hand geometry: ORCA's reciprocal
-sidestep, MVP's prescribed displacement, the CBF's barrier and its QP against an exact oracle."""
+sidestep, MVP's prescribed displacement, the CBF's barrier (its derivative, its safe set) and
+its QP against a reference solver."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import pytest
 from swarmguard import build, simulate, step
 from swarmguard.conflicts import cpa
 from swarmguard.controllers import from_scenario, make_controller
-from swarmguard.controllers.cbf import _interval, constraints, filter_reference
-from swarmguard.controllers.heading import heading_rate
+from swarmguard.controllers.cbf import barrier, constraints, solve_reference, unordered_pairs
+from swarmguard.controllers.heading import heading_rate, sensed_pairs
 from swarmguard.controllers.mvp import mvp_displacement
 from swarmguard.neighbors import mates_and_threats
 from swarmguard.scenario import ScenarioError, parse_scenario
@@ -110,54 +111,152 @@ def test_mvp_controller_flies_the_heading_of_the_displaced_velocity():
     np.testing.assert_allclose(got, np.clip(params.k_psi * nominal, -1, 1))
 
 
-def test_cbf_qp_by_osqp_matches_the_exact_oracle():
+def test_cbf_barrier_derivative_is_the_formula():
+    # h along a short flight with set turn rates, against ḣ = 2 m·v + g_i u_i + g_j u_j, in each
+    # piece of t̄ (middle, at the horizon); mid-point rule, so the error is O(dt²)
+    rng = np.random.default_rng(3)
+    speed, dt, r, horizon = np.array([20.0, 17.0]), 1e-4, 20.0, 8.0
+    pieces = set()
+    for _ in range(40):
+        pos = rng.uniform(-300, 300, size=(2, 2))
+        psi, u = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-0.6, 0.6, 2)
+
+        def h_at(t, pos=pos, psi=psi, u=u):
+            # exact arcs of constant turn rate
+            ps = psi + u * t
+            x = pos + (speed / u)[:, None] * np.stack(
+                [np.sin(ps) - np.sin(psi), -np.cos(ps) + np.cos(psi)], axis=1
+            )
+            return constraints(x, ps, speed, np.array([0]), np.array([1]), r, horizon, 1.0)
+
+        g_i, g_j, _, _ = h_at(0.0)
+        vel = speed[:, None] * np.stack([np.cos(psi), np.sin(psi)], axis=1)
+        p, v = pos[1] - pos[0], vel[1] - vel[0]
+        _, m, tbar = barrier(p[None], v[None], r, horizon)
+        if tbar[0] == 0.0:
+            continue  # opening: no condition
+        pieces.add("horizon" if tbar[0] == horizon else "middle")
+        want = 2.0 * float(m[0] @ v) + g_i[0] * u[0] + g_j[0] * u[1]
+        got = (h_at(dt)[3][0] - h_at(-dt)[3][0]) / (2 * dt)
+        assert got == pytest.approx(want, rel=1e-4, abs=1e-3)
+    assert pieces == {"horizon", "middle"}
+
+
+def test_cbf_straight_flight_keeps_a_pair_out_of_conflict():
+    # the property that makes the QP feasible in the safe set: every pair with h >= 0 whose
+    # closest approach is inside the look-ahead asks for no turn (b <= 0, u = 0 meets it)
+    rng = np.random.default_rng(8)
+    pos = rng.uniform(-400, 400, size=(300, 2))
+    psi, speed = rng.uniform(-np.pi, np.pi, 300), rng.uniform(10, 30, 300)
+    i, j = np.arange(0, 300, 2), np.arange(1, 300, 2)
+    _, _, b, h = constraints(pos, psi, speed, i, j, 20.0, 8.0, 1.0)
+    vel = speed[:, None] * np.stack([np.cos(psi), np.sin(psi)], axis=1)
+    _, _, tbar = barrier(pos[j] - pos[i], vel[j] - vel[i], 20.0, 8.0)
+    inner = (h >= 0) & (tbar < 8.0)
+    assert inner.sum() > 30 and np.all(b[inner] <= 1e-9)
+    # and a pair already in conflict asks for one (h < 0, closing: b > 0)
+    assert np.all(b[(h < 0) & (tbar > 0)] > 0)
+
+
+def test_cbf_qp_by_osqp_matches_the_reference():
     sc = pair("cbf", (-100, 0), (100, 0), 0, 180)
     state, params = build(sc)
     ctrl = from_scenario(sc, state, params)
+    w = float(ctrl.settings.cbf_slack_weight)
     rng = np.random.default_rng(5)
-    feasible = infeasible = 0
-    for _ in range(150):
-        m = int(rng.integers(1, 6))
-        g, b = rng.normal(size=m) * 100.0, rng.normal(size=m) * 30.0
-        u_nom, rmax = float(rng.normal()), 0.7
-        u, ok = ctrl._solve_one(u_nom, rmax, g, b)
-        want, want_ok = filter_reference(
-            np.array([u_nom]), np.array([rmax]), g, b, np.zeros(m, np.int64)
+    relaxed = hard = 0
+    for _ in range(40):
+        n, k = int(rng.integers(2, 6)), int(rng.integers(1, 7))
+        rows_i = rng.integers(0, n, k)
+        rows_j = (rows_i + rng.integers(1, n, k)) % n
+        j_free = rng.random(k) < 0.7
+        g_i, g_j = rng.normal(size=k), rng.normal(size=k)  # conditions in rad/s, as flown
+        b = rng.normal(size=k) * 0.6
+        u_nom, rmax = rng.normal(size=n) * 0.5, np.full(n, 0.7)
+        u, delta = ctrl._solve(u_nom, rmax, g_i, g_j, b, rows_i, rows_j, j_free)
+        want_u, want_d = solve_reference(u_nom, rmax, g_i, g_j, b, rows_i, rows_j, j_free, w)
+
+        def cost(u, d, u_nom=u_nom):
+            return float(np.sum((u - u_nom) ** 2) + w * np.sum(d))
+
+        assert cost(u, delta) == pytest.approx(cost(want_u, want_d), rel=1e-3, abs=1e-4)
+        # the hard conditions hold; the urgent ones hold up to their slack
+        uj = np.where(j_free, u[rows_j], 0.0)
+        lhs = g_i * u[rows_i] + g_j * uj
+        assert np.all(lhs >= b - delta - 1e-3 * (1 + np.abs(b)))
+        assert np.all(delta[b <= 0] == 0) and np.all(np.abs(u) <= 0.7 + 1e-9)
+        relaxed += int(np.any(delta > 1e-3))
+        hard += int(not np.any(delta > 1e-3))
+    assert relaxed > 5 and hard > 5  # both kinds of QP were exercised
+
+
+def test_cbf_joint_qp_meets_the_super_conflict_ring_that_per_uav_halves_cannot():
+    # the first version's failure, traced: N UAVs converge on the centre; when their conflicts
+    # reach the look-ahead, halves of the pair conditions ask some UAVs to turn away from the
+    # neighbours on either side at once (an empty interval), while the joint QP meets every
+    # condition (all turning one way, the roundabout) with no slack
+    from swarmguard.experiments.baselines import scenario_for, super_conflict
+
+    sc = scenario_for(super_conflict(16, seed=0), "cbf")
+    state, params = build(sc)
+    ctrl = from_scenario(sc, state, params)
+    s, member, rmax = ctrl.settings, np.ones(state.n, bool), params.psi_rate_max
+
+    def halves_empty(g_i, g_j, b, i, j):
+        # UAV k alone: g u_k >= b / 2 for each of its pairs, |u_k| <= r_max
+        out = 0
+        for k in range(state.n):
+            gk = np.concatenate([g_i[i == k], g_j[j == k]])
+            bk = 0.5 * np.concatenate([b[i == k], b[j == k]])
+            lo = np.max(np.append(bk[gk > 0] / gk[gk > 0], -rmax[k]))
+            hi = np.min(np.append(bk[gk < 0] / gk[gk < 0], rmax[k]))
+            out += int(lo > hi)
+        return out
+
+    for _ in range(600):  # the rules alone fly in, at most 30 s
+        mates, threats = mates_and_threats(
+            state.pos, state.swarm, params.detection, params.max_neighbors
         )
-        assert ok == bool(want_ok[0])
-        if ok:
-            feasible += 1
-            assert u == pytest.approx(want[0], abs=1e-5)
-            lo, hi = _interval(g, b, rmax)
-            assert lo - 1e-6 <= u <= hi + 1e-6
-        else:
-            infeasible += 1
-            assert u == pytest.approx(want[0], abs=1e-3)
-    assert feasible > 20 and infeasible > 20  # both branches were exercised
+        i, j = unordered_pairs(*sensed_pairs(mates, threats), member)
+        g_i, g_j, b, h = constraints(
+            state.pos[:, :2], state.psi, state.speed, i, j, s.separation, s.lookahead,
+            s.cbf_alpha,
+        )  # fmt: skip
+        if halves_empty(g_i, g_j, b, i, j):
+            break
+        state = step(state, params)
+    assert halves_empty(g_i, g_j, b, i, j) > 0 and np.all(h >= 0)  # in the safe set still
+    scale = np.hypot(g_i, g_j)  # as the controller does: each condition in rad/s
+    g_i, g_j, b = g_i / scale, g_j / scale, b / scale
+    u, delta = ctrl._solve(np.zeros(state.n), rmax, g_i, g_j, b, i, j, member[j])
+    assert np.all(delta <= 1e-3)  # below the controller's threshold of a relaxed condition
+    assert np.all(g_i * u[i] + g_j * u[j] >= b - 1e-3)
+    assert np.ptp(u) < 0.05 * np.abs(u).mean()  # the roundabout: every UAV turns alike
 
 
 def test_cbf_barrier_never_negative_while_every_qp_is_feasible():
-    # a 90-degree crossing set to meet at the origin, every pair within cbf_range: both barriers
-    # start >= 0 and stay enforced
-    sc = pair("cbf", (-300, 0), (0, -300), 0, 90, duration=30.0, cbf_range=1000.0)
+    # a 90-degree crossing set to meet at the origin: the barrier starts >= 0 and stays so
+    sc = pair("cbf", (-300, 0), (0, -300), 0, 90, duration=30.0)
     state, params = build(sc)
     ctrl = from_scenario(sc, state, params)
     s = ctrl.settings
-    lows = []
+    hs = []
     for _ in range(round(sc.simulation.duration / sc.simulation.dt)):
-        _, _, psi1, h0 = constraints(
-            state.pos[:, :2], state.psi, state.speed, np.array([0]), np.array([1]),
-            np.array([True]), s.separation, s.cbf_alpha1, s.cbf_alpha,
+        hs.append(
+            constraints(
+                state.pos[:, :2], state.psi, state.speed, np.array([0]), np.array([1]),
+                s.separation, s.lookahead, s.cbf_alpha,
+            )[3][0]
         )  # fmt: skip
-        lows.append((psi1[0], h0[0]))
         state = step(state, params, controller=ctrl)
-    lows = np.asarray(lows)
-    assert lows[0, 0] > 0 and lows[0, 1] > 0
+    hs = np.asarray(hs)
+    assert hs[0] > 0
     assert ctrl.qp_solves > 0 and ctrl.infeasible == 0  # the filter acted, always feasibly
-    # sampled at dt the condition holds to the integration error: psi1 (m^2/s) within 1e-3 of
-    # its start, h0 = d^2 - r^2 >= 0 (the pair never closer than r)
-    assert lows[:, 0].min() > -1e-3 * lows[0, 0]
-    assert lows[:, 1].min() >= 0.0
+    # sampled at dt the condition holds to the integration error: h (m²) never below
+    # -1e-3 r², and the pair never closer than r
+    assert hs.min() > -1e-3 * s.separation**2
+    frames, _ = fly(pair("cbf", (-300, 0), (0, -300), 0, 90, duration=30.0))
+    assert np.linalg.norm(frames[:, 0] - frames[:, 1], axis=1).min() > 0.99 * s.separation
     # the rules alone (no filter) fly into each other: the filter made the difference
     frames, _ = fly(pair("rules", (-300, 0), (0, -300), 0, 90, duration=30.0))
     assert np.linalg.norm(frames[:, 0] - frames[:, 1], axis=1).min() < s.separation

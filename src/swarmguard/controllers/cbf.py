@@ -47,9 +47,14 @@ The conditions with b_k ≤ 0 stay hard: u = 0 meets them all, so with the slack
 feasible and a pair in the safe set is never given up. The urgent ones (b_k > 0: a conflict at the
 horizon, or a pair already in conflict, h < 0) carry a slack with the exact (linear) penalty
 w = ``cbf_slack_weight``: above the largest multiplier the slacks are 0 whenever the hard QP is
-feasible. *Infeasible* (reported as ``infeasible``: steps, and ``relaxed_conditions``:
-pair-steps) is a slack above ``_RELAXED`` [m²/s], 10⁻⁶ of a typical b; those pairs' barriers
-may go on falling. When the nominal rates meet every condition no QP is solved.
+feasible. Each condition is divided by the norm of its gradient (g_i, g_j), so slacks are in
+rad/s whatever the pair, and w = 10 per rad/s is above the multipliers met in the benchmark (a
+larger w slows OSQP's ADMM without changing the answer: at 1,000 it did not converge in 20,000
+iterations on the super-conflict ring of the tests). *Infeasible* (reported as ``infeasible``:
+steps, and ``relaxed_conditions``: pair-steps) is a slack above ``_RELAXED`` = 10⁻³ rad/s (0.15 %
+of r_max; a smaller slack is within what the solver resolves); those pairs' barriers may go on
+falling. When the nominal rates meet every
+condition no QP is solved.
 
 Limits: the exact head-on (j dead ahead, m along both headings) has g = 0, a saddle no smooth
 barrier resolves by symmetry; any asymmetry breaks it. The QP is centralised, like the
@@ -154,7 +159,8 @@ def solve_reference(u_nom, rmax, g_i, g_j, b, rows_i, rows_j, j_free, w):
     return res.x[:n], res.x[n:]
 
 
-#: a slack above this [m²/s] is a relaxed (violated) condition
+#: a slack above this [rad/s, conditions normalised] is a relaxed (violated) condition: 0.15 %
+#: of the default r_max; below it the conditions are met to what the solver resolves
 _RELAXED = 1e-3
 
 
@@ -200,6 +206,8 @@ class CBFController(PeerController):
         res = qp.solve(raise_error=False)
         if res.x is None or not np.all(np.isfinite(res.x)):
             return None
+        if res.info.status_val not in (1, 2):  # solved, solved inaccurate: else its last iterate
+            self.solver_errors += 1
         delta = np.zeros(k)
         delta[soft] = res.x[n:]
         return np.clip(res.x[:n], -rmax, rmax), delta
@@ -218,6 +226,10 @@ class CBFController(PeerController):
         )
         self.h_min = min(self.h_min, float(h.min()))
         self.unsafe_pair_steps += int(np.count_nonzero(h < 0.0))
+        # each condition in rad/s: divided by the norm of its gradient in (u_i, u_j), so that
+        # one slack threshold and one penalty fit every pair (|g| runs from 0 to ~10⁵ m²/s)
+        scale = np.maximum(np.hypot(g_i, g_j), 1e-9)
+        g_i, g_j, b = g_i / scale, g_j / scale, b / scale
         j_free = self.members[j]
         u_j = np.where(j_free, nominal_rate[j], 0.0)
         if np.all(g_i * nominal_rate[i] + g_j * u_j >= b - 1e-9):

@@ -236,7 +236,9 @@ class PeersConfig(_Model):
         cbf_range: the CBF constrains the pairs closer than this [m]. Pairs farther than
             separation + lookahead × (the largest closing speed) cannot be in conflict within the
             look-ahead (340 m for 20 m/s UAVs and the defaults).
-        cbf_slack_weight: weight of the slack of the relaxed QP flown when the QP is infeasible.
+        cbf_slack_weight: the exact (linear) penalty on the slack of an urgent CBF condition
+            [per rad/s]; above the QP's largest multiplier a slack is used only when the
+            conditions cannot all be met.
     """
 
     separation: float = Field(20.0, gt=0, le=MAX_LENGTH)
@@ -244,7 +246,7 @@ class PeersConfig(_Model):
     mvp_margin: float = Field(1.05, ge=1.0, le=10.0)
     cbf_alpha: float = Field(1.0, gt=0, le=1e3)
     cbf_range: float = Field(400.0, gt=0, le=MAX_LENGTH)
-    cbf_slack_weight: float = Field(1.0, gt=0)
+    cbf_slack_weight: float = Field(10.0, gt=0)
 
 
 class ConflictsConfig(_Model):
