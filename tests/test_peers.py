@@ -11,7 +11,7 @@ from swarmguard import build, simulate, step
 from swarmguard.conflicts import cpa
 from swarmguard.controllers import from_scenario, make_controller
 from swarmguard.controllers.cbf import barrier, constraints, solve_reference, unordered_pairs
-from swarmguard.controllers.heading import heading_rate, sensed_pairs
+from swarmguard.controllers.heading import heading_rate
 from swarmguard.controllers.mvp import mvp_displacement
 from swarmguard.neighbors import mates_and_threats
 from swarmguard.scenario import ScenarioError, parse_scenario
@@ -190,48 +190,29 @@ def test_cbf_qp_by_osqp_matches_the_reference():
     assert relaxed > 5 and hard > 5  # both kinds of QP were exercised
 
 
-def test_cbf_joint_qp_meets_the_super_conflict_ring_that_per_uav_halves_cannot():
-    # the first version's failure, traced: N UAVs converge on the centre; when their conflicts
-    # reach the look-ahead, halves of the pair conditions ask some UAVs to turn away from the
-    # neighbours on either side at once (an empty interval), while the joint QP meets every
-    # condition (all turning one way, the roundabout) with no slack
+def test_cbf_flies_the_super_conflict_of_eight_clear_and_home():
+    # the first version (a distance HOCBF, per-UAV halves of the pair conditions) had 5 collision
+    # pairs and no UAV home here: its halves asked UAVs to turn away from the neighbours on both
+    # sides at once (infeasible: u >= 0.0016 and u <= -0.0015 rad/s, traced), and the
+    # least-violation fallback flew them on into the centre
+    from swarmguard.conflicts import ConflictSettings
+    from swarmguard.experiments.baselines import fly as fly_case
     from swarmguard.experiments.baselines import scenario_for, super_conflict
 
-    sc = scenario_for(super_conflict(16, seed=0), "cbf")
-    state, params = build(sc)
-    ctrl = from_scenario(sc, state, params)
-    s, member, rmax = ctrl.settings, np.ones(state.n, bool), params.psi_rate_max
+    sc = scenario_for(super_conflict(8, seed=0), "cbf")
+    row = fly_case(sc, "super", "N=8", "cbf", ConflictSettings()).row()
+    assert row["collision_pairs"] == 0 and row["nmac_events"] == 0
+    assert row["min_sep_m"] > 0.95 * PeersConfig().separation
+    assert row["completed"] == 1.0
+    assert isinstance(row["cbf_qp_infeasible"], int)  # reported (docs/results.md has it)
 
-    def halves_empty(g_i, g_j, b, i, j):
-        # UAV k alone: g u_k >= b / 2 for each of its pairs, |u_k| <= r_max
-        out = 0
-        for k in range(state.n):
-            gk = np.concatenate([g_i[i == k], g_j[j == k]])
-            bk = 0.5 * np.concatenate([b[i == k], b[j == k]])
-            lo = np.max(np.append(bk[gk > 0] / gk[gk > 0], -rmax[k]))
-            hi = np.min(np.append(bk[gk < 0] / gk[gk < 0], rmax[k]))
-            out += int(lo > hi)
-        return out
 
-    for _ in range(600):  # the rules alone fly in, at most 30 s
-        mates, threats = mates_and_threats(
-            state.pos, state.swarm, params.detection, params.max_neighbors
-        )
-        i, j = unordered_pairs(*sensed_pairs(mates, threats), member)
-        g_i, g_j, b, h = constraints(
-            state.pos[:, :2], state.psi, state.speed, i, j, s.separation, s.lookahead,
-            s.cbf_alpha,
-        )  # fmt: skip
-        if halves_empty(g_i, g_j, b, i, j):
-            break
-        state = step(state, params)
-    assert halves_empty(g_i, g_j, b, i, j) > 0 and np.all(h >= 0)  # in the safe set still
-    scale = np.hypot(g_i, g_j)  # as the controller does: each condition in rad/s
-    g_i, g_j, b = g_i / scale, g_j / scale, b / scale
-    u, delta = ctrl._solve(np.zeros(state.n), rmax, g_i, g_j, b, i, j, member[j])
-    assert np.all(delta <= 1e-3)  # below the controller's threshold of a relaxed condition
-    assert np.all(g_i * u[i] + g_j * u[j] >= b - 1e-3)
-    assert np.ptp(u) < 0.05 * np.abs(u).mean()  # the roundabout: every UAV turns alike
+def test_cbf_takes_each_pair_once_and_intruders_as_fixed():
+    # members 0, 1, 2; 3 a scripted intruder: (0, 1) sensed both ways is one pair; (2, 3) and
+    # (3, 2) are one pair with the member first (the intruder's rate is not a variable)
+    member = np.array([True, True, True, False])
+    i, j = unordered_pairs(np.array([0, 1, 2, 3, 1]), np.array([1, 0, 3, 2, 2]), member)
+    assert sorted(zip(i.tolist(), j.tolist(), strict=True)) == [(0, 1), (1, 2), (2, 3)]
 
 
 def test_cbf_barrier_never_negative_while_every_qp_is_feasible():
