@@ -152,9 +152,9 @@ class SwarmParallelEnv(ParallelEnv):
     def _actions(self, actions: dict) -> np.ndarray:
         if len(actions) == len(self.agents) and list(actions) == self.agents:
             # the usual call: one action per live agent, in order (one array operation)
-            flat = np.concatenate(list(actions.values()))
+            flat = np.concatenate(list(actions.values()), dtype=float)  # no second copy
             if flat.shape == (2 * len(self.agents),):
-                return flat.astype(float)
+                return flat
         index = {a: i for i, a in enumerate(self.agents)}
         out = np.zeros((len(self.agents), 2))
         for a, v in actions.items():
@@ -211,7 +211,8 @@ class SwarmParallelEnv(ParallelEnv):
         names = self.agents
         result = self.world.step(self._actions(actions).reshape(-1, 2))
         if self.world.agents.size != len(names):  # some agents died (or the episode ended)
-            self.agents = [self.possible_agents[a] for a in self.world.agents]
+            # indices as Python ints first: indexing a list with NumPy ints costs ~0.5 µs each
+            self.agents = list(map(self.possible_agents.__getitem__, self.world.agents.tolist()))
         if self._names != names:  # agents died or a new episode: one dict.fromkeys per change
             self._names = list(names)
             self._all_false = dict.fromkeys(names, False)
