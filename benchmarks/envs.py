@@ -20,6 +20,12 @@ The episode is reset whenever it ends (or every agent is gone). The report gives
 step time of each loop, steps per second, and the env's overhead over the simulator's step
 (median against median); the target is an overhead under 30 % at N = 1,000. Exit status as in
 benchmarks/README.md (targets.py).
+
+``--profile N`` instead runs ``env.step`` 300 times at N agents under cProfile and prints the
+functions by own time, and the median time of each part of the dict API measured as the
+benchmark runs it (a simulator step and a fresh actions dict before each env step)::
+
+    .venv/bin/python benchmarks/envs.py --profile 1000
 """
 
 from __future__ import annotations
@@ -98,13 +104,89 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
     }
 
 
+def profile(n: int, steps: int = 300, seed: int = 0) -> None:
+    """cProfile of ``env.step`` at ``n`` agents, then the dict API's parts (module doc)."""
+    import cProfile
+    import pstats
+
+    import swarmguard as sg
+
+    sc, env = _world(n)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=sc.simulation.seed)
+
+    def actions():
+        return {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+
+    for _ in range(5):
+        env.step(actions())
+    drawn = [actions() for _ in range(20)]
+    prof = cProfile.Profile()
+    for k in range(steps):
+        if not env.agents:
+            env.reset(seed=sc.simulation.seed)
+        acts = drawn[k % 20]
+        if len(acts) != len(env.agents):
+            acts = {a: acts[a] for a in env.agents}
+        prof.enable()
+        env.step(acts)
+        prof.disable()
+    pstats.Stats(prof).sort_stats("tottime").print_stats(15)
+    # the parts, as SwarmParallelEnv.step runs them, each timed on its own
+    pc = time.perf_counter
+    parts: dict[str, list[float]] = {}
+    for _ in range(steps):
+        if not env.agents:
+            env.reset(seed=sc.simulation.seed)
+        w = env.world
+        t0 = pc()
+        sg.step(w.state, w.params)
+        sim = pc() - t0
+        acts, names = actions(), env.agents
+        marks = [pc()]
+        flat = env._actions(acts).reshape(-1, 2)
+        marks.append(pc())
+        result = w.step(flat)
+        marks.append(pc())
+        if w.agents.size != len(names):
+            env.agents = [env.possible_agents[a] for a in w.agents.tolist()]
+        if env._names != names:
+            env._names, env._all_false = list(names), dict.fromkeys(names, False)
+        marks.append(pc())
+        out = [env._keyed(names, result.obs)]
+        marks.append(pc())
+        out.append(env._keyed(names, result.reward.tolist()))
+        marks.append(pc())
+        out += [env._flags(names, result.terminated), env._flags(names, result.truncated)]
+        marks.append(pc())
+        out.append(env._infos(names, result))
+        marks.append(pc())
+        del out  # freeing the step's five dicts
+        marks.append(pc())
+        names_ = ("actions", "world.step", "agents", "observations", "rewards", "flags", "infos",
+                  "free")  # fmt: skip
+        for key, a, b in zip(names_, marks[:-1], marks[1:], strict=True):
+            parts.setdefault(key, []).append(b - a)
+        parts.setdefault("simulator step", []).append(sim)
+    print(f"N = {n}: median ms per step")
+    for key, v in parts.items():
+        print(f"  {key:16s} {np.median(v) * 1e3:8.3f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)))
     ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--block", type=int, default=20)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--profile", type=int, default=None, metavar="N",
+                    help="profile env.step at N agents instead (no target checked)")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.profile is not None:
+        if args.profile < 2:
+            ap.error("--profile: expected N >= 2")
+        profile(args.profile)
+        return 0
     try:
         sizes = [int(s) for s in args.sizes.split(",")]
     except ValueError:

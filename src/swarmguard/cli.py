@@ -252,7 +252,7 @@ def _parser() -> argparse.ArgumentParser:
         "--rule-sizes", default="100,1000,10000", help="further sizes for the rule mechanisms only"
     )
     rt.add_argument(
-        "--max-n-mpc", type=_positive(int), default=20, help="largest swarm the MPCs fly"
+        "--max-n-mpc", type=_positive(int), default=8, help="largest swarm the MPCs fly"
     )
     rt.add_argument(
         "--controllers", default="overall,member,mpc-central,mpc-distributed",
@@ -294,14 +294,14 @@ def _parser() -> argparse.ArgumentParser:
         "--n-generated", type=_positive(int), default=3, help="generated encounters per family"
     )
     bl.add_argument(
-        "--sizes", default="2,4,8,16,32,64,100,128",
+        "--sizes", default="2,4,8,16,32,64,100",
         help="super-conflict sizes N ('' for none)",
     )  # fmt: skip
     bl.add_argument(
         "--max-n", type=_positive(int), default=128, help="largest super-conflict N flown"
     )
     bl.add_argument(
-        "--max-n-mpc", type=_positive(int), default=20,
+        "--max-n-mpc", type=_positive(int), default=8,
         help="the MPC flies only the cases of at most this many UAVs",
     )  # fmt: skip
     bl.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every encounter")

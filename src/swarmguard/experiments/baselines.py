@@ -70,7 +70,9 @@ METHODS = {
 BUILTIN = ("head-on", "crossing", "crossing-135", "intruder")
 #: the planar families of the generator (the peers and the MPC are planar)
 FAMILIES = ("converging", "intruders", "sizes", "speeds", "turns")
-DEFAULT_SIZES = (2, 4, 8, 16, 32, 64, 100, 128)
+#: the super-conflict sizes of the default run (about 12 min of flights on the shared 2-core
+#: machine, 21 min with the safety tables solved first; docs/results.md)
+DEFAULT_SIZES = (2, 4, 8, 16, 32, 64, 100)
 SPEED = 20.0  # m/s, the default airframe's
 #: super-conflict: start spacing along the circle [m] (the radius grows with N) and least radius
 SUPER_SPACING = 60.0
@@ -255,8 +257,8 @@ def _n_uav(raw: dict) -> int:
 
 def run_all(
     methods: Sequence[str] = tuple(METHODS), builtin: Sequence[str] = BUILTIN,
-    families: Sequence[str] = ("converging", "intruders"), n_generated: int = 6,
-    sizes: Sequence[int] = DEFAULT_SIZES, max_n_mpc: int = 20, seed: int = 0,
+    families: Sequence[str] = ("converging", "intruders"), n_generated: int = 3,
+    sizes: Sequence[int] = DEFAULT_SIZES, max_n_mpc: int = 8, seed: int = 0,
     max_duration: float | None = None, settings: ConflictSettings | None = None,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> list[Flight]:  # fmt: skip
