@@ -15,7 +15,8 @@ def test_baselines_writes_its_table_with_every_controller(tmp_path, capsys):
     out = tmp_path / "bl"
     code = main([
         "experiment", "baselines", "--out", str(out), "--builtin", "intruder",
-        "--max-duration", "3", "--families", "", "--sizes", "2,3", "--quiet",
+        "--max-duration", "3", "--families", "", "--sizes", "2,3", "--max-n-mpc", "9",
+        "--quiet",
     ])  # fmt: skip
     assert code == 0
     data = json.loads((out / "baselines.json").read_text())
