@@ -70,8 +70,8 @@ METHODS = {
 BUILTIN = ("head-on", "crossing", "crossing-135", "intruder")
 #: the planar families of the generator (the peers and the MPC are planar)
 FAMILIES = ("converging", "intruders", "sizes", "speeds", "turns")
-#: the super-conflict sizes of the default run (about 12 min of flights on the shared 2-core
-#: machine, 21 min with the safety tables solved first; docs/results.md)
+#: the super-conflict sizes of the default run (12 min on the shared 2-core machine, 21 min
+#: with the safety tables solved first; docs/results.md)
 DEFAULT_SIZES = (2, 4, 8, 16, 32, 64, 100)
 SPEED = 20.0  # m/s, the default airframe's
 #: super-conflict: start spacing along the circle [m] (the radius grows with N) and least radius
