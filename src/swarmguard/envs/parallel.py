@@ -152,9 +152,10 @@ class SwarmParallelEnv(ParallelEnv):
     def _actions(self, actions: dict) -> np.ndarray:
         if len(actions) == len(self.agents) and list(actions) == self.agents:
             # the usual call: one action per live agent, in order (one array operation)
-            flat = np.concatenate(list(actions.values()), dtype=float)  # no second copy
+            # concatenated as they come, then cast once (casting per input array is slower)
+            flat = np.concatenate(list(actions.values()))
             if flat.shape == (2 * len(self.agents),):
-                return flat
+                return flat.astype(float)
         index = {a: i for i, a in enumerate(self.agents)}
         out = np.zeros((len(self.agents), 2))
         for a, v in actions.items():
