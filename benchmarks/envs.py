@@ -17,9 +17,13 @@ grown with sqrt(N), so the density stays that of the built-in), and every UAV is
 - ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out).
 
 The episode is reset whenever it ends (or every agent is gone). The report gives the median
-step time of each loop, steps per second, and the env's overhead over the simulator's step
-(median against median); the target is an overhead under 30 % at N = 1,000. Exit status as in
-benchmarks/README.md (targets.py).
+step time of each loop, steps per second, and the env's overhead over the simulator's step two
+ways: the median env step against the median simulator step (pooled over both loops), and,
+*paired*, the median over steps of each env step against the simulator step timed right before
+it on the same state. The target, an overhead under 30 % at N = 1,000, is checked on the paired
+one: on this shared machine the load changes between the env's and the world's blocks, which
+moves the pooled ratio (+25 % to +74 % in three runs a minute apart) but hits both terms of a
+pair alike. Exit status as in benchmarks/README.md (targets.py).
 
 ``--profile N`` instead runs ``env.step`` 300 times at N agents under cProfile and prints the
 functions by own time, and the median time of each part of the dict API measured as the
@@ -72,6 +76,8 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         env.step(actions_dict())
         env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
     times: dict[str, list[float]] = {"simulator": [], "env": [], "world": []}
+    # the simulator step timed right before each env / world step: its pair
+    ref: dict[str, list[float]] = {"env": [], "world": []}
     for _ in range(rounds):
         for loop in ("env", "world"):
             for _ in range(block):
@@ -82,6 +88,7 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
                 t0 = time.perf_counter()
                 sg.step(w.state, w.params)
                 times["simulator"].append(time.perf_counter() - t0)
+                ref[loop].append(times["simulator"][-1])
                 if loop == "env":
                     acts = actions_dict()
                     t0 = time.perf_counter()
@@ -101,6 +108,10 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         "steps_per_s": {k: 1.0 / v for k, v in med.items()},
         "overhead_env": med["env"] / med["simulator"] - 1.0,
         "overhead_world": med["world"] / med["simulator"] - 1.0,
+        # median over steps of (step / its paired simulator step): a load that changes between
+        # the env's and the world's blocks moves both terms of a pair alike
+        "paired_env": float(np.median(np.divide(times["env"], ref["env"]))) - 1.0,
+        "paired_world": float(np.median(np.divide(times["world"], ref["world"]))) - 1.0,
     }
 
 
@@ -197,18 +208,21 @@ def main(argv=None) -> int:
     cpu = os.cpu_count()
     print(f"machine: {platform.machine()}, {cpu} cores, Python {platform.python_version()}")
     print("\n| N | simulator step (ms) | env.step (ms) | world.step (ms) | env steps/s | "
-          "env overhead | world overhead |")  # fmt: skip
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+          "env overhead | world overhead | env overhead, paired | world overhead, paired |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         m = r["median_ms"]
         print(
             f"| {r['n']:,} | {m['simulator']:.3f} | {m['env']:.3f} | {m['world']:.3f} | "
             f"{r['steps_per_s']['env']:,.0f} | {r['overhead_env']:+.0%} | "
-            f"{r['overhead_world']:+.0%} |"
+            f"{r['overhead_world']:+.0%} | {r['paired_env']:+.0%} | {r['paired_world']:+.0%} |"
         )
     target = next((r for r in rows if r["n"] == T_N), None)
-    ok = None if target is None else target["overhead_env"] < T_OVERHEAD
-    got = "not measured" if target is None else f"{target['overhead_env']:+.1%}"
+    ok = None if target is None else target["paired_env"] < T_OVERHEAD
+    got = (
+        "not measured" if target is None
+        else f"{target['paired_env']:+.1%} paired ({target['overhead_env']:+.1%} of the medians)"
+    )  # fmt: skip
     checks = [check_line(f"env.step adds under {T_OVERHEAD:.0%} at N = {T_N:,}: {got}", ok)]
     print()
     print("\n".join(checks))
