@@ -252,6 +252,9 @@ class CBFController(PeerController):
 
     def extra(self) -> dict:
         return {
+            # the run summary's line: QPs solved, and those that needed a slack (the fallback)
+            "solves": self.qp_solves,
+            "solver_failures": self.infeasible,
             "qp_solves": self.qp_solves,
             "qp_infeasible": self.infeasible,
             "relaxed_conditions": self.relaxed_conditions,
