@@ -17,9 +17,19 @@ grown with sqrt(N), so the density stays that of the built-in), and every UAV is
 - ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out).
 
 The episode is reset whenever it ends (or every agent is gone). The report gives the median
-step time of each loop, steps per second, and the env's overhead over the simulator's step
-(median against median); the target is an overhead under 30 % at N = 1,000. Exit status as in
-benchmarks/README.md (targets.py).
+step time of each loop, steps per second, and the env's overhead over the simulator's step two
+ways: the median env step against the median simulator step (pooled over both loops), and,
+*paired*, the median over steps of each env step against the simulator step timed right before
+it on the same state. The target, an overhead under 30 % at N = 1,000, is checked on the paired
+one: on this shared machine the load changes between the env's and the world's blocks, which
+moves the pooled ratio (+25 % to +74 % in three runs a minute apart) but hits both terms of a
+pair alike. Exit status as in benchmarks/README.md (targets.py).
+
+``--profile N`` instead runs ``env.step`` 300 times at N agents under cProfile and prints the
+functions by own time, and the median time of each part of the dict API measured as the
+benchmark runs it (a simulator step and a fresh actions dict before each env step)::
+
+    .venv/bin/python benchmarks/envs.py --profile 1000
 """
 
 from __future__ import annotations
@@ -66,6 +76,8 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         env.step(actions_dict())
         env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
     times: dict[str, list[float]] = {"simulator": [], "env": [], "world": []}
+    # the simulator step timed right before each env / world step: its pair
+    ref: dict[str, list[float]] = {"env": [], "world": []}
     for _ in range(rounds):
         for loop in ("env", "world"):
             for _ in range(block):
@@ -76,6 +88,7 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
                 t0 = time.perf_counter()
                 sg.step(w.state, w.params)
                 times["simulator"].append(time.perf_counter() - t0)
+                ref[loop].append(times["simulator"][-1])
                 if loop == "env":
                     acts = actions_dict()
                     t0 = time.perf_counter()
@@ -95,7 +108,80 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         "steps_per_s": {k: 1.0 / v for k, v in med.items()},
         "overhead_env": med["env"] / med["simulator"] - 1.0,
         "overhead_world": med["world"] / med["simulator"] - 1.0,
+        # median over steps of (step / its paired simulator step): a load that changes between
+        # the env's and the world's blocks moves both terms of a pair alike
+        "paired_env": float(np.median(np.divide(times["env"], ref["env"]))) - 1.0,
+        "paired_world": float(np.median(np.divide(times["world"], ref["world"]))) - 1.0,
     }
+
+
+def profile(n: int, steps: int = 300, seed: int = 0) -> None:
+    """cProfile of ``env.step`` at ``n`` agents, then the dict API's parts (module doc)."""
+    import cProfile
+    import pstats
+
+    import swarmguard as sg
+
+    sc, env = _world(n)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=sc.simulation.seed)
+
+    def actions():
+        return {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+
+    for _ in range(5):
+        env.step(actions())
+    drawn = [actions() for _ in range(20)]
+    prof = cProfile.Profile()
+    for k in range(steps):
+        if not env.agents:
+            env.reset(seed=sc.simulation.seed)
+        acts = drawn[k % 20]
+        if len(acts) != len(env.agents):
+            acts = {a: acts[a] for a in env.agents}
+        prof.enable()
+        env.step(acts)
+        prof.disable()
+    pstats.Stats(prof).sort_stats("tottime").print_stats(15)
+    # the parts, as SwarmParallelEnv.step runs them, each timed on its own
+    pc = time.perf_counter
+    parts: dict[str, list[float]] = {}
+    for _ in range(steps):
+        if not env.agents:
+            env.reset(seed=sc.simulation.seed)
+        w = env.world
+        t0 = pc()
+        sg.step(w.state, w.params)
+        sim = pc() - t0
+        acts, names = actions(), env.agents
+        marks = [pc()]
+        flat = env._actions(acts).reshape(-1, 2)
+        marks.append(pc())
+        result = w.step(flat)
+        marks.append(pc())
+        if w.agents.size != len(names):
+            env.agents = [env.possible_agents[a] for a in w.agents.tolist()]
+        if env._names != names:
+            env._names, env._all_false = list(names), dict.fromkeys(names, False)
+        marks.append(pc())
+        out = [env._keyed(names, result.obs)]
+        marks.append(pc())
+        out.append(env._keyed(names, result.reward.tolist()))
+        marks.append(pc())
+        out += [env._flags(names, result.terminated), env._flags(names, result.truncated)]
+        marks.append(pc())
+        out.append(env._infos(names, result))
+        marks.append(pc())
+        del out  # freeing the step's five dicts
+        marks.append(pc())
+        names_ = ("actions", "world.step", "agents", "observations", "rewards", "flags", "infos",
+                  "free")  # fmt: skip
+        for key, a, b in zip(names_, marks[:-1], marks[1:], strict=True):
+            parts.setdefault(key, []).append(b - a)
+        parts.setdefault("simulator step", []).append(sim)
+    print(f"N = {n}: median ms per step")
+    for key, v in parts.items():
+        print(f"  {key:16s} {np.median(v) * 1e3:8.3f}")
 
 
 def main(argv=None) -> int:
@@ -104,7 +190,14 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--block", type=int, default=20)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--profile", type=int, default=None, metavar="N",
+                    help="profile env.step at N agents instead (no target checked)")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.profile is not None:
+        if args.profile < 2:
+            ap.error("--profile: expected N >= 2")
+        profile(args.profile)
+        return 0
     try:
         sizes = [int(s) for s in args.sizes.split(",")]
     except ValueError:
@@ -115,18 +208,21 @@ def main(argv=None) -> int:
     cpu = os.cpu_count()
     print(f"machine: {platform.machine()}, {cpu} cores, Python {platform.python_version()}")
     print("\n| N | simulator step (ms) | env.step (ms) | world.step (ms) | env steps/s | "
-          "env overhead | world overhead |")  # fmt: skip
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+          "env overhead | world overhead | env overhead, paired | world overhead, paired |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         m = r["median_ms"]
         print(
             f"| {r['n']:,} | {m['simulator']:.3f} | {m['env']:.3f} | {m['world']:.3f} | "
             f"{r['steps_per_s']['env']:,.0f} | {r['overhead_env']:+.0%} | "
-            f"{r['overhead_world']:+.0%} |"
+            f"{r['overhead_world']:+.0%} | {r['paired_env']:+.0%} | {r['paired_world']:+.0%} |"
         )
     target = next((r for r in rows if r["n"] == T_N), None)
-    ok = None if target is None else target["overhead_env"] < T_OVERHEAD
-    got = "not measured" if target is None else f"{target['overhead_env']:+.1%}"
+    ok = None if target is None else target["paired_env"] < T_OVERHEAD
+    got = (
+        "not measured" if target is None
+        else f"{target['paired_env']:+.1%} paired ({target['overhead_env']:+.1%} of the medians)"
+    )  # fmt: skip
     checks = [check_line(f"env.step adds under {T_OVERHEAD:.0%} at N = {T_N:,}: {got}", ok)]
     print()
     print("\n".join(checks))
