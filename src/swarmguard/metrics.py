@@ -16,8 +16,10 @@ from .state import swarm_centroids
 
 __all__ = [
     "Sample",
+    "StableScale",
     "close_pairs",
     "sample",
+    "stable_scale",
     "stranded",
     "swarm_scale",
     "wilson_interval",
@@ -129,3 +131,81 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     lo = 0.0 if k <= 0 else max(0.0, centre - half)
     hi = 1.0 if k >= n else min(1.0, centre + half)
     return float(lo), float(hi)
+
+
+# --------------------------------------------------------------------------------------------------
+# the stable scale of a swarm (seed §5.2, simulation 2): how large it is once it has settled
+
+
+@dataclass(frozen=True, eq=False)
+class StableScale:
+    """The stable scale of one swarm over a flight's steady window (:func:`stable_scale`).
+
+    Attributes:
+        scale: mean over the window of the mean member-to-centroid distance [m].
+        settled: the scale stayed within ``tolerance * scale`` of its window mean over the whole
+            window.
+        settle_time: the first frame time [s] from which the scale stays inside that band to the
+            end (NaN when it leaves the band in the last frame, i.e. never settles).
+        spread: (max - min) / mean of the scale over the window (how steady it was).
+        weave: mean |heading rate| of the members over the window [rad/s] (the heading weave of
+            docs/model.md, "Known behaviour": it bounds how steady "stable" can be).
+        series: ``[F]`` the mean member-to-centroid distance at each frame [m].
+    """
+
+    scale: float
+    settled: bool
+    settle_time: float
+    spread: float
+    weave: float
+    series: np.ndarray
+
+    def row(self) -> dict:
+        """The scalars, as a study's case reports them."""
+        return {
+            "stable_scale_m": self.scale,
+            "settled": self.settled,
+            "settle_time_s": self.settle_time,
+            "scale_spread": self.spread,
+            "weave_rad_s": self.weave,
+        }
+
+
+def stable_scale(
+    t: np.ndarray, pos: np.ndarray, psi: np.ndarray, window: float, tolerance: float = 0.1
+) -> StableScale:
+    """The stable scale of one swarm from its recorded frames.
+
+    The scale at a frame is the mean distance of the members from their centroid (the mean, not
+    the largest as in :func:`swarm_scale`: one straggler moves it less). Its stable value is its
+    mean over the steady window, the last ``window`` seconds. The swarm has *settled* when the
+    scale stays within ``tolerance`` (relative) of that mean over the whole window; a run that
+    does not settle is flagged, and a study averages only settled runs.
+
+    Args:
+        t: ``[F]`` frame times [s], increasing; pos: ``[F, M, 3]`` member positions [m];
+        psi: ``[F, M]`` member headings [rad]; window [s] > 0, at most the flight's length;
+        tolerance: > 0, the band's half-width relative to the stable scale.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 2 or pos.shape[:1] != t.shape or psi.shape != pos.shape[:2]:
+        raise ValueError(f"expected t [F >= 2], pos [F, M, 3], psi [F, M]; got {t.shape}, "
+                         f"{pos.shape}, {psi.shape}")  # fmt: skip
+    if not (window > 0 and tolerance > 0):
+        raise ValueError(f"expected window > 0 and tolerance > 0, got {window}, {tolerance}")
+    r = np.linalg.norm(pos - pos.mean(axis=1, keepdims=True), axis=2).mean(axis=1)
+    steady = t >= t[-1] - window - 1e-9
+    if steady.sum() < 2:  # a window shorter than a frame: the last two frames
+        steady[-2:] = True
+    level = float(r[steady].mean())
+    inside = np.abs(r - level) <= tolerance * max(level, 1e-12)
+    # the first frame from which the scale stays inside the band to the end
+    outside = np.flatnonzero(~inside)
+    first = 0 if outside.size == 0 else int(outside[-1]) + 1
+    settle_time = float(t[first]) if first < t.size else float("nan")
+    settled = bool(inside[steady].all())
+    spread = float((r[steady].max() - r[steady].min()) / max(level, 1e-12))
+    dt = np.diff(t)
+    rate = np.abs((psi[1:] - psi[:-1] + np.pi) % (2 * np.pi) - np.pi) / dt[:, None]
+    weave = float(rate[steady[1:] & steady[:-1]].mean())
+    return StableScale(level, settled, settle_time, spread, weave, r)

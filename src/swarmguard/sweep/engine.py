@@ -1,0 +1,144 @@
+"""The engine: run many independent cases on Dask, or in a plain loop, losing none.
+
+Where the cases run (``scheduler``):
+
+- ``None``: an in-process Dask ``LocalCluster`` of ``workers`` processes (default: one per core),
+  each with one thread;
+- ``"tcp://HOST:PORT"``: an existing Dask distributed cluster (``dask scheduler`` and
+  ``dask worker`` started by the user), reached by its scheduler's address;
+- ``"serial"``: a plain loop in this process (no Dask at all): the oracle the tests compare the
+  clusters against, and the cheapest choice for a handful of cases.
+
+Every worker runs the compiled kernels on one thread (``numba.set_num_threads(1)`` before each
+case, and ``NUMBA_NUM_THREADS=1`` in the local cluster's worker environment): several workers each
+spawning a thread per core would oversubscribe the machine.
+
+A case function takes the case's payload and returns a dict of scalars. It runs inside
+:func:`call_case`, which catches what it raises, so a failing case becomes a record with its
+error and the others go on. A worker that dies during a case (killed, out of memory) makes Dask
+run the case again elsewhere; a case that kills workers repeatedly ends as ``KilledWorker`` and is
+recorded as failed. Results come back to this process, which hands each to ``on_result`` (the
+store writes it at once) as it arrives: nothing is lost when this process is killed but the cases
+in flight, and no case is written twice.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from typing import Any
+
+__all__ = ["SERIAL", "call_case", "map_cases"]
+
+#: the ``scheduler`` value for a plain loop in this process
+SERIAL = "serial"
+
+
+def _one_thread() -> None:
+    """Compiled kernels on one thread in this worker (no-op where numba's pool is already 1)."""
+    try:
+        import numba
+
+        if numba.get_num_threads() != 1:
+            numba.set_num_threads(1)
+    except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
+        pass
+
+
+def call_case(fn: Callable[[Any], dict], payload: Any, one_thread: bool = True) -> dict:
+    """Run ``fn(payload)`` and return ``{"status": "ok", "metrics": {...}, "wall_time_s",
+    "worker"}``, or ``{"status": "error", "error": "Type: message", ...}`` if it raised."""
+    if one_thread:
+        _one_thread()
+    worker = f"{os.uname().nodename}:{os.getpid()}"
+    t0 = time.perf_counter()
+    try:
+        metrics = fn(payload)
+    except Exception as exc:  # a failing case is data, not the end of the study
+        last = traceback.extract_tb(exc.__traceback__)[-1:]
+        where = f" at {last[0].filename}:{last[0].lineno}" if last else ""
+        return {
+            "status": "error", "error": f"{type(exc).__name__}: {exc}{where}", "metrics": {},
+            "wall_time_s": time.perf_counter() - t0, "worker": worker,
+        }  # fmt: skip
+    return {
+        "status": "ok", "error": None, "metrics": dict(metrics),
+        "wall_time_s": time.perf_counter() - t0, "worker": worker,
+    }  # fmt: skip
+
+
+def _local_cluster(workers: int):
+    import logging
+
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        silence_logs=logging.ERROR,
+        env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+             "MKL_NUM_THREADS": "1"},
+    )  # fmt: skip
+
+
+def map_cases(
+    fn: Callable[[Any], dict],
+    items: Iterable[tuple[str, Any]],
+    on_result: Callable[[str, dict], None] | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+) -> dict[str, dict]:
+    """Run ``fn`` on every ``(key, payload)`` of ``items`` (keys unique) and return key -> result
+    (:func:`call_case`'s dict), calling ``on_result(key, result)`` as each one finishes.
+
+    ``scheduler`` and ``workers``: see the module doc (``workers`` counts local-cluster processes;
+    ignored with an address or ``"serial"``). ``fn`` must be importable by the workers (a
+    module-level function, or a ``functools.partial`` of one).
+    """
+    items = list(items)
+    keys = [k for k, _ in items]
+    if len(set(keys)) < len(keys):
+        raise ValueError("map_cases: expected unique keys")
+    results: dict[str, dict] = {}
+
+    def done(key: str, res: dict) -> None:
+        results[key] = res
+        if on_result is not None:
+            on_result(key, res)
+
+    if not items:
+        return results
+    if scheduler == SERIAL:
+        for key, payload in items:
+            done(key, call_case(fn, payload, one_thread=False))
+        return results
+
+    from distributed import Client, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = _local_cluster(max(1, int(workers or os.cpu_count() or 1)))
+    try:
+        with Client(cluster if cluster is not None else scheduler, set_as_default=False) as client:
+            futures = client.map(
+                call_case, [fn] * len(items), [p for _, p in items],
+                key=[f"swarmguard-case-{k}" for k in keys], pure=False,
+            )  # fmt: skip
+            by_future = {f.key: k for f, k in zip(futures, keys, strict=True)}
+            for future in as_completed(futures, loop=client.loop):
+                key = by_future[future.key]
+                if future.status == "finished":
+                    res = future.result()
+                else:  # the task itself failed: its worker died too often (KilledWorker)
+                    exc = future.exception()
+                    res = {
+                        "status": "error", "error": f"{type(exc).__name__}: {exc}",
+                        "metrics": {}, "wall_time_s": float("nan"), "worker": "",
+                    }  # fmt: skip
+                future.release()
+                done(key, res)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    return results
