@@ -286,8 +286,13 @@ def load_dataset(out: str | Path) -> Any:
         if k in axes or k in skip or k in keep:
             continue
         col = df[k]
-        if col.dtype == bool or col.dtype.kind in "fiub" or col.dtype == object and all(
-            isinstance(v, bool | int | float) or v is None for v in col
+        if (
+            col.dtype == bool
+            or col.dtype.kind in "fiub"
+            or (
+                col.dtype == object
+                and all(isinstance(v, bool | int | float) or v is None for v in col)
+            )
         ):
             keep.append(k)
     frame = df.set_index(axes)[keep].copy()
