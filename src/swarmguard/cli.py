@@ -189,6 +189,28 @@ def _parser() -> argparse.ArgumentParser:
     sb.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     sb.add_argument("--quiet", action="store_true", help="no table and no progress")
 
+    sw = sub.add_parser(
+        "sweep",
+        help="run every case of a study (scenario x grid of overrides x seeds) on Dask into a "
+        "Parquet store; a restart skips the finished cases",
+    )
+    sw.add_argument("study", help="the study file (TOML; see docs/model.md, 'Studies')")
+    sw.add_argument("--out", type=str, required=True, help="the store folder")
+    sw.add_argument(
+        "--scheduler", metavar="URL",
+        help="an existing Dask cluster's scheduler (tcp://HOST:8786), or 'serial' for a plain "
+        "loop here (default: a local cluster on this machine)",
+    )  # fmt: skip
+    sw.add_argument(
+        "--workers", type=_positive(int),
+        help="local-cluster worker processes, one thread each (default: one per core)",
+    )  # fmt: skip
+    sw.add_argument(
+        "--overwrite", action="store_true",
+        help="start again: replace the store (or any swarmguard folder) instead of resuming",
+    )  # fmt: skip
+    sw.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+
     x = sub.add_parser("experiment", help="run one of the seed's simulations")
     xs = x.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
     e = xs.add_parser(
@@ -658,6 +680,54 @@ def _cmd_runtime(args, claim) -> int:
     )
 
 
+def _cmd_sweep(args, claim) -> int:
+    from . import sweep
+
+    study = sweep.load_study(args.study)
+    sweep.check_scheduler(args.scheduler)
+    notes: list[str] = []
+    bar = None
+
+    def progress(done: int, failed: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:  # first call: the store is open and the study checked against it
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=total, initial=done, unit="case", file=sys.stderr, desc=study.name,
+                leave=False,
+            )  # fmt: skip
+        bar.set_postfix_str(f"{failed} failed", refresh=False)
+        bar.update(done - bar.n)
+
+    try:
+        counts = sweep.run_study(
+            study, args.out, args.scheduler, args.workers, args.overwrite,
+            None if args.quiet else progress, notes,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        print(
+            f"swarmguard: interrupted; the finished cases are kept in {args.out}; run the same "
+            "command to compute the rest",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        for note in notes:
+            print(f"swarmguard: note: {note}", file=sys.stderr)
+    if bar is not None:
+        bar.close()
+    if not args.quiet:
+        print(
+            f"{study.name}: {len(study)} cases ({counts['cases']} distinct): {counts['skipped']} "
+            f"finished before, {counts['computed']} computed, {counts['failed']} failed"
+        )
+        print(f"results: {args.out}/ (swarmguard.sweep.load_results / load_dataset)")
+    return 1 if counts["failed"] else 0
+
+
 def _cmd_campaign(args, claim) -> int:
     from . import budget
     from .experiments import campaign as cp
@@ -924,6 +994,7 @@ def main(argv: list[str] | None = None) -> int:
     from .data import RunFolderError
     from .io import OutputError, reserve
     from .scenario import ScenarioError
+    from .sweep.engine import SchedulerError
 
     commands = {
         "run": _cmd_run,
@@ -931,6 +1002,7 @@ def main(argv: list[str] | None = None) -> int:
         "experiment": _cmd_experiment,
         "domain": _cmd_domain,
         "stability": _cmd_stability,
+        "sweep": _cmd_sweep,
         "animate": _cmd_animate,
         "view": _cmd_view,
     }
@@ -949,7 +1021,7 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"swarmguard: note: {note}", file=sys.stderr)
 
             return commands[args.command](args, claim)
-    except (ScenarioError, OutputError, RunFolderError, FileExistsError) as exc:
+    except (ScenarioError, OutputError, RunFolderError, FileExistsError, SchedulerError) as exc:
         print(f"swarmguard: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError as exc:  # numpy's ArrayMemoryError too: a size the budget did not foresee

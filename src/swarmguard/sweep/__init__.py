@@ -19,7 +19,7 @@ Other experiments put their own case functions on the same engine with
 :func:`~swarmguard.sweep.engine.map_cases` (a list of ``(key, payload)``, results by key).
 """
 
-from .engine import SERIAL, call_case, map_cases
+from .engine import SERIAL, SchedulerError, call_case, check_scheduler, map_cases
 from .measures import MEASURES, run_case
 from .store import StudyChanged, is_store, load_dataset, load_results, run_study
 from .study import Case, Study, case_key, load_study, study_from_dict
@@ -29,8 +29,10 @@ __all__ = [
     "SERIAL",
     "Case",
     "Study",
+    "SchedulerError",
     "StudyChanged",
     "call_case",
+    "check_scheduler",
     "case_key",
     "is_store",
     "load_dataset",

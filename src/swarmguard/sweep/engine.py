@@ -30,10 +30,39 @@ import traceback
 from collections.abc import Callable, Iterable
 from typing import Any
 
-__all__ = ["SERIAL", "call_case", "map_cases"]
+__all__ = ["SERIAL", "SchedulerError", "call_case", "check_scheduler", "map_cases"]
 
 #: the ``scheduler`` value for a plain loop in this process
 SERIAL = "serial"
+#: how long to wait for a cluster's scheduler to answer [s]
+CONNECT_TIMEOUT = 10.0
+_PROTOCOLS = ("tcp://", "tls://", "ucx://", "ws://", "wss://")
+
+
+class SchedulerError(ValueError):
+    """A ``scheduler`` that is not an address, or a cluster that does not answer."""
+
+
+def check_scheduler(scheduler: str | None, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Refuse (:class:`SchedulerError`) a ``scheduler`` that is neither None, ``"serial"`` nor
+    ``PROTOCOL://HOST:PORT``, or a cluster that does not answer within ``timeout`` seconds."""
+    if scheduler is None or scheduler == SERIAL:
+        return
+    rest = scheduler.split("://", 1)[-1]
+    host, _, port = rest.rpartition(":")
+    if not scheduler.startswith(_PROTOCOLS) or not host or not port.isdigit():
+        raise SchedulerError(
+            f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:8786, or 'serial'"
+        )
+    from distributed import Client
+
+    try:
+        with Client(scheduler, timeout=timeout, set_as_default=False):
+            pass
+    except (OSError, TimeoutError) as exc:
+        raise SchedulerError(
+            f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s ({exc})"
+        ) from None
 
 
 def _one_thread() -> None:
@@ -120,7 +149,8 @@ def map_cases(
     if scheduler is None:
         cluster = _local_cluster(max(1, int(workers or os.cpu_count() or 1)))
     try:
-        with Client(cluster if cluster is not None else scheduler, set_as_default=False) as client:
+        target = cluster if cluster is not None else scheduler
+        with Client(target, timeout=CONNECT_TIMEOUT, set_as_default=False) as client:
             futures = client.map(
                 call_case, [fn] * len(items), [p for _, p in items],
                 key=[f"swarmguard-case-{k}" for k in keys], pure=False,
