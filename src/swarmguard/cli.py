@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -290,6 +291,37 @@ def _parser() -> argparse.ArgumentParser:
     rt.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the first flight")
     rt.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     rt.add_argument("--quiet", action="store_true", help="no progress and no table")
+    sc2 = xs.add_parser(
+        "scale",
+        help="simulation 2 (Fig. 6): the stable scale against the cohesion weight, families (a) "
+        "and (b), on the sweep engine; a restart resumes",
+    )
+    sc2.add_argument("--out", type=str, default=Path("results/scale"), help="results folder")
+    sc2.add_argument("--seeds", type=_positive(int), default=6, help="seeds per point")
+    sc2.add_argument(
+        "--duration", type=_positive(float), default=120.0, help="seconds flown per run"
+    )
+    sc2.add_argument(
+        "--window", type=_positive(float), default=40.0, help="the steady window: the last s"
+    )
+    sc2.add_argument(
+        "--tolerance", type=_positive(float), default=0.1,
+        help="settled: the scale stays within this fraction of its window mean",
+    )  # fmt: skip
+    sc2.add_argument(
+        "--cohesion", default="0,0.25,0.5,1,1.5,2,3,4,6,8", help="cohesion weights (x axis)"
+    )
+    sc2.add_argument("--dispersions", default="5,10,20", help="family (a): dispersion weights")
+    sc2.add_argument("--homings", default="0.5,1,2", help="family (b): homing weights")
+    sc2.add_argument(
+        "--scheduler", metavar="URL",
+        help="a Dask cluster's scheduler (tcp://HOST:8786), or 'serial' (default: local cluster)",
+    )  # fmt: skip
+    sc2.add_argument(
+        "--workers", type=_positive(int), help="local-cluster workers (default: one per core)"
+    )
+    sc2.add_argument("--overwrite", action="store_true", help="start again instead of resuming")
+    sc2.add_argument("--quiet", action="store_true", help="no progress and no table")
     bl = xs.add_parser(
         "baselines",
         help="every method (rules + HJI filter, MPC, ORCA, MVP, CBF) on the same encounters: "
@@ -528,6 +560,8 @@ def _cmd_experiment(args, claim) -> int:
         return _cmd_encounters(args, claim)
     if args.experiment == "baselines":
         return _cmd_baselines(args, claim)
+    if args.experiment == "scale":
+        return _cmd_scale(args, claim)
     from .budget import check_run
     from .experiments import encounter as enc
     from .plots import save_encounter_figures
@@ -680,10 +714,11 @@ def _cmd_runtime(args, claim) -> int:
     )
 
 
-def _cmd_sweep(args, claim) -> int:
+def _run_study(args, study) -> dict:
+    """Run ``study`` into the store ``args.out`` with a progress bar (cases done, failed, time
+    left); on Ctrl-C or SIGTERM say that the finished cases are kept, and exit 130."""
     from . import sweep
 
-    study = sweep.load_study(args.study)
     sweep.check_scheduler(args.scheduler)
     notes: list[str] = []
     bar = None
@@ -701,30 +736,96 @@ def _cmd_sweep(args, claim) -> int:
         bar.update(done - bar.n)
 
     try:
-        counts = sweep.run_study(
+        return sweep.run_study(
             study, args.out, args.scheduler, args.workers, args.overwrite,
             None if args.quiet else progress, notes,
         )  # fmt: skip
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
+            bar = None
         print(
             f"swarmguard: interrupted; the finished cases are kept in {args.out}; run the same "
             "command to compute the rest",
             file=sys.stderr,
         )
-        return 130
+        raise SystemExit(130) from None
     finally:
+        if bar is not None:
+            bar.close()
         for note in notes:
             print(f"swarmguard: note: {note}", file=sys.stderr)
-    if bar is not None:
-        bar.close()
+
+
+def _counts_line(study, counts: dict) -> str:
+    return (
+        f"{study.name}: {len(study)} cases ({counts['cases']} distinct): {counts['skipped']} "
+        f"finished before, {counts['computed']} computed, {counts['failed']} failed"
+    )
+
+
+def _cmd_sweep(args, claim) -> int:
+    from . import sweep
+
+    study = sweep.load_study(args.study)
+    counts = _run_study(args, study)
     if not args.quiet:
-        print(
-            f"{study.name}: {len(study)} cases ({counts['cases']} distinct): {counts['skipped']} "
-            f"finished before, {counts['computed']} computed, {counts['failed']} failed"
-        )
+        print(_counts_line(study, counts))
         print(f"results: {args.out}/ (swarmguard.sweep.load_results / load_dataset)")
+    return 1 if counts["failed"] else 0
+
+
+def _floats(key: str, text: str, low: float = 0.0) -> list[float]:
+    """Comma-separated finite numbers >= ``low``, without repeats (ScenarioError otherwise)."""
+    from .scenario import ScenarioError
+
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if (
+        not values
+        or not all(math.isfinite(v) and v >= low for v in values)
+        or len(set(values)) < len(values)
+    ):
+        raise ScenarioError(key, text, f"comma-separated distinct numbers >= {low:g}")
+    return values
+
+
+def _cmd_scale(args, claim) -> int:
+    import tempfile
+
+    from . import sweep
+    from .experiments import scale as xs
+    from .io import markdown_table
+    from .plots import save_scale_figures
+    from .scenario import ScenarioError
+
+    if args.window > args.duration:
+        raise ScenarioError("--window", args.window, f"at most --duration ({args.duration:g} s)")
+    study = xs.scale_study(
+        _floats("--cohesion", args.cohesion), args.seeds, args.duration, args.window,
+        args.tolerance, _floats("--dispersions", args.dispersions),
+        _floats("--homings", args.homings),
+    )  # fmt: skip
+    counts = _run_study(args, study)
+    df = sweep.load_results(args.out)
+    rows = xs.curve_rows(df)
+    best = xs.best_rows(rows)
+    trend = xs.trend(rows)
+    options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    xs.write_tables(Path(args.out), rows, best, {"trend": trend, "options": options})
+    with tempfile.TemporaryDirectory(dir=Path(args.out), prefix=".figures-") as tmp:
+        for p in save_scale_figures(Path(tmp), rows):
+            os.replace(p, Path(args.out) / p.name)
+    if not args.quiet:
+        print(_counts_line(study, counts))
+        print(markdown_table(best, digits=2))
+        print(f"falls then rises: {trend['falls_then_rises']}")
+        print(
+            f"scale rises with homing at {trend.get('homing_rises_points', '-')} cohesion weights"
+        )
+        print(f"results: {args.out}/ (fig6a.png, fig6b.png, scale.md, best_cohesion.md)")
     return 1 if counts["failed"] else 0
 
 

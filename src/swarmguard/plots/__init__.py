@@ -3,7 +3,8 @@
 One module per family: :mod:`.run` (one run), :mod:`.encounter` (seed Figs 3–5), :mod:`.encounters`
 (generated encounters), :mod:`.domain`
 (the cognitive security domain), :mod:`.campaign` (the safety campaign), :mod:`.stability` (the
-eigenvalue analysis) and :mod:`.runtime` (seed Fig. 7); :mod:`._style` holds what they share.
+eigenvalue analysis), :mod:`.runtime` (seed Fig. 7) and :mod:`.scale` (seed Fig. 6); :mod:`._style`
+holds what they share.
 Only this package imports matplotlib; the modules that compute import it from here, when they
 draw.
 """
@@ -17,6 +18,7 @@ from .encounter import save_encounter_figures
 from .encounters import save_encounters_figures
 from .run import save_run_figures
 from .runtime import save_runtime_figure
+from .scale import save_scale_figures
 from .stability import save_eigenvalue_figure, save_sweep_figure
 
 __all__ = [
@@ -28,5 +30,6 @@ __all__ = [
     "save_encounters_figures",
     "save_run_figures",
     "save_runtime_figure",
+    "save_scale_figures",
     "save_sweep_figure",
 ]

@@ -1,0 +1,60 @@
+"""Simulation 2's figures (seed Fig. 6): the stable scale against the cohesion weight, with bands."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._style import SWARM_COLOURS, _save, plt
+
+__all__ = ["save_scale_figures", "scale_figure"]
+
+_TITLES = {
+    "a": "Fig. 6(a): homing fixed, dispersion weight varied",
+    "b": "Fig. 6(b): dispersion fixed, homing weight varied",
+}
+
+
+def scale_figure(rows: list[dict], family: str):
+    """One family's curves (rows of ``experiments.scale.curve_rows``): the mean stable scale of
+    the settled runs with its 95 % band; a hollow marker where fewer than half the runs settled;
+    below, the mean heading weave."""
+    fig, (ax, aw) = plt.subplots(
+        2, 1, figsize=(6.4, 5.6), sharex=True, height_ratios=[3, 1], constrained_layout=True
+    )
+    mine = [r for r in rows if r["family"] == family]
+    values = sorted({r["value"] for r in mine})
+    for k, v in enumerate(values):
+        pts = sorted((r for r in mine if r["value"] == v), key=lambda r: r["cohesion"])
+        c = np.array([r["cohesion"] for r in pts])
+        m = np.array([r["scale_m"] for r in pts])
+        lo = np.array([r["ci_low_m"] for r in pts])
+        hi = np.array([r["ci_high_m"] for r in pts])
+        half = np.array([r["settled"] >= max(1, r["runs"] / 2) for r in pts])
+        col = SWARM_COLOURS[k % len(SWARM_COLOURS)]
+        name = f"{pts[0]['curve']} = {v:g}"
+        ax.plot(c, m, "-", color=col, label=name)
+        ax.fill_between(c, lo, hi, color=col, alpha=0.2, lw=0)
+        ax.plot(c[half], m[half], "o", color=col, ms=5)
+        ax.plot(c[~half], m[~half], "o", mfc="none", mec=col, ms=6)
+        aw.plot(c, [r["weave_rad_s"] for r in pts], ".-", color=col)
+    runs = max((r["runs"] for r in mine), default=0)
+    ax.set_ylabel("stable scale [m]\n(mean member-centroid distance)")
+    ax.set_title(_TITLES.get(family, family), fontsize=10)
+    ax.legend(fontsize=8, title=f"{runs} seeds per point; band: 95 % (settled runs)",
+              title_fontsize=7)  # fmt: skip
+    ax.grid(alpha=0.3)
+    aw.set_xlabel("cohesion weight")
+    aw.set_ylabel("weave [rad/s]")
+    aw.grid(alpha=0.3)
+    if not any(math.isfinite(r["scale_m"]) for r in mine):
+        ax.text(0.5, 0.5, "no run settled", transform=ax.transAxes, ha="center")
+    return fig
+
+
+def save_scale_figures(folder: Path, rows: list[dict]) -> list[Path]:
+    """``fig6a.png`` and ``fig6b.png`` into ``folder``."""
+    figs = {f"fig6{f}.png": scale_figure(rows, f) for f in ("a", "b")}
+    return _save(figs, folder, dpi=110)
