@@ -30,7 +30,13 @@ import traceback
 from collections.abc import Callable, Iterable
 from typing import Any
 
-__all__ = ["SERIAL", "SchedulerError", "call_case", "check_scheduler", "map_cases"]
+__all__ = [
+    "SERIAL",
+    "SchedulerError",
+    "call_case",
+    "check_scheduler",
+    "map_cases",
+]
 
 #: the ``scheduler`` value for a plain loop in this process
 SERIAL = "serial"
@@ -76,12 +82,23 @@ def _one_thread() -> None:
         pass
 
 
+def _threads() -> int:
+    try:
+        import numba
+
+        return int(numba.get_num_threads())
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return 0
+
+
 def call_case(fn: Callable[[Any], dict], payload: Any, one_thread: bool = True) -> dict:
     """Run ``fn(payload)`` and return ``{"status": "ok", "metrics": {...}, "wall_time_s",
-    "worker"}``, or ``{"status": "error", "error": "Type: message", ...}`` if it raised."""
+    "worker", "numba_threads"}``, or ``{"status": "error", "error": "Type: message", ...}`` if it
+    raised."""
     if one_thread:
         _one_thread()
     worker = f"{os.uname().nodename}:{os.getpid()}"
+    threads = _threads()
     t0 = time.perf_counter()
     try:
         metrics = fn(payload)
@@ -90,11 +107,11 @@ def call_case(fn: Callable[[Any], dict], payload: Any, one_thread: bool = True) 
         where = f" at {last[0].filename}:{last[0].lineno}" if last else ""
         return {
             "status": "error", "error": f"{type(exc).__name__}: {exc}{where}", "metrics": {},
-            "wall_time_s": time.perf_counter() - t0, "worker": worker,
+            "wall_time_s": time.perf_counter() - t0, "worker": worker, "numba_threads": threads,
         }  # fmt: skip
     return {
         "status": "ok", "error": None, "metrics": dict(metrics),
-        "wall_time_s": time.perf_counter() - t0, "worker": worker,
+        "wall_time_s": time.perf_counter() - t0, "worker": worker, "numba_threads": threads,
     }  # fmt: skip
 
 
@@ -105,6 +122,9 @@ def _local_cluster(workers: int):
 
     return LocalCluster(
         n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        # no dashboard; the scheduler's HTTP routes on a free port, not on 8787 (which another
+        # cluster on the machine may hold: that would be a warning and a port taken at random)
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, host="127.0.0.1",
         silence_logs=logging.ERROR,
         env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
              "MKL_NUM_THREADS": "1"},
@@ -165,6 +185,7 @@ def map_cases(
                     res = {
                         "status": "error", "error": f"{type(exc).__name__}: {exc}",
                         "metrics": {}, "wall_time_s": float("nan"), "worker": "",
+                        "numba_threads": 0,
                     }  # fmt: skip
                 future.release()
                 done(key, res)

@@ -7,7 +7,8 @@ The folder ``OUT`` of ``swarmguard sweep STUDY --out OUT`` holds:
   and measure, what :func:`load_results` needs to put the rows in order;
 - ``cases/``: a Parquet dataset, one file ``<key>.parquet`` per case that has a result: the case's
   params, ``seed``, ``case_id``, ``case_key``, ``status`` (``"ok"`` or ``"error"``), ``error``,
-  ``wall_time_s``, ``worker``, ``finished_at``, ``swarmguard_version``, ``git_revision``, and the
+  ``wall_time_s``, ``worker`` (host:pid), ``numba_threads`` (the compiled kernels' threads),
+  ``finished_at``, ``swarmguard_version``, ``git_revision``, and the
   measure's scalars. Each file is written to a hidden name and renamed into place, so a kill
   leaves whole files only (readers skip hidden names) and a case is never written twice.
 
@@ -53,7 +54,7 @@ __all__ = [
 KIND = "sweep"
 #: columns every row has (beside the params and the measure's scalars)
 META = (
-    "case_id", "case_key", "status", "error", "wall_time_s", "worker", "finished_at",
+    "case_id", "case_key", "status", "error", "wall_time_s", "worker", "numba_threads", "finished_at",
     "swarmguard_version", "git_revision",
 )  # fmt: skip
 
@@ -225,6 +226,7 @@ def run_study(
             row = {
                 **case.params, "case_id": case.id, "case_key": key, "status": res["status"],
                 "error": res["error"], "wall_time_s": res["wall_time_s"], "worker": res["worker"],
+                "numba_threads": res.get("numba_threads", 0),
                 "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 "swarmguard_version": version, "git_revision": revision,
             }  # fmt: skip
