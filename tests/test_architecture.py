@@ -28,7 +28,7 @@ LAYERS: list[tuple[str, set[str]]] = [
     ("scenarios", {"scenario", "scenarios", "budget", "encounters"}),
     ("controllers and records", {"controllers", "run", "data"}),
     ("simulator", {"simulate"}),
-    ("studies and outputs", {"experiments", "stability", "io", "plots", "envs"}),
+    ("studies and outputs", {"experiments", "stability", "sweep", "io", "plots", "envs"}),
     ("faces", {"cli", "__main__"}),
 ]
 LAYER = {name: i for i, (_, names) in enumerate(LAYERS) for name in names}

@@ -365,8 +365,8 @@ def test_a_changed_study_is_refused_and_an_unchanged_one_resumes(tmp_path, capsy
 
 def test_experiment_scale_writes_fig6_and_the_table_and_resumes(tmp_path, capsys):
     out = tmp_path / "scale"
-    argv = ["experiment", "scale", "--out", str(out), "--seeds", "2", "--duration", "10",
-            "--window", "4", "--cohesion", "0,2", "--dispersions", "10", "--homings", "1,2",
+    argv = ["experiment", "scale", "--out", str(out), "--seeds", "2", "--duration", "6",
+            "--window", "3", "--cohesion", "0,2", "--dispersions", "10", "--homings", "1,2",
             "--scheduler", "serial"]  # fmt: skip
     assert main(argv) == 0
     text = capsys.readouterr().out

@@ -77,6 +77,30 @@ memory are refused before they start (limit: 80 % of the available memory, or
 SWARMGUARD_MAX_MEMORY, e.g. 8G). User mistakes exit with status 2."""
 
 
+def _engine_options(p: argparse.ArgumentParser, what: str) -> None:
+    """``--workers`` and ``--scheduler`` of a command whose cases run on the sweep engine in a
+    plain loop unless told otherwise."""
+    p.add_argument(
+        "--workers", type=_positive(int),
+        help=f"run the {what} on a local Dask cluster of this many one-thread workers (default: "
+        "a plain loop here)",
+    )  # fmt: skip
+    p.add_argument(
+        "--scheduler", metavar="URL",
+        help=f"run the {what} on an existing Dask cluster (tcp://HOST:8786)",
+    )  # fmt: skip
+
+
+def _engine(args) -> tuple[str | None, int | None]:
+    """(scheduler, workers) for the engine from ``_engine_options``: the plain loop by default."""
+    from .sweep import SERIAL, check_scheduler
+
+    check_scheduler(args.scheduler)
+    if args.scheduler is not None:
+        return args.scheduler, None
+    return (None, args.workers) if args.workers else (SERIAL, None)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="swarmguard", description="UAV-swarm flight and anticollision simulator.",
@@ -186,6 +210,7 @@ def _parser() -> argparse.ArgumentParser:
         "--sweep", metavar="KEY=START:STOP:COUNT",
         help="draw the largest real part against a weight (or k_psi, k_gamma, speed, min_interval)",
     )  # fmt: skip
+    _engine_options(sb, "sweep points")
     sb.add_argument("--out", type=str, default=Path("results/stability"), help="results folder")
     sb.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     sb.add_argument("--quiet", action="store_true", help="no table and no progress")
@@ -243,6 +268,7 @@ def _parser() -> argparse.ArgumentParser:
         "--altitude-gap", type=_nonneg_float, default=0.0,
         help="fly in 3-D with altitude offsets uniform in +-this [m] (default 0: planar)",
     )  # fmt: skip
+    _engine_options(c, "campaigns")
     c.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     c.add_argument("--quiet", action="store_true", help="no progress and no table")
     ge = xs.add_parser(
@@ -847,10 +873,11 @@ def _cmd_campaign(args, claim) -> int:
         )
     runs = 2 * len(pursuers) * args.n
     budget.check(budget.flights_cost(2, args.duration, runs, 1, "--n", args.n))
+    engine = _engine(args)
     claim(args.out)
     with _experiment_progress(args.quiet, "campaign") as progress:
         results = cp.run_campaigns(
-            args.n, pursuers, args.seed, args.duration, args.altitude_gap, progress=progress
+            args.n, pursuers, args.seed, args.duration, args.altitude_gap, progress, *engine
         )
     rows = [r.row() for r in results]
     extra = {"seed": args.seed, "duration_s": args.duration, "altitude_gap_m": args.altitude_gap}
@@ -977,12 +1004,13 @@ def _cmd_stability(args, claim) -> int:
     sweep = st.parse_sweep(args.sweep) if args.sweep is not None else None
     if sweep is not None and 0 <= args.swarm < len(sc.swarms):
         _check_sweep_points(sc, args.swarm, args.sweep, *sweep)
+    engine = _engine(args)
     claim(args.out)
     _note_time(cost, args.quiet)
     case = st.case_from_scenario(sc, args.swarm, args.count)
     if sweep is not None:
         key, values = sweep
-        rows = st.sweep(sc, key, values, args.swarm, args.count)
+        rows = st.sweep(sc, key, values, args.swarm, args.count, None, *engine)
         extra = {"scenario": sc.name, "sweep": args.sweep, "notes": list(case.notes)}
         write_rows(
             args.out, "sweep", rows, extra=extra, overwrite=args.overwrite,

@@ -36,6 +36,7 @@ __all__ = [
     "PURSUERS",
     "CampaignResult",
     "SimulatorCampaign",
+    "campaign_case",
     "pair_campaign",
     "pursuer_rates",
     "run_campaigns",
@@ -289,6 +290,13 @@ def simulator_campaign(
     )
 
 
+def campaign_case(payload: tuple) -> SimulatorCampaign:
+    """One campaign of :func:`run_campaigns` (a case of the sweep engine): ``payload = (n,
+    pursuer, safety, seed, duration, altitude_gap)``."""
+    n, policy, safety, seed, duration, altitude_gap = payload
+    return simulator_campaign(n, policy, safety, seed, duration, altitude_gap=altitude_gap)
+
+
 def run_campaigns(
     n: int = 1000,
     pursuers: tuple[str, ...] = PURSUERS,
@@ -296,15 +304,24 @@ def run_campaigns(
     duration: float = 20.0,
     altitude_gap: float = 0.0,
     progress: Callable[[int, int, str], None] | None = None,
+    scheduler: str | None = "serial",
+    workers: int | None = None,
 ) -> list[SimulatorCampaign]:
     """:func:`simulator_campaign` for every pursuer, with the filter and without, on the same draw
-    of encounters; ``progress(done, total, label)`` after each campaign."""
-    out: list[SimulatorCampaign] = []
-    total = 2 * len(pursuers)
-    for policy in pursuers:
-        for safety in ("filter", "off"):
-            out.append(simulator_campaign(n, policy, safety, seed, duration,
-                                          altitude_gap=altitude_gap))  # fmt: skip
-            if progress is not None:
-                progress(len(out), total, f"{policy} / {safety}")
-    return out
+    of encounters; ``progress(done, total, label)`` after each campaign. The campaigns are cases
+    of the sweep engine (:func:`swarmguard.sweep.map_values`): a plain loop by default, or a Dask
+    cluster (``scheduler=None``: a local one of ``workers``; or an address)."""
+    from ..sweep import map_values
+
+    payloads = [
+        (n, policy, safety, seed, duration, altitude_gap)
+        for policy in pursuers
+        for safety in ("filter", "off")
+    ]
+
+    def tick(done: int, total: int) -> None:
+        if progress is not None:
+            _, policy, safety, *_ = payloads[done - 1]
+            progress(done, total, f"{policy} / {safety}")
+
+    return map_values(campaign_case, payloads, scheduler, workers, tick)

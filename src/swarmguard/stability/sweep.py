@@ -10,7 +10,7 @@ from ..scenario import Scenario, ScenarioError, parse_scenario
 from .dynamics import ANALYSED_RULES, _size, case_from_scenario
 from .numeric import stability
 
-__all__ = ["SWEEP_KEYS", "parse_sweep", "sweep"]
+__all__ = ["SWEEP_KEYS", "parse_sweep", "sweep", "sweep_point"]
 
 
 SWEEP_KEYS = (*ANALYSED_RULES, "k_psi", "k_gamma", "speed", "min_interval")
@@ -49,6 +49,30 @@ def with_value(sc: Scenario, swarm: int, key: str, value: float) -> Scenario:
     return parse_scenario(raw, sc.name)
 
 
+def sweep_point(payload: tuple) -> dict:
+    """One point of :func:`sweep`: ``payload = (scenario, swarm, key, value, count)``; the row."""
+    sc, swarm, key, val, count = payload
+    c = case_from_scenario(with_value(sc, swarm, key, val), swarm, count)
+    if all(c.weight(r) == 0 for r in ANALYSED_RULES):
+        res = None
+    else:
+        res = stability(c)
+    if res is None or res.verdict in ("no equilibrium",):
+        row = {key: float(val), "max_real": math.nan, "decay_rate": math.nan}
+        row["verdict"] = "no equilibrium"
+        row["size_m"] = math.nan
+        return row
+    lead = -res.decay_rate
+    smooth = res.verdict != "non-smooth"
+    return {
+        key: float(val),
+        "max_real": lead if smooth else math.nan,
+        "decay_rate": res.decay_rate if smooth else math.nan,
+        "verdict": res.verdict,
+        "size_m": _size(c, res.equilibrium.x),
+    }
+
+
 def sweep(
     sc: Scenario,
     key: str,
@@ -56,34 +80,17 @@ def sweep(
     swarm: int = 0,
     count: int | None = None,
     progress=None,
+    scheduler: str | None = "serial",
+    workers: int | None = None,
 ) -> list[dict]:
     """The largest real part (and verdict) as one parameter of a scenario's swarm varies.
 
     Returns one row per value: ``{key, max_real, decay_rate, verdict, distance}``; ``max_real`` is
-    NaN where there is no smooth equilibrium (the verdict says why).
+    NaN where there is no smooth equilibrium (the verdict says why). The points are cases of the
+    sweep engine (:func:`swarmguard.sweep.map_values`): a plain loop by default, or a Dask cluster
+    (``scheduler=None``: a local one of ``workers``; or an address).
     """
-    rows = []
-    for i, val in enumerate(values):
-        c = case_from_scenario(with_value(sc, swarm, key, val), swarm, count)
-        if all(c.weight(r) == 0 for r in ANALYSED_RULES):
-            res = None
-        else:
-            res = stability(c)
-        if res is None or res.verdict in ("no equilibrium",):
-            row = {key: float(val), "max_real": math.nan, "decay_rate": math.nan}
-            row["verdict"] = "no equilibrium"
-            row["size_m"] = math.nan
-        else:
-            lead = -res.decay_rate
-            smooth = res.verdict != "non-smooth"
-            row = {
-                key: float(val),
-                "max_real": lead if smooth else math.nan,
-                "decay_rate": res.decay_rate if smooth else math.nan,
-                "verdict": res.verdict,
-                "size_m": _size(c, res.equilibrium.x),
-            }
-        rows.append(row)
-        if progress is not None:
-            progress(i + 1, len(values))
-    return rows
+    from ..sweep import map_values
+
+    payloads = [(sc, swarm, key, float(v), count) for v in values]
+    return map_values(sweep_point, payloads, scheduler, workers, progress)

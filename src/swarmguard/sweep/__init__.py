@@ -19,7 +19,15 @@ Other experiments put their own case functions on the same engine with
 :func:`~swarmguard.sweep.engine.map_cases` (a list of ``(key, payload)``, results by key).
 """
 
-from .engine import SERIAL, SchedulerError, call_case, check_scheduler, map_cases
+from .engine import (
+    SERIAL,
+    CaseFailed,
+    SchedulerError,
+    call_case,
+    check_scheduler,
+    map_cases,
+    map_values,
+)
 from .measures import MEASURES, run_case
 from .store import StudyChanged, is_store, load_dataset, load_results, run_study
 from .study import Case, Study, case_key, load_study, study_from_dict
@@ -28,6 +36,7 @@ __all__ = [
     "MEASURES",
     "SERIAL",
     "Case",
+    "CaseFailed",
     "SchedulerError",
     "Study",
     "StudyChanged",
@@ -39,6 +48,7 @@ __all__ = [
     "load_results",
     "load_study",
     "map_cases",
+    "map_values",
     "run_case",
     "run_study",
     "study_from_dict",

@@ -13,7 +13,8 @@ Every worker runs the compiled kernels on one thread (``numba.set_num_threads(1)
 case, and ``NUMBA_NUM_THREADS=1`` in the local cluster's worker environment): several workers each
 spawning a thread per core would oversubscribe the machine.
 
-A case function takes the case's payload and returns a dict of scalars. It runs inside
+A case function takes the case's payload and returns a dict of scalars (what a store writes) or
+any picklable value (what :func:`map_cases` hands back, e.g. an experiment's record). It runs inside
 :func:`call_case`, which catches what it raises, so a failing case becomes a record with its
 error and the others go on. A worker that dies during a case (killed, out of memory) makes Dask
 run the case again elsewhere; a case that kills workers repeatedly ends as ``KilledWorker`` and is
@@ -32,10 +33,12 @@ from typing import Any
 
 __all__ = [
     "SERIAL",
+    "CaseFailed",
     "SchedulerError",
     "call_case",
     "check_scheduler",
     "map_cases",
+    "map_values",
 ]
 
 #: the ``scheduler`` value for a plain loop in this process
@@ -43,6 +46,10 @@ SERIAL = "serial"
 #: how long to wait for a cluster's scheduler to answer [s]
 CONNECT_TIMEOUT = 10.0
 _PROTOCOLS = ("tcp://", "tls://", "ucx://", "ws://", "wss://")
+
+
+class CaseFailed(RuntimeError):
+    """A case of :func:`map_values` raised (its message is the case's error)."""
 
 
 class SchedulerError(ValueError):
@@ -91,10 +98,10 @@ def _threads() -> int:
         return 0
 
 
-def call_case(fn: Callable[[Any], dict], payload: Any, one_thread: bool = True) -> dict:
-    """Run ``fn(payload)`` and return ``{"status": "ok", "metrics": {...}, "wall_time_s",
-    "worker", "numba_threads"}``, or ``{"status": "error", "error": "Type: message", ...}`` if it
-    raised."""
+def call_case(fn: Callable[[Any], Any], payload: Any, one_thread: bool = True) -> dict:
+    """Run ``fn(payload)`` and return ``{"status": "ok", "value": what fn returned, "metrics":
+    the same if it is a dict (a store's row), "wall_time_s", "worker", "numba_threads"}``, or
+    ``{"status": "error", "error": "Type: message", ...}`` if it raised."""
     if one_thread:
         _one_thread()
     worker = f"{os.uname().nodename}:{os.getpid()}"
@@ -106,11 +113,13 @@ def call_case(fn: Callable[[Any], dict], payload: Any, one_thread: bool = True) 
         last = traceback.extract_tb(exc.__traceback__)[-1:]
         where = f" at {last[0].filename}:{last[0].lineno}" if last else ""
         return {
-            "status": "error", "error": f"{type(exc).__name__}: {exc}{where}", "metrics": {},
+            "status": "error", "error": f"{type(exc).__name__}: {exc}{where}", "value": None,
+            "metrics": {},
             "wall_time_s": time.perf_counter() - t0, "worker": worker, "numba_threads": threads,
         }  # fmt: skip
     return {
-        "status": "ok", "error": None, "metrics": dict(metrics),
+        "status": "ok", "error": None, "value": metrics,
+        "metrics": dict(metrics) if isinstance(metrics, dict) else {},
         "wall_time_s": time.perf_counter() - t0, "worker": worker, "numba_threads": threads,
     }  # fmt: skip
 
@@ -132,7 +141,7 @@ def _local_cluster(workers: int):
 
 
 def map_cases(
-    fn: Callable[[Any], dict],
+    fn: Callable[[Any], Any],
     items: Iterable[tuple[str, Any]],
     on_result: Callable[[str, dict], None] | None = None,
     scheduler: str | None = None,
@@ -149,6 +158,8 @@ def map_cases(
     keys = [k for k, _ in items]
     if len(set(keys)) < len(keys):
         raise ValueError("map_cases: expected unique keys")
+    if scheduler is not None and scheduler != SERIAL:
+        check_scheduler(scheduler)
     results: dict[str, dict] = {}
 
     def done(key: str, res: dict) -> None:
@@ -184,7 +195,7 @@ def map_cases(
                     exc = future.exception()
                     res = {
                         "status": "error", "error": f"{type(exc).__name__}: {exc}",
-                        "metrics": {}, "wall_time_s": float("nan"), "worker": "",
+                        "value": None, "metrics": {}, "wall_time_s": float("nan"), "worker": "",
                         "numba_threads": 0,
                     }  # fmt: skip
                 future.release()
@@ -193,3 +204,32 @@ def map_cases(
         if cluster is not None:
             cluster.close()
     return results
+
+
+def map_values(
+    fn: Callable[[Any], Any],
+    payloads: list,
+    scheduler: str | None = SERIAL,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list:
+    """``[fn(p) for p in payloads]`` on the engine: in order, ``progress(done, total)`` after
+    each, and :class:`CaseFailed` if any case raised (after all have run). The default is the
+    plain loop; pass ``scheduler=None`` for a local cluster or an address for a cluster.
+
+    This is how an experiment's own loop over cases goes onto the engine: its case function at
+    module level, one picklable payload per case.
+    """
+    keys = [str(i) for i in range(len(payloads))]
+    count = {"done": 0}
+
+    def tick(key: str, res: dict) -> None:
+        count["done"] += 1
+        if progress is not None:
+            progress(count["done"], len(keys))
+
+    results = map_cases(fn, zip(keys, payloads, strict=True), tick, scheduler, workers)
+    failed = [f"case {k}: {results[k]['error']}" for k in keys if results[k]["status"] != "ok"]
+    if failed:
+        raise CaseFailed("; ".join(failed))
+    return [results[k]["value"] for k in keys]
