@@ -1,0 +1,131 @@
+"""The sweep engine's cost: cases per second, overhead against a plain loop, speed-up with 2 workers.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/sweep.py                       # 1,000 cases of 5 s flights, 3 rounds
+    .venv/bin/python benchmarks/sweep.py --cases 200 --repeats 1 --json results/sweep.json
+
+The study is ``single-swarm`` (12 UAVs) flown for ``--duration`` seconds under ``--cases`` seeds,
+measured with ``"summary"``. Each round times, side by side in this one process and in this order:
+
+- ``loop``: the plain loop, ``[run_case(c.payload) for c in study.cases]``, no Dask, no store;
+- ``engine-1``: :func:`swarmguard.sweep.run_study` into a fresh store on a local cluster of one
+  worker (cluster start, Parquet writes and all);
+- ``engine-2``: the same with two workers.
+
+It prints a Markdown report (machine, load, medians over the rounds) and PASS/FAIL checks against
+the targets: the engine's overhead with one worker under 10 % of the loop, and a speed-up of at
+least 1.7x from one worker to two. On a machine shared with other work both can fail without a
+regression (the load average is printed beside them). Exit status: 0 when no check fails, 1 when
+a target fails (``TARGET FAILED: ...`` on stderr, see targets.py), 2 on bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from targets import check_line, exit_status  # benchmarks/ is the script's folder
+
+T_OVERHEAD = 0.10  # the engine (one worker) within 10 % of the plain loop
+T_SPEEDUP = 1.7  # two workers at least 1.7x one worker
+
+
+def _study(cases: int, duration: float):
+    from swarmguard.sweep import study_from_dict
+
+    raw = {
+        "name": "bench", "scenario": "single-swarm", "seeds": cases, "measure": "summary",
+        "set": {"simulation.duration": duration},
+    }  # fmt: skip
+    return study_from_dict(raw, source="benchmark")
+
+
+def _loop(study) -> float:
+    from swarmguard.sweep import run_case
+
+    t0 = time.perf_counter()
+    for c in study.cases:
+        run_case(c.payload)
+    return time.perf_counter() - t0
+
+
+def _engine(study, workers: int, folder: Path) -> float:
+    from swarmguard.sweep import run_study
+
+    t0 = time.perf_counter()
+    counts = run_study(study, folder / f"engine-{workers}", workers=workers, overwrite=True)
+    elapsed = time.perf_counter() - t0
+    if counts["failed"] or counts["computed"] != len(study):
+        raise SystemExit(f"engine-{workers}: {counts}")
+    return elapsed
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cases", type=int, default=1000, help="cases (seeds) in the study")
+    p.add_argument("--duration", type=float, default=5.0, help="seconds flown per case")
+    p.add_argument("--repeats", type=int, default=3, help="rounds (medians over them)")
+    p.add_argument("--json", type=Path, help="also write the numbers here")
+    args = p.parse_args(argv)
+    if args.cases < 2 or args.repeats < 1 or not args.duration > 0:
+        p.error("expected --cases >= 2, --repeats >= 1, --duration > 0")
+    from swarmguard import __version__
+    from swarmguard.sweep import run_case
+    from swarmguard.sweep.store import git_revision
+
+    t0 = time.perf_counter()
+    study = _study(args.cases, args.duration)
+    build = time.perf_counter() - t0
+    run_case(study.cases[0].payload)  # compile (or load) the kernels once before any timing
+    load_before = os.getloadavg()
+    times: dict[str, list[float]] = {"loop": [], "engine-1": [], "engine-2": []}
+    with tempfile.TemporaryDirectory(prefix="sweep-bench-") as tmp:
+        for _ in range(args.repeats):
+            times["loop"].append(_loop(study))
+            times["engine-1"].append(_engine(study, 1, Path(tmp)))
+            times["engine-2"].append(_engine(study, 2, Path(tmp)))
+    load_after = os.getloadavg()
+    med = {k: statistics.median(v) for k, v in times.items()}
+    overhead = med["engine-1"] / med["loop"] - 1.0
+    speedup = med["engine-1"] / med["engine-2"]
+    n = args.cases
+    print(f"# sweep engine: {n} cases of {args.duration:g} s flights (single-swarm, 12 UAVs)\n")
+    print(f"- machine: {platform.node()}, {os.cpu_count()} cores, {platform.processor() or '?'}, "
+          f"Python {platform.python_version()}")  # fmt: skip
+    print(f"- swarmguard {__version__}, git {git_revision()}")
+    print(f"- load average (1, 5, 15 min): before {', '.join(f'{v:.1f}' for v in load_before)}; "
+          f"after {', '.join(f'{v:.1f}' for v in load_after)}")  # fmt: skip
+    print(f"- building the study (validating {n} scenarios): {build:.1f} s (not timed below)")
+    print(f"- rounds: {args.repeats}; medians below; every round's times in the JSON\n")
+    print("| run | median wall time [s] | cases/s | per case [ms] |")
+    print("|---|---:|---:|---:|")
+    for k, v in med.items():
+        print(f"| {k} | {v:.2f} | {n / v:.1f} | {1000 * v / n:.1f} |")
+    lines = [
+        check_line(f"engine (1 worker) overhead against the loop < {T_OVERHEAD:.0%}: "
+                   f"{overhead:+.1%}", overhead < T_OVERHEAD),
+        check_line(f"speed-up 1 -> 2 workers >= {T_SPEEDUP}x: {speedup:.2f}x (loop / 2 workers: "
+                   f"{med['loop'] / med['engine-2']:.2f}x)", speedup >= T_SPEEDUP),
+    ]  # fmt: skip
+    print()
+    print("\n".join(lines))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            "cases": n, "duration_s": args.duration, "times_s": times, "median_s": med,
+            "overhead": overhead, "speedup": speedup, "load_before": load_before,
+            "load_after": load_after,
+        }, indent=2) + "\n")  # fmt: skip
+    return exit_status(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
