@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/sweep.py                       # 1,000 cases of 5 s flights, 3 rounds
+    .venv/bin/python benchmarks/sweep.py                       # 1,000 cases of 2 s flights, 3 rounds
     .venv/bin/python benchmarks/sweep.py --cases 200 --repeats 1 --json results/sweep.json
 
 The study is ``single-swarm`` (12 UAVs) flown for ``--duration`` seconds under ``--cases`` seeds,
@@ -71,7 +71,7 @@ def _engine(study, workers: int, folder: Path) -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", type=int, default=1000, help="cases (seeds) in the study")
-    p.add_argument("--duration", type=float, default=5.0, help="seconds flown per case")
+    p.add_argument("--duration", type=float, default=2.0, help="seconds flown per case")
     p.add_argument("--repeats", type=int, default=3, help="rounds (medians over them)")
     p.add_argument("--json", type=Path, help="also write the numbers here")
     args = p.parse_args(argv)

@@ -127,14 +127,22 @@ def call_case(fn: Callable[[Any], Any], payload: Any, one_thread: bool = True) -
 def _local_cluster(workers: int):
     import logging
 
+    import dask
     from distributed import LocalCluster
 
+    # every case is a root task: without this the scheduler hands a worker its next case only
+    # when the last one is reported done, and the worker idles for that round trip each case
+    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+        return _start_local(workers, LocalCluster, logging)
+
+
+def _start_local(workers: int, LocalCluster, logging):
     return LocalCluster(
         n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
         # no dashboard; the scheduler's HTTP routes on a free port, not on 8787 (which another
         # cluster on the machine may hold: that would be a warning and a port taken at random)
         scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, host="127.0.0.1",
-        silence_logs=logging.ERROR,
+        silence_logs=logging.CRITICAL,  # a worker closing with its cluster logs noise
         env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
              "MKL_NUM_THREADS": "1"},
     )  # fmt: skip
