@@ -195,14 +195,15 @@ def map_cases(
                 key=[f"swarmguard-case-{k}" for k in keys], pure=False,
             )  # fmt: skip
             by_future = {f.key: k for f, k in zip(futures, keys, strict=True)}
-            for future in as_completed(futures, loop=client.loop):
+            # results are fetched in the background as cases finish, not one round trip each
+            stream = as_completed(futures, loop=client.loop, with_results=True, raise_errors=False)
+            for future, out in stream:
                 key = by_future[future.key]
                 if future.status == "finished":
-                    res = future.result()
+                    res = out
                 else:  # the task itself failed: its worker died too often (KilledWorker)
-                    exc = future.exception()
                     res = {
-                        "status": "error", "error": f"{type(exc).__name__}: {exc}",
+                        "status": "error", "error": f"{type(out).__name__}: {out}",
                         "value": None, "metrics": {}, "wall_time_s": float("nan"), "worker": "",
                         "numba_threads": 0,
                     }  # fmt: skip

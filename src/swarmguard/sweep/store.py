@@ -129,23 +129,20 @@ def _check_same(out: Path, study: Study, finished: dict[str, dict]) -> None:
         )
 
 
-def _cell(v: Any) -> pa.Array:
-    if v is None:
-        return pa.array([None], type=pa.float64())
-    if isinstance(v, bool | np.bool_):
-        return pa.array([bool(v)])
-    if isinstance(v, int | np.integer):
-        return pa.array([int(v)], type=pa.int64())
-    if isinstance(v, float | np.floating):
-        return pa.array([float(v)], type=pa.float64())
-    return pa.array([str(v)])
+def _plain(v: Any) -> Any:
+    """A Parquet cell: None, bool, int, float or str (NumPy scalars as Python ones)."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    return v if v is None or isinstance(v, bool | int | float | str) else str(v)
 
 
 def _write_case(out: Path, key: str, row: dict) -> None:
-    table = pa.table({k: _cell(v) for k, v in row.items()})
+    # one row: Table.from_pylist and a plain (uncompressed, no statistics) file cost the client
+    # about 1.9 ms a case, against about 4 ms with per-column arrays and the default writer
+    table = pa.Table.from_pylist([{k: _plain(v) for k, v in row.items()}])
     folder = _cases_dir(out)
     tmp = folder / f".{key}.{os.getpid()}.tmp"
-    pq.write_table(table, tmp)
+    pq.write_table(table, tmp, compression="none", write_statistics=False, use_dictionary=False)
     os.replace(tmp, folder / f"{key}.parquet")
 
 
