@@ -13,7 +13,9 @@ measured with ``"summary"``. Each round times, side by side in this one process 
   worker (cluster start, Parquet writes and all);
 - ``engine-2``: the same with two workers.
 
-It prints a Markdown report (machine, load, medians over the rounds) and PASS/FAIL checks against
+It prints a Markdown report (machine, load, medians over the rounds, wall and CPU time; the CPU
+seconds of this process and its reaped workers measure what the engine itself costs even on a busy
+machine, where wall time also measures the others' work) and PASS/FAIL checks (on wall time) against
 the targets: the engine's overhead with one worker under 10 % of the loop, and a speed-up of at
 least 1.7x from one worker to two. On a machine shared with other work both can fail without a
 regression (the load average is printed beside them). Exit status: 0 when no check fails, 1 when
@@ -26,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import sys
 import tempfile
@@ -48,24 +51,34 @@ def _study(cases: int, duration: float):
     return study_from_dict(raw, source="benchmark")
 
 
-def _loop(study) -> float:
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the local cluster's workers,
+    once the cluster has closed and reaped them)."""
+    me, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _loop(study) -> tuple[float, float]:
     from swarmguard.sweep import run_case
 
-    t0 = time.perf_counter()
+    c0, t0 = _cpu(), time.perf_counter()
     for c in study.cases:
         run_case(c.payload)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _cpu() - c0
 
 
-def _engine(study, workers: int, folder: Path) -> float:
+def _engine(study, workers: int, folder: Path) -> tuple[float, float]:
     from swarmguard.sweep import run_study
 
-    t0 = time.perf_counter()
+    c0, t0 = _cpu(), time.perf_counter()
     counts = run_study(study, folder / f"engine-{workers}", workers=workers, overwrite=True)
     elapsed = time.perf_counter() - t0
     if counts["failed"] or counts["computed"] != len(study):
         raise SystemExit(f"engine-{workers}: {counts}")
-    return elapsed
+    return elapsed, _cpu() - c0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,13 +100,18 @@ def main(argv: list[str] | None = None) -> int:
     run_case(study.cases[0].payload)  # compile (or load) the kernels once before any timing
     load_before = os.getloadavg()
     times: dict[str, list[float]] = {"loop": [], "engine-1": [], "engine-2": []}
+    cpu: dict[str, list[float]] = {k: [] for k in times}
     with tempfile.TemporaryDirectory(prefix="sweep-bench-") as tmp:
         for _ in range(args.repeats):
-            times["loop"].append(_loop(study))
-            times["engine-1"].append(_engine(study, 1, Path(tmp)))
-            times["engine-2"].append(_engine(study, 2, Path(tmp)))
+            for k, fn in (("loop", lambda: _loop(study)),
+                          ("engine-1", lambda: _engine(study, 1, Path(tmp))),
+                          ("engine-2", lambda: _engine(study, 2, Path(tmp)))):  # fmt: skip
+                wall, used = fn()
+                times[k].append(wall)
+                cpu[k].append(used)
     load_after = os.getloadavg()
     med = {k: statistics.median(v) for k, v in times.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     overhead = med["engine-1"] / med["loop"] - 1.0
     speedup = med["engine-1"] / med["engine-2"]
     n = args.cases
@@ -105,10 +123,19 @@ def main(argv: list[str] | None = None) -> int:
           f"after {', '.join(f'{v:.1f}' for v in load_after)}")  # fmt: skip
     print(f"- building the study (validating {n} scenarios): {build:.1f} s (not timed below)")
     print(f"- rounds: {args.repeats}; medians below; every round's times in the JSON\n")
-    print("| run | median wall time [s] | cases/s | per case [ms] |")
-    print("|---|---:|---:|---:|")
+    print(
+        "| run | median wall time [s] | cases/s | per case [ms] | CPU time [s] | CPU per case [ms] |"
+    )
+    print("|---|---:|---:|---:|---:|---:|")
     for k, v in med.items():
-        print(f"| {k} | {v:.2f} | {n / v:.1f} | {1000 * v / n:.1f} |")
+        c = med_cpu[k]
+        print(
+            f"| {k} | {v:.2f} | {n / v:.1f} | {1000 * v / n:.1f} | {c:.2f} | {1000 * c / n:.1f} |"
+        )
+    print(f"\nCPU overhead of the engine against the loop (CPU seconds of this process and its "
+          f"workers; what the engine itself costs, whatever else the machine runs): 1 worker "
+          f"{med_cpu['engine-1'] / med_cpu['loop'] - 1:+.1%}, 2 workers "
+          f"{med_cpu['engine-2'] / med_cpu['loop'] - 1:+.1%}")  # fmt: skip
     lines = [
         check_line(f"engine (1 worker) overhead against the loop < {T_OVERHEAD:.0%}: "
                    f"{overhead:+.1%}", overhead < T_OVERHEAD),
@@ -121,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
             "cases": n, "duration_s": args.duration, "times_s": times, "median_s": med,
+            "cpu_s": cpu, "median_cpu_s": med_cpu,
             "overhead": overhead, "speedup": speedup, "load_before": load_before,
             "load_after": load_after,
         }, indent=2) + "\n")  # fmt: skip
