@@ -213,15 +213,11 @@ def cluster(tmp_path_factory):
             client.wait_for_workers(2, timeout=60)
         yield address, workers
     finally:
-        for p in reversed(procs):
+        for p in reversed(procs):  # our own processes, by their handles
             if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
                 p.kill()
-                p.wait()
+        for p in procs:
+            p.wait()
 
 
 def test_same_results_in_a_loop_on_a_local_cluster_and_on_a_real_cluster(tmp_path, cluster):
