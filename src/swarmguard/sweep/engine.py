@@ -132,7 +132,13 @@ def _local_cluster(workers: int):
 
     # every case is a root task: without this the scheduler hands a worker its next case only
     # when the last one is reported done, and the worker idles for that round trip each case
-    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+    # and no statistical profiler sampling each case's stack every 10 ms (it cost the workers
+    # more CPU than the cases' bookkeeping)
+    config = {
+        "distributed.scheduler.worker-saturation": float("inf"),
+        "distributed.worker.profile.enabled": False,
+    }
+    with dask.config.set(config):
         return _start_local(workers, LocalCluster, logging)
 
 
