@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -74,6 +75,30 @@ folder or a parent of it, the home folder, a filesystem root, a symlink, or unde
 at all; an flock on .NAME.lock beside it keeps a second swarmguard off it. Jobs too large for the
 memory are refused before they start (limit: 80 % of the available memory, or
 SWARMGUARD_MAX_MEMORY, e.g. 8G). User mistakes exit with status 2."""
+
+
+def _engine_options(p: argparse.ArgumentParser, what: str) -> None:
+    """``--workers`` and ``--scheduler`` of a command whose cases run on the sweep engine in a
+    plain loop unless told otherwise."""
+    p.add_argument(
+        "--workers", type=_positive(int),
+        help=f"run the {what} on a local Dask cluster of this many one-thread workers (default: "
+        "a plain loop here)",
+    )  # fmt: skip
+    p.add_argument(
+        "--scheduler", metavar="URL",
+        help=f"run the {what} on an existing Dask cluster (tcp://HOST:8786)",
+    )  # fmt: skip
+
+
+def _engine(args) -> tuple[str | None, int | None]:
+    """(scheduler, workers) for the engine from ``_engine_options``: the plain loop by default."""
+    from .sweep import SERIAL, check_scheduler
+
+    check_scheduler(args.scheduler)
+    if args.scheduler is not None:
+        return args.scheduler, None
+    return (None, args.workers) if args.workers else (SERIAL, None)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -190,9 +215,32 @@ def _parser() -> argparse.ArgumentParser:
         "--sweep", metavar="KEY=START:STOP:COUNT",
         help="draw the largest real part against a weight (or k_psi, k_gamma, speed, min_interval)",
     )  # fmt: skip
+    _engine_options(sb, "sweep points")
     sb.add_argument("--out", type=str, default=Path("results/stability"), help="results folder")
     sb.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     sb.add_argument("--quiet", action="store_true", help="no table and no progress")
+
+    sw = sub.add_parser(
+        "sweep",
+        help="run every case of a study (scenario x grid of overrides x seeds) on Dask into a "
+        "Parquet store; a restart skips the finished cases",
+    )
+    sw.add_argument("study", help="the study file (TOML; see docs/model.md, 'Studies')")
+    sw.add_argument("--out", type=str, required=True, help="the store folder")
+    sw.add_argument(
+        "--scheduler", metavar="URL",
+        help="an existing Dask cluster's scheduler (tcp://HOST:8786), or 'serial' for a plain "
+        "loop here (default: a local cluster on this machine)",
+    )  # fmt: skip
+    sw.add_argument(
+        "--workers", type=_positive(int),
+        help="local-cluster worker processes, one thread each (default: one per core)",
+    )  # fmt: skip
+    sw.add_argument(
+        "--overwrite", action="store_true",
+        help="start again: replace the store (or any swarmguard folder) instead of resuming",
+    )  # fmt: skip
+    sw.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
 
     x = sub.add_parser("experiment", help="run one of the seed's simulations")
     xs = x.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
@@ -225,6 +273,7 @@ def _parser() -> argparse.ArgumentParser:
         "--altitude-gap", type=_nonneg_float, default=0.0,
         help="fly in 3-D with altitude offsets uniform in +-this [m] (default 0: planar)",
     )  # fmt: skip
+    _engine_options(c, "campaigns")
     c.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     c.add_argument("--quiet", action="store_true", help="no progress and no table")
     ge = xs.add_parser(
@@ -273,6 +322,37 @@ def _parser() -> argparse.ArgumentParser:
     rt.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the first flight")
     rt.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     rt.add_argument("--quiet", action="store_true", help="no progress and no table")
+    sc2 = xs.add_parser(
+        "scale",
+        help="simulation 2 (Fig. 6): the stable scale against the cohesion weight, families (a) "
+        "and (b), on the sweep engine; a restart resumes",
+    )
+    sc2.add_argument("--out", type=str, default=Path("results/scale"), help="results folder")
+    sc2.add_argument("--seeds", type=_positive(int), default=6, help="seeds per point")
+    sc2.add_argument(
+        "--duration", type=_positive(float), default=120.0, help="seconds flown per run"
+    )
+    sc2.add_argument(
+        "--window", type=_positive(float), default=40.0, help="the steady window: the last s"
+    )
+    sc2.add_argument(
+        "--tolerance", type=_positive(float), default=0.1,
+        help="settled: the scale stays within this fraction of its window mean",
+    )  # fmt: skip
+    sc2.add_argument(
+        "--cohesion", default="0,0.25,0.5,1,1.5,2,3,4,6,8", help="cohesion weights (x axis)"
+    )
+    sc2.add_argument("--dispersions", default="5,10,20", help="family (a): dispersion weights")
+    sc2.add_argument("--homings", default="0.5,1,2", help="family (b): homing weights")
+    sc2.add_argument(
+        "--scheduler", metavar="URL",
+        help="a Dask cluster's scheduler (tcp://HOST:8786), or 'serial' (default: local cluster)",
+    )  # fmt: skip
+    sc2.add_argument(
+        "--workers", type=_positive(int), help="local-cluster workers (default: one per core)"
+    )
+    sc2.add_argument("--overwrite", action="store_true", help="start again instead of resuming")
+    sc2.add_argument("--quiet", action="store_true", help="no progress and no table")
     bl = xs.add_parser(
         "baselines",
         help="every method (rules + HJI filter, MPC, ORCA, MVP, CBF) on the same encounters: "
@@ -511,6 +591,8 @@ def _cmd_experiment(args, claim) -> int:
         return _cmd_encounters(args, claim)
     if args.experiment == "baselines":
         return _cmd_baselines(args, claim)
+    if args.experiment == "scale":
+        return _cmd_scale(args, claim)
     from .budget import check_run
     from .experiments import encounter as enc
     from .plots import save_encounter_figures
@@ -663,6 +745,121 @@ def _cmd_runtime(args, claim) -> int:
     )
 
 
+def _run_study(args, study) -> dict:
+    """Run ``study`` into the store ``args.out`` with a progress bar (cases done, failed, time
+    left); on Ctrl-C or SIGTERM say that the finished cases are kept, and exit 130."""
+    from . import sweep
+
+    sweep.check_scheduler(args.scheduler)
+    notes: list[str] = []
+    bar = None
+
+    def progress(done: int, failed: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:  # first call: the store is open and the study checked against it
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=total, initial=done, unit="case", file=sys.stderr, desc=study.name,
+                leave=False,
+            )  # fmt: skip
+        bar.set_postfix_str(f"{failed} failed", refresh=False)
+        bar.update(done - bar.n)
+
+    try:
+        return sweep.run_study(
+            study, args.out, args.scheduler, args.workers, args.overwrite,
+            None if args.quiet else progress, notes,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+            bar = None
+        print(
+            f"swarmguard: interrupted; the finished cases are kept in {args.out}; run the same "
+            "command to compute the rest",
+            file=sys.stderr,
+        )
+        raise SystemExit(130) from None
+    finally:
+        if bar is not None:
+            bar.close()
+        for note in notes:
+            print(f"swarmguard: note: {note}", file=sys.stderr)
+
+
+def _counts_line(study, counts: dict) -> str:
+    return (
+        f"{study.name}: {len(study)} cases ({counts['cases']} distinct): {counts['skipped']} "
+        f"finished before, {counts['computed']} computed, {counts['failed']} failed"
+    )
+
+
+def _cmd_sweep(args, claim) -> int:
+    from . import sweep
+
+    study = sweep.load_study(args.study)
+    counts = _run_study(args, study)
+    if not args.quiet:
+        print(_counts_line(study, counts))
+        print(f"results: {args.out}/ (swarmguard.sweep.load_results / load_dataset)")
+    return 1 if counts["failed"] else 0
+
+
+def _floats(key: str, text: str, low: float = 0.0) -> list[float]:
+    """Comma-separated finite numbers >= ``low``, without repeats (ScenarioError otherwise)."""
+    from .scenario import ScenarioError
+
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if (
+        not values
+        or not all(math.isfinite(v) and v >= low for v in values)
+        or len(set(values)) < len(values)
+    ):
+        raise ScenarioError(key, text, f"comma-separated distinct numbers >= {low:g}")
+    return values
+
+
+def _cmd_scale(args, claim) -> int:
+    import tempfile
+
+    from . import sweep
+    from .experiments import scale as xs
+    from .io import markdown_table
+    from .plots import save_scale_figures
+    from .scenario import ScenarioError
+
+    if args.window > args.duration:
+        raise ScenarioError("--window", args.window, f"at most --duration ({args.duration:g} s)")
+    study = xs.scale_study(
+        _floats("--cohesion", args.cohesion), args.seeds, args.duration, args.window,
+        args.tolerance, _floats("--dispersions", args.dispersions),
+        _floats("--homings", args.homings),
+    )  # fmt: skip
+    counts = _run_study(args, study)
+    df = sweep.load_results(args.out)
+    rows = xs.curve_rows(df)
+    best = xs.best_rows(rows)
+    trend = xs.trend(rows)
+    options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    xs.write_tables(Path(args.out), rows, best, {"trend": trend, "options": options})
+    with tempfile.TemporaryDirectory(dir=Path(args.out), prefix=".figures-") as tmp:
+        for p in save_scale_figures(Path(tmp), rows):
+            os.replace(p, Path(args.out) / p.name)
+    if not args.quiet:
+        print(_counts_line(study, counts))
+        print(markdown_table(best, digits=2))
+        print(f"falls then rises: {trend['falls_then_rises']}")
+        print(
+            f"scale rises with homing at {trend.get('homing_rises_points', '-')} cohesion weights"
+        )
+        print(f"results: {args.out}/ (fig6a.png, fig6b.png, scale.md, best_cohesion.md)")
+    return 1 if counts["failed"] else 0
+
+
 def _cmd_campaign(args, claim) -> int:
     from . import budget
     from .experiments import campaign as cp
@@ -681,10 +878,11 @@ def _cmd_campaign(args, claim) -> int:
         )
     runs = 2 * len(pursuers) * args.n
     budget.check(budget.flights_cost(2, args.duration, runs, 1, "--n", args.n))
+    engine = _engine(args)
     claim(args.out)
     with _experiment_progress(args.quiet, "campaign") as progress:
         results = cp.run_campaigns(
-            args.n, pursuers, args.seed, args.duration, args.altitude_gap, progress=progress
+            args.n, pursuers, args.seed, args.duration, args.altitude_gap, progress, *engine
         )
     rows = [r.row() for r in results]
     extra = {"seed": args.seed, "duration_s": args.duration, "altitude_gap_m": args.altitude_gap}
@@ -811,12 +1009,13 @@ def _cmd_stability(args, claim) -> int:
     sweep = st.parse_sweep(args.sweep) if args.sweep is not None else None
     if sweep is not None and 0 <= args.swarm < len(sc.swarms):
         _check_sweep_points(sc, args.swarm, args.sweep, *sweep)
+    engine = _engine(args)
     claim(args.out)
     _note_time(cost, args.quiet)
     case = st.case_from_scenario(sc, args.swarm, args.count)
     if sweep is not None:
         key, values = sweep
-        rows = st.sweep(sc, key, values, args.swarm, args.count)
+        rows = st.sweep(sc, key, values, args.swarm, args.count, None, *engine)
         extra = {"scenario": sc.name, "sweep": args.sweep, "notes": list(case.notes)}
         write_rows(
             args.out, "sweep", rows, extra=extra, overwrite=args.overwrite,
@@ -937,6 +1136,7 @@ def main(argv: list[str] | None = None) -> int:
     from .data import RunFolderError
     from .io import OutputError, reserve
     from .scenario import ScenarioError
+    from .sweep.engine import SchedulerError
 
     commands = {
         "run": _cmd_run,
@@ -944,6 +1144,7 @@ def main(argv: list[str] | None = None) -> int:
         "experiment": _cmd_experiment,
         "domain": _cmd_domain,
         "stability": _cmd_stability,
+        "sweep": _cmd_sweep,
         "animate": _cmd_animate,
         "view": _cmd_view,
     }
@@ -962,7 +1163,7 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"swarmguard: note: {note}", file=sys.stderr)
 
             return commands[args.command](args, claim)
-    except (ScenarioError, OutputError, RunFolderError, FileExistsError) as exc:
+    except (ScenarioError, OutputError, RunFolderError, FileExistsError, SchedulerError) as exc:
         print(f"swarmguard: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError as exc:  # numpy's ArrayMemoryError too: a size the budget did not foresee
