@@ -278,11 +278,14 @@ def test_shallow_convergence_stays_clear(angle):
     assert run.summary()["min_separation_across_m"] > MISS_FACTOR * 5.0
 
 
-def _overtaking(target_bearing):
+def _overtaking(target_bearing, common=False):
     # UAV 0 flies east at 20 m/s and overtakes UAV 1 (another swarm, east at 10 m/s), 5 m to its
     # left: a conflict with traffic the same way. Its route target lies at ``target_bearing``.
     t = 500.0 * np.array([math.cos(target_bearing), math.sin(target_bearing), 0.0])
-    s = sense([[0.0, 0.0, 0.0], [60.0, 5.0, 0.0]], [0.0, 0.0], [0, 1], target=[t, [np.nan] * 3])
+    s = sense(
+        [[0.0, 0.0, 0.0], [60.0, 5.0, 0.0]], [0.0, 0.0], [0, 1], target=[t, [np.nan] * 3],
+        common=common,
+    )  # fmt: skip
     s.speed[1] = 10.0
     return s
 
@@ -310,3 +313,10 @@ def test_opposing_traffic_turns_right_whatever_the_route(impl):
     out = getattr(EVASION, impl)(s)
     assert out.active.all()
     assert math.sin(out.psi[0]) < 0 < math.sin(out.psi[1])
+
+
+@pytest.mark.parametrize("impl", ["fn", "reference"])
+def test_the_overall_common_picture_keeps_the_seed_order(impl):
+    # the same overtaking conflict in the overall mechanism's common picture: the right turn
+    out = getattr(EVASION, impl)(_overtaking(math.radians(45.0), common=True))
+    assert out.active[0] and math.sin(out.psi[0]) < 0

@@ -18,7 +18,9 @@ threat:
 - **Opposing traffic** (the threat's velocity has a negative component along the UAV's): the seed's
   choice, the conflict-free candidate closest to the current heading. Ties go to the right turn,
   so two UAVs meeting head-on both turn right, as the rules of the air say.
-- **Traffic the same way** (a positive component): the conflict-free candidate that makes the
+- **Traffic the same way** (a positive component), for a UAV deciding alone (not in the overall
+  mechanism's common picture, which turns the swarm as one body by the seed's order): the
+  conflict-free candidate that makes the
   smallest total turn from the current heading ψ through ψ_e to the preferred heading ψ_p, the
   heading to the UAV's homing target (its route), counted in candidate steps:
   ``cost(ψ_c) = |ψ_c - ψ| + |ψ_c - ψ_p|``. Ties go to the one nearer ψ_p, then to the right
@@ -34,6 +36,9 @@ flies parallel to it. Each turn back toward its route is in conflict with the st
 heading nearest the current one is the stream's again. Traced in generated encounters, such
 members flew 80 s in the other swarm's stream and ended 1.6 km from their own. This is the
 preferred-velocity choice of velocity-obstacle methods, kept to the seed's heading candidates.
+Why not in the overall mechanism's common picture: the swarm flies its members' largest heading
+change, and a member's turn toward its own route became the whole swarm's (the `turns` family
+without the filter, 50 encounters: 5 colliding against 0 with the seed's order there).
 Why not for opposing traffic: with the route preference there, two members meeting nearly head-on
 each turned toward its own route, to the same side of the world, and collided (traced in a
 5-swarm converging encounter); the right-turn order keeps head-on resolutions reciprocal.
@@ -110,10 +115,10 @@ def _pair_miss(pos, speed, vel, i, j, ux, uy, uz):
     return miss, closing, rx, ry, rz
 
 
-@kernel(cost=4, width=6)  # each of k threats (candidates only for the threatened)
+@kernel(cost=4, width=7)  # each of k threats (candidates only for the threatened)
 def _kernel(
-    pos, psi, gamma, speed, vel, target, tidx, tdist, d_e, rc, gmax, worst, out_psi, out_gamma,
-    out_active, out_gain,
+    pos, psi, gamma, speed, vel, target, common, tidx, tdist, d_e, rc, gmax, worst, out_psi,
+    out_gamma, out_active, out_gain,
 ):  # fmt: skip
     # worst [N, 2 _N_CAND + 1]: scratch, the smallest miss of each candidate (inf: conflict-free),
     # candidates by deviation index d = -_N_CAND .. _N_CAND at column d + _N_CAND
@@ -159,7 +164,8 @@ def _kernel(
         # conflict-free one of least key (_route_key), else the one with the largest smallest
         # miss, in order of |deviation| (0, -step, +step, ...: right turn first)
         o = 0  # opposing traffic: the seed's order (the free heading nearest ψ, right first)
-        if vel[i, 0] * vel[near_j, 0] + vel[i, 1] * vel[near_j, 1] + vel[i, 2] * vel[near_j, 2] > 0:
+        same_way = vel[i, 0] * vel[near_j, 0] + vel[i, 1] * vel[near_j, 1]
+        if not common[i] and same_way + vel[i, 2] * vel[near_j, 2] > 0:
             o = _preferred_steps(pos, psi, target, i)  # traffic the same way: toward the route
         best_clear, best_free = -_N_CAND - 1, -_N_CAND - 1
         key_clear, key_free = 1 << 30, 1 << 30
@@ -256,7 +262,7 @@ def evasion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
         out = RuleOutput(np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_), np.ones(n))
     worst = np.empty((n, 2 * _N_CAND + 1))
     _kernel(
-        s.pos, s.psi, s.gamma, s.speed, s.vel, s.target, s.threats.idx, s.threats.dist,
+        s.pos, s.psi, s.gamma, s.speed, s.vel, s.target, s.common, s.threats.idx, s.threats.dist,
         s.evasion_distance, s.collision_radius, s.gamma_max, worst, out.psi, out.gamma,
         out.active, out.gain,
     )  # fmt: skip
@@ -321,6 +327,7 @@ def evasion_reference(s: Sense) -> RuleOutput:
     pref = np.arctan2(np.where(has, ty, 0.0), np.where(has, tx, 1.0))
     near_j = np.maximum(idx[rows, near_q], 0)
     same_way = (s.vel * s.vel[near_j]).sum(axis=1) > 0.0  # else opposing: the seed's order
+    same_way &= ~s.common  # the overall mechanism's common picture: the seed's order
     o = np.where(has & same_way, np.round(wrap_angle(pref - s.psi) / STEP), 0).astype(np.int64)
     full = 2 * _N_CAND
     to_pref = np.abs(dev[None, :] - o[:, None]) % full

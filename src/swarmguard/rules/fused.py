@@ -78,8 +78,8 @@ def _fused(
         _silence(5, psi, gamma, psi_k, gamma_k, active_k)
     else:
         _evasion(
-            pos, psi, gamma, speed, vel, target, tidx, tdist, d_e, rc, gmax, worst, psi_k[5],
-            gamma_k[5], active_k[5], gain_k[5],
+            pos, psi, gamma, speed, vel, target, common, tidx, tdist, d_e, rc, gmax, worst,
+            psi_k[5], gamma_k[5], active_k[5], gain_k[5],
         )  # fmt: skip
         n_swarms = 0
         any_common = False
