@@ -176,3 +176,15 @@ def test_a_small_campaign_per_family_is_safe_with_the_filter(tmp_path, monkeypat
     flight.undisturbed_t = alone.done_t
     assert (flight.time_ratio() <= ge.COMPLETION_FACTOR).all(), flight.time_ratio()
     assert ge.stranded_against(flight, alone).sum() == 0
+
+
+def test_the_experiment_runs_the_same_on_the_sweep_engine():
+    """Issue 13: each setting is one case of the engine; a local cluster of two workers gives the
+    plain loop's table and per-encounter rows exactly."""
+    kw = {"mechanisms": ("member",), "safeties": ("off",), "seed": 3}
+    serial = ge.run("turns", 2, **kw)
+    engine = ge.run("turns", 2, **kw, scheduler=None, workers=2)
+    assert ge.rows(serial) == ge.rows(engine)
+    assert [r for f in serial for r in f.encounter_rows()] == [
+        r for f in engine for r in f.encounter_rows()
+    ]

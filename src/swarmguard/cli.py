@@ -292,6 +292,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     ge.add_argument("--safety", default="off,filter", help="comma-separated safety settings")
     ge.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the encounter draw")
+    _engine_options(ge, "settings (one case each, and one for the undisturbed flights)")
     ge.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     ge.add_argument("--quiet", action="store_true", help="no progress and no table")
     rt = xs.add_parser(
@@ -638,6 +639,7 @@ def _cmd_encounters(args, claim) -> int:
 
     mechanisms = subset("--mechanisms", args.mechanisms, ge.MECHANISMS)
     safeties = subset("--safety", args.safety, ge.SAFETY)
+    scheduler, workers = _engine(args)
     units = generate(args.family, args.n, args.seed)
     n_uav = sum(sum(s["count"] for s in e.swarms) + len(e.intruders) for e in units)
     duration = max(e.duration for e in units)
@@ -647,7 +649,10 @@ def _cmd_encounters(args, claim) -> int:
     ))  # fmt: skip
     claim(args.out)
     with _experiment_progress(args.quiet, "step") as progress:
-        flights = ge.run(args.family, args.n, mechanisms, safeties, args.seed, progress=progress)
+        flights = ge.run(
+            args.family, args.n, mechanisms, safeties, args.seed, progress=progress,
+            scheduler=scheduler, workers=workers,
+        )  # fmt: skip
     rows = ge.rows(flights)
     extra = {
         "family": args.family, "n": args.n, "seed": args.seed,

@@ -46,6 +46,7 @@ __all__ = [
     "STRANDED_M",
     "Flight",
     "fly",
+    "fly_setting",
     "pack",
     "rows",
     "run",
@@ -306,32 +307,55 @@ def _max_by(values: np.ndarray, group: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
+def fly_setting(payload: tuple, progress: Callable[[int, int], None] | None = None) -> Flight:
+    """One case of :func:`run`: ``payload = (family, n, seed, dt, mechanism, safety)`` flown
+    (``mechanism`` None: every swarm alone, for the undisturbed times). Module level and
+    regenerating its encounters from the seed, so it runs on any worker of the sweep engine."""
+    family, n, seed, dt, mech, safety = payload
+    units = generate(family, n, seed)
+    if mech is None:
+        sc, groups, _ = pack(units, "none", "off", dt, alone=True)
+        return fly(sc, groups, groups.size, progress=progress)
+    sc, groups, offsets = pack(units, mech, safety, dt)
+    return fly(sc, groups, len(units), offsets, progress)
+
+
 def run(
     family: str, n: int, mechanisms=MECHANISMS, safeties=SAFETY, seed: int = 0, dt: float = 0.05,
-    progress: Callable[[int, int, str], None] | None = None,
+    progress: Callable[[int, int, str], None] | None = None, scheduler: str | None = "serial",
+    workers: int | None = None,
 ) -> list[Flight]:  # fmt: skip
     """Generate ``n`` encounters of ``family`` and fly them under every mechanism and safety
-    setting (and once alone, for the undisturbed times); ``progress(done, total, label)``."""
-    units = generate(family, n, seed)
-    settings = [(m, s) for m in mechanisms for s in safeties]
-    total = len(settings) + 1
-    out = []
+    setting (and once alone, for the undisturbed times); ``progress(done, total, label)``.
 
-    def report(i, label):
-        if progress is None:
-            return None
-        return lambda k, steps: progress(i * steps + k, total * steps, label)
+    Each setting is one case of the sweep engine (:func:`swarmguard.sweep.map_values`): the plain
+    loop by default (progress per step), or ``scheduler=None`` with ``workers`` for a local Dask
+    cluster, or a cluster's address (progress per setting flown)."""
+    from ..sweep import SERIAL, map_values
 
-    sc, groups, offsets = pack(units, "none", "off", dt, alone=True)
-    alone = fly(sc, groups, groups.size, progress=report(0, f"{family}: undisturbed"))
-    for i, (mech, safety) in enumerate(settings, start=1):
-        sc, groups, offsets = pack(units, mech, safety, dt)
-        f = fly(sc, groups, len(units), offsets, report(i, f"{family}: {mech} / {safety}"))
+    settings = [(None, None)] + [(m, s) for m in mechanisms for s in safeties]
+    payloads = [(family, n, seed, dt, m, s) for m, s in settings]
+    total = len(payloads)
+    if scheduler == SERIAL:
+
+        def report(i, label):
+            if progress is None:
+                return None
+            return lambda k, steps: progress(i * steps + k, total * steps, label)
+
+        flights = [
+            fly_setting(p, report(i, f"{family}: {p[4] or 'undisturbed'} / {p[5] or 'off'}"))
+            for i, p in enumerate(payloads)
+        ]
+    else:
+        tick = None if progress is None else (lambda d, t: progress(d, t, f"{family}: settings"))
+        flights = map_values(fly_setting, payloads, scheduler, workers, tick)
+    alone, out = flights[0], flights[1:]
+    for f in out:
         f.family = family
         f.undisturbed_t = alone.done_t
         f.stranded = stranded_against(f, alone)
         f.stranded_arrival = stranded_against(f, alone, arrival=True)
-        out.append(f)
     return out
 
 
