@@ -310,7 +310,14 @@ def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path, sig):
     _wait_for(lambda: (tmp_path / ".run.lock").exists())
     time.sleep(0.5)  # well into the simulation
     p.send_signal(sig)
-    _, err = p.communicate(timeout=60)
+    try:
+        # generous: on a clean clone under load the first run still compiles its kernels, and a
+        # signal waits for the compiled call in progress (a CI run once took over 60 s here)
+        _, err = p.communicate(timeout=240)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
     assert p.returncode == 130 and "interrupted; nothing was written" in err
     assert "Traceback" not in err
     assert sorted(q.name for q in tmp_path.iterdir()) == ["run"]
