@@ -302,18 +302,19 @@ def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path, sig):
     out = tmp_path / "run"
     assert main(["run", "--out", str(out), *RUN]) == 0
     stamp = (out / MARKER).read_text()
+    # the child starts with SIGINT at its default: a test run in the background of a
+    # non-interactive shell inherits SIGINT ignored, and Python keeps an inherited ignore
     p = subprocess.Popen(
         [sys.executable, "-m", "swarmguard", "run", "--out", str(out), "--overwrite",
          "--duration", "100000", "--quiet", "--no-figures"],
         stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     _wait_for(lambda: (tmp_path / ".run.lock").exists())
     time.sleep(0.5)  # well into the simulation
     p.send_signal(sig)
     try:
-        # generous: on a clean clone under load the first run still compiles its kernels, and a
-        # signal waits for the compiled call in progress (a CI run once took over 60 s here)
-        _, err = p.communicate(timeout=240)
+        _, err = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
             p.kill()
