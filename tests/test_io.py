@@ -297,6 +297,12 @@ def test_sigkill_while_writing_leaves_the_old_run_and_the_next_run_cleans(tmp_pa
     _survive(tmp_path / "mine", files)
 
 
+def _default_sigint():
+    """In the child before exec: SIGINT at its default and not blocked (both are inherited)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path, sig):
     out = tmp_path / "run"
@@ -308,7 +314,7 @@ def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path, sig):
         [sys.executable, "-m", "swarmguard", "run", "--out", str(out), "--overwrite",
          "--duration", "100000", "--quiet", "--no-figures"],
         stderr=subprocess.PIPE, text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=_default_sigint,
     )  # fmt: skip
     _wait_for(lambda: (tmp_path / ".run.lock").exists())
     time.sleep(0.5)  # well into the simulation
