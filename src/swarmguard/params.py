@@ -55,6 +55,8 @@ class FlightParams:
             pair; None when no swarm filters).
         safety_airframe: ``[N]`` int64, each UAV's airframe index in ``safety_tables`` (None: 0
             for every UAV).
+        safety_right_of_way: the decision layer's right of way of cooperative pairs of unequal
+            speeds (``safety.stands_on``): the slower UAV leaves the pair to the faster.
         guided: ``[N]`` bool, an intruder that follows its waypoints (``intruders.guided_rates``);
             None: none does.
         route_hold: ``[N]`` bool, the UAV's swarm holds (loiters) on its last waypoint once its
@@ -95,6 +97,7 @@ class FlightParams:
     safety_on: np.ndarray
     safety_tables: object = None
     safety_airframe: np.ndarray | None = None
+    safety_right_of_way: bool = True
     guided: np.ndarray | None = None
     route_hold: np.ndarray | None = None
 

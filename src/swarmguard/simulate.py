@@ -322,6 +322,7 @@ def _step_body(
         out = (filter_commands_reference if ref else filter_commands)(
             params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
             params.k_psi, dpsi, params.psi_rate_max, params.dt, params.safety_airframe, vertical,
+            state.safety if params.safety_right_of_way else None,
         )  # fmt: skip
         filtered, safety_class, off_table = out[:3]
         override = (

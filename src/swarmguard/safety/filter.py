@@ -54,6 +54,7 @@ __all__ = [
     "hold_direction",
     "maximin_rate",
     "relative_states",
+    "stands_on",
     "vertical_clearance",
 ]
 
@@ -370,6 +371,53 @@ def _pair_terms(tset: TableSet, pos, psi, nbr, airframe, dt):
     return cls, val, lines
 
 
+def stands_on(tables, pos, psi, nbr, on, airframe, prev) -> np.ndarray:
+    """The right of way of cooperative pairs (docs/model.md §10): ``[N, k]`` True where UAV i
+    leaves its pair with ``j = nbr[i, q]`` to j, which keeps clear.
+
+    That holds when j is filtered too (``on[j]``), its pair table against i has the faster
+    evader (j's speed class above i's: ``va > vb``), i is among j's own pairs (a row of ``nbr``),
+    j was not in an emergency at the last step (``prev [N]`` the classes then), the pair is
+    within j's table's vertical clearance, and j's table reads it in its victory domain:
+    ``V_j(x_ji) ≥ 0``, or off j's box (which holds j's whole unavoidable set: free for j, whose
+    filter takes the pair up on the box's edge, where V_j > 0). Then j's filter alone keeps the
+    pair apart whatever i does (the table's worst case covers i's every command), so i's filter
+    need not act on it. Pairs of one speed class stay symmetric (both act)."""
+    tset = TableSet.of(tables)
+    n, k = nbr.shape
+    out = np.zeros((n, k), bool)
+    if n == 0 or k == 0:
+        return out
+    i = np.repeat(np.arange(n), k)
+    j = np.maximum(nbr.reshape(-1), 0)
+    t_of = np.where(nbr.reshape(-1) >= 0, tset.pair[airframe[j], airframe[i]], -1)
+    ok = (t_of >= 0) & on[j] & (np.asarray(prev)[j] < EMERGENCY)
+    ok &= (nbr[j] == i[:, None]).any(axis=1)
+    xs = _rows_of(pos, psi, j, i)  # x_ji, in j's frame
+    flat = out.reshape(-1)
+    for t in np.unique(t_of[ok]):
+        tab = tset.tables[int(t)]
+        g = tab.victory.grid
+        sel = ok & (t_of == t) & (float(tab.dynamics.va) > float(tab.dynamics.vb))
+        sel &= np.abs(pos[i, 2] - pos[j, 2]) < tab.vertical_clearance
+        on_box = (xs[:, 0] >= g.lo[0]) & (xs[:, 0] <= g.hi[0]) & (xs[:, 1] >= g.lo[1])
+        on_box &= xs[:, 1] <= g.hi[1]
+        flat[sel & ~on_box] = True  # off j's box: free for j, which acts once the pair enters it
+        idx = np.flatnonzero(sel & on_box)
+        if idx.size:
+            flat[idx] = interpolate(g, tab.victory.values, xs[idx], outside="raise") >= 0.0
+    return out
+
+
+def _rows_of(pos, psi, a, b) -> np.ndarray:
+    """Air3D states ``[m, 3]`` of the pairs (a[p], b[p]) in a's frame."""
+    d = pos[b, :2] - pos[a, :2]
+    c, s = np.cos(psi[a]), np.sin(psi[a])
+    return np.stack(
+        [c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap_angle(psi[b] - psi[a])], -1
+    )
+
+
 def _airframes(tset: TableSet, n: int, airframe) -> np.ndarray:
     if airframe is None:
         if tset.pair.shape[0] != 1:
@@ -411,6 +459,7 @@ def filter_rates(
     return_off_table: bool = False,
     airframe: np.ndarray | None = None,
     vertical: tuple | None = None,
+    give_way: tuple | None = None,
 ):
     """Filter the commanded heading rates ``[N]`` [rad/s] on the pairs in ``nbr`` ``[N, k]``.
 
@@ -431,6 +480,10 @@ def filter_rates(
     its path angle away from it at its full rate, provided every such pair asks the same way
     (otherwise none is held).
 
+    ``give_way`` = ``(on [N], prev [N])``, the UAVs filtered and their classes at the last step,
+    turns on the right of way of cooperative pairs: the pairs :func:`stands_on` leaves to the
+    faster UAV are free for the slower one.
+
     Returns:
         ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair);
         with ``return_off_table``, also ``off_table [N]`` (int64): each UAV's pairs that were free
@@ -448,6 +501,10 @@ def filter_rates(
     if n and k:
         pair_cls, _, lines = _pair_terms(tset, pos, psi, nbr, airframe, dt)
         pair_cls = pair_cls.reshape(n, k)
+        if give_way is not None:
+            on_all, prev = give_way
+            yields = stands_on(tset, pos, psi, nbr, np.asarray(on_all, bool), airframe, prev)
+            pair_cls = np.where(yields & (pair_cls >= CONFLICT), FREE, pair_cls)
         la, lb, na, nb = (x.reshape(n, k) for x in lines)
         off = (pair_cls == -2).sum(axis=1).astype(np.int64)
         act = pair_cls >= CONFLICT
@@ -537,19 +594,51 @@ def _hold(dz, gamma, gmax, grm, speed, climb, climb_other, radius, dt):
     return 0
 
 
+@jit(inline="always")
+def _stands_on(
+    i, j, pos, psi, nbr_a, nbr_b, on, airframe, pair, lo, step, v_tab, va, vb, z_clear, prev
+):  # fmt: skip
+    """Scalar twin of :func:`stands_on` for the pair (i, j)."""
+    if not on[j] or prev[j] >= EMERGENCY:
+        return False
+    t = pair[airframe[j], airframe[i]]
+    if t < 0 or va[t] <= vb[t] or abs(pos[i, 2] - pos[j, 2]) >= z_clear[t]:
+        return False
+    listed = False
+    for q in range(nbr_a.shape[1]):
+        listed = listed or nbr_a[j, q] == i
+    for q in range(nbr_b.shape[1]):
+        listed = listed or nbr_b[j, q] == i
+    if not listed:
+        return False
+    n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
+    cj, sj = math.cos(psi[j]), math.sin(psi[j])
+    dx, dy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
+    xr, yr = cj * dx + sj * dy, -sj * dx + cj * dy
+    pr = (psi[i] - psi[j]) % (2.0 * math.pi)
+    sx, sy = (xr - lo[t, 0]) / step[t, 0], (yr - lo[t, 1]) / step[t, 1]
+    if not (0.0 <= sx <= n_x - 1 and 0.0 <= sy <= n_y - 1):
+        return True  # off j's box: free for j, which acts once the pair enters it
+    ix, iy = min(int(sx), n_x - 2), min(int(sy), n_y - 2)
+    sp = ((pr - lo[t, 2]) / step[t, 2]) % n_p
+    ip = min(int(sp), n_p - 1)
+    return _trilinear(v_tab, t, ix, iy, ip, sx - ix, sy - iy, sp - ip, n_p) >= 0.0
+
+
 @kernel
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
     gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, n_tab, nx_tab, ny_tab, np_tab, dmax_n,
     va_band, vb_band, line_a, line_b, held_a, held_b, em, vert, gamma, gmax, grm, speed, rc, hold,
-    out_rates, out_cls, out_off, out_grate,
+    give, prev, out_rates, out_cls, out_off, out_grate,
 ):  # fmt: skip
     # pairs are the rows of nbr_a then nbr_b (mates, then threats); pair (i, j) is read on table
     # pair[airframe[i], airframe[j]]. A UAV with on[i] False is not filtered (rate NaN, class
     # free); its command is gain * dpsi saturated at rate_max. out_off[i] counts its pairs that
     # are free only because they lie off the table. line_*, held_*, em, hold [N, ka + kb]:
     # scratch. With vert, the vertical hold (hold_direction): out_grate[i] is the path-angle rate
-    # of a held UAV (NaN: not held).
+    # of a held UAV (NaN: not held). With give, the right of way (stands_on; prev [N] the
+    # classes of the last step).
     n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
     two_pi = 2.0 * math.pi
     ka, kb = nbr_a.shape[1], nbr_b.shape[1]
@@ -583,6 +672,11 @@ def _air3d_filter(
             c = _trilinear(c_tab, t, ix, iy, ip, fx, fy, fp, n_p)
             if c >= 0.0 and v >= 0.0:
                 continue  # free pair
+            if give and _stands_on(
+                i, j, pos, psi, nbr_a, nbr_b, on, airframe, pair, lo, step, v_tab, va, vb,
+                z_clear, prev,
+            ):  # fmt: skip
+                continue  # the faster UAV keeps clear: this one stands on
             # the pair's line on V, and (an emergency pair) the line it is held on, on V₀
             cr, sr = math.cos(pr), math.sin(pr)
             a, b = _air3d_line(
@@ -644,8 +738,9 @@ def filter_rates_air3d(tables, pos, psi, nbr, command, dt, return_off_table=Fals
 
 
 def filter_commands(
-    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None
-):
+    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None,
+    prev=None,
+):  # fmt: skip
     """The decision layer as one compiled call, for the simulator: UAV i's command
     ``clip(gain·dpsi, ±rate_max)`` [rad/s] is filtered on its pairs ``mates`` ``[N, k]`` and
     ``threats`` ``[N, k']`` if ``on[i]``, each pair on the table of its two airframes
@@ -657,6 +752,9 @@ def filter_commands(
         they lay off the tables' box (int64, 0 where ``on`` is False); with ``vertical`` (see
         :func:`filter_rates`), last, the held UAVs' path-angle rates ``[N]`` (NaN: not held).
         :func:`filter_commands_reference` is its NumPy oracle.
+
+    ``prev`` ``[N]``, the classes of the last step, turns on the right of way of cooperative
+    pairs (:func:`stands_on`); None (the first step): every pair acts.
     """
     tset = TableSet.of(tables)
     n = pos.shape[0]
@@ -670,23 +768,26 @@ def filter_commands(
         vert = (False, zero, zero, zero, zero, zero)
     else:
         vert = (True, *(np.ascontiguousarray(v, dtype=float) for v in vertical))
+    give = prev is not None
+    prev = np.zeros(n, np.int8) if prev is None else np.ascontiguousarray(prev, dtype=np.int8)
     _air3d_filter(
         pos, psi, mates, threats, on, airframe, gain, dpsi, rate_max, float(dt),
-        *tset.kernel_terms, *scratch, *vert, np.empty((n, width), np.int64), rates, cls, off,
-        grate,
+        *tset.kernel_terms, *scratch, *vert, np.empty((n, width), np.int64), give, prev, rates,
+        cls, off, grate,
     )  # fmt: skip
     return (rates, cls, off) if vertical is None else (rates, cls, off, grate)
 
 
 def filter_commands_reference(
-    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None
-):
+    tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None,
+    prev=None,
+):  # fmt: skip
     """NumPy oracle of :func:`filter_commands` (through :func:`filter_rates`)."""
     command = np.clip(gain * dpsi, -rate_max, rate_max)
     pairs = np.where(on[:, None], np.concatenate([mates, threats], axis=1), -1)
     out = filter_rates(
         tables, pos, psi, pairs, command, dt, return_off_table=True, airframe=airframe,
-        vertical=vertical,
+        vertical=vertical, give_way=None if prev is None else (on, prev),
     )  # fmt: skip
     rates, cls, off = out[:3]
     if vertical is None:

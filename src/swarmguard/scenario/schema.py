@@ -188,6 +188,9 @@ class SimulationConfig(_Model):
     # 0: a table per airframe pair; w > 0: one conservative table per class of speeds of
     # relative width w (safety.tables.classed), so a world of many speeds solves few tables
     safety_speed_classes: float = Field(0.0, ge=0, le=1)
+    # of a cooperative pair of unequal speeds, the slower leaves the pair to the faster while the
+    # faster's own table shows it can keep clear (safety.stands_on, docs/model.md §10)
+    safety_right_of_way: bool = True
     follow_redraw: float = Field(5.0, gt=0)
 
 

@@ -163,6 +163,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         safety_on=_safety_on(sc),
         safety_tables=_tables(sc),
         safety_airframe=airframes(sc)[1],
+        safety_right_of_way=sc.simulation.safety_right_of_way,
         guided=np.concatenate(guided),
         route_hold=np.concatenate(hold) if any(s.hold for s in sc.swarms) else None,
         **arr,
