@@ -188,3 +188,28 @@ def test_the_experiment_runs_the_same_on_the_sweep_engine():
     assert [r for f in serial for r in f.encounter_rows()] == [
         r for f in engine for r in f.encounter_rows()
     ]
+
+
+def test_unequal_speeds_stay_live_with_the_right_of_way(tmp_path, monkeypatch):
+    """Issue 11: with the filter on every pair, a slow swarm crossing a faster one was held in
+    emergencies against it (a slower evader's unavoidable set against a faster pursuer is large)
+    and flown along with it: late or never home, members stranded. With the right of way
+    (``safety.stands_on``) the faster UAV keeps clear: both swarms home within 1.5x their
+    undisturbed time, nobody stranded, still no collision. Two generated encounters (a 127° and
+    a 176° crossing), 21^3 tables."""
+    monkeypatch.setenv("SWARMGUARD_CACHE", str(tmp_path))
+    units = generate("speeds", 2, seed=9)
+    sc, groups, _ = ge.pack(units, "none", "off", alone=True, safety_grid=21)
+    alone = ge.fly(sc, groups, groups.size)
+    out = {}
+    for right_of_way in (True, False):
+        sc, groups, offsets = ge.pack(units, "member", "filter", safety_grid=21)
+        sim = sc.simulation.model_copy(update={"safety_right_of_way": right_of_way})
+        flight = ge.fly(sc.model_copy(update={"simulation": sim}), groups, len(units), offsets)
+        flight.undisturbed_t = alone.done_t
+        assert not flight.collided.any()
+        out[right_of_way] = (flight.time_ratio(), ge.stranded_against(flight, alone))
+    ratio, strand = out[True]
+    assert (ratio <= ge.COMPLETION_FACTOR).all() and strand.sum() == 0, (ratio, strand)
+    ratio, strand = out[False]  # without it, the same encounters fail (the test can fail)
+    assert (ratio > ge.COMPLETION_FACTOR).any() and strand.sum() > 0, (ratio, strand)

@@ -484,3 +484,93 @@ def test_a_held_pair_never_closes_within_the_collision_radius(dz, gamma, grm, sp
         gap -= (own_toward + climb_b) * dt
         g += rg * dt
         assert gap >= radius - 1e-9
+
+
+def _two_speed_set(tables):
+    # airframe 0 slow, 1 fast: table (a, b) has the evader speed of a, the pursuer speed of b
+    from swarmguard.safety import TableSet
+
+    def tab(va, vb, shift):
+        dyn = dataclasses.replace(tables.dynamics, va=va, vb=vb)
+        vic = dataclasses.replace(tables.victory, values=tables.victory.values + shift)
+        return SafetyTables(vic, tables.conflict + shift, dyn)
+
+    return TableSet((tab(4.0, 4.0, 0.0), tab(4.0, 7.0, -1.0), tab(7.0, 4.0, 1.0),
+                     tab(7.0, 7.0, 0.0)), np.array([[0, 1], [2, 3]]))  # fmt: skip
+
+
+def _random_pairs(n, seed):
+    from swarmguard.neighbors import OTHER, SAME, knn
+
+    rng = np.random.default_rng(seed)
+    pos = np.c_[rng.uniform(0, 200, (n, 2)), np.zeros(n)]  # sparse: a UAV has few pairs
+    psi = rng.uniform(-np.pi, np.pi, n)
+    swarm = (np.arange(n) % 2).astype(np.int64)
+    mates, threats = knn(pos, swarm, 6.0, 2, SAME).idx, knn(pos, swarm, 25.0, 4, OTHER).idx
+    return rng, pos, psi, swarm, mates, threats
+
+
+def test_right_of_way_kernel_matches_its_oracle(tables):
+    # issue 11: the slower UAV of a cooperative pair stands on where the faster keeps clear; the
+    # compiled filter equals the NumPy one with it on, and it frees pairs only of the slower
+    from swarmguard.safety import filter_commands, filter_commands_reference, stands_on
+
+    tset = _two_speed_set(tables)
+    n = 300
+    rng, pos, psi, swarm, mates, threats = _random_pairs(n, 12)
+    airframe = swarm.copy()  # swarm 0 slow, swarm 1 fast
+    on = np.ones(n, bool)
+    on[rng.choice(n, 30, replace=False)] = False
+    prev = rng.choice([FREE, CONFLICT, EMERGENCY], n, p=[0.5, 0.3, 0.2]).astype(np.int8)
+    args = (tset, pos, psi, mates, threats, on, np.ones(n), rng.uniform(-1, 1, n),
+            np.full(n, 0.8), 0.05, airframe)  # fmt: skip
+    r1, c1, o1 = filter_commands_reference(*args, prev=prev)
+    r2, c2, o2 = filter_commands(*args, prev=prev)
+    np.testing.assert_array_equal(c1, c2)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_allclose(r1, r2, atol=1e-12)
+    r0, c0, _ = filter_commands(*args)  # every pair acts
+    changed = ~np.isclose(r0, r2, atol=1e-12, equal_nan=True)
+    assert changed.sum() > 5 and (airframe[changed] == 0).all()  # only slow UAVs are freed
+    assert (c2 <= c0).all() and (c2 < c0).any()
+    nbr = np.where(on[:, None], np.concatenate([mates, threats], 1), -1)
+    yields = stands_on(tset, pos, psi, nbr, on, airframe, prev)
+    j = np.maximum(nbr, 0)
+    assert yields.any()
+    assert not yields[airframe == 1].any()  # the faster never leaves a pair to the slower
+    assert not (yields & (prev[j] == EMERGENCY)).any()  # nor to one in an emergency
+    assert not (yields & ~on[j]).any() and not (yields & (nbr < 0)).any()
+    # each freed pair is one the faster UAV filters itself
+    for i, q in zip(*np.nonzero(yields), strict=True):
+        assert i in nbr[nbr[i, q]]
+
+
+def test_right_of_way_leaves_the_pair_to_the_faster_uav(tables):
+    from swarmguard.safety import stands_on
+
+    tset = _two_speed_set(tables)
+    # i (slow, at the origin heading +x) and j (fast) 8 m ahead, crossing: a conflict for i
+    pos = np.array([[0.0, 0.0, 0.0], [8.0, 2.0, 0.0]])
+    psi = np.array([0.0, 2.0])
+    nbr = np.array([[1], [0]])
+    on = np.ones(2, bool)
+    base = stands_on(tset, pos, psi, nbr, on, np.array([0, 1]), np.zeros(2, np.int8))
+    x_ji = relative_states(pos, psi, nbr)[1, 0]
+    v_j = float(interpolate_value(tset.tables[2], x_ji))
+    assert base.tolist() == [[v_j >= 0.0], [False]]
+    # the same pair in one speed class: symmetric, both act
+    same = stands_on(tset, pos, psi, nbr, on, np.array([1, 1]), np.zeros(2, np.int8))
+    assert not same.any()
+    # j in an emergency at the last step, or not filtered: i acts
+    assert not stands_on(tset, pos, psi, nbr, on, np.array([0, 1]), np.array([0, 2])).any()
+    assert not stands_on(tset, pos, psi, nbr, np.array([True, False]), np.array([0, 1]),
+                         np.zeros(2, np.int8)).any()  # fmt: skip
+    # i is not among j's pairs: i acts
+    assert not stands_on(tset, pos, psi, np.array([[1], [-1]]), on, np.array([0, 1]),
+                         np.zeros(2, np.int8)).any()  # fmt: skip
+
+
+def interpolate_value(tab, x):
+    from swarmguard.reach.interpolate import interpolate
+
+    return interpolate(tab.victory.grid, tab.victory.values, x[None], outside="raise")[0]

@@ -15,6 +15,7 @@ from .filter import (
     hold_direction,
     maximin_rate,
     relative_states,
+    stands_on,
     vertical_clearance,
 )
 from .tables import TableSpec, pair_tables, table_grid, table_radius
@@ -34,6 +35,7 @@ __all__ = [
     "maximin_rate",
     "pair_tables",
     "relative_states",
+    "stands_on",
     "table_grid",
     "table_radius",
     "vertical_clearance",
