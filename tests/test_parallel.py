@@ -224,3 +224,30 @@ def test_one_and_two_threads_give_identical_runs(case, scenarios):
         assert (x is None) == (y is None), f
         if x is not None:
             assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f
+
+
+def test_kernel_caches_go_stale_with_any_package_source(tmp_path, monkeypatch):
+    # the fused step calls kernels of other files: its cache entry must not outlive their edits
+    from swarmguard import _jit
+    from swarmguard.rules import fused
+
+    locator = fused._fused._cache._impl.locator
+    assert getattr(locator, "_swarmguard", False)
+    assert locator.get_source_stamp()[1] == _jit.source_digest()
+    # the digest covers every file of the package, its path and its bytes
+    (tmp_path / "rules").mkdir()
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "rules" / "b.py").write_text("y = 2\n")
+    monkeypatch.setattr(_jit, "_ROOT", tmp_path)
+    digests = []
+    for change in (
+        None,
+        lambda: (tmp_path / "rules" / "b.py").write_text("y = 3\n"),
+        lambda: (tmp_path / "rules" / "b.py").rename(tmp_path / "rules" / "c.py"),
+    ):
+        if change is not None:
+            change()
+        _jit.source_digest.cache_clear()
+        digests.append(_jit.source_digest())
+    _jit.source_digest.cache_clear()
+    assert len(set(digests)) == 3

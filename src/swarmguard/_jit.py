@@ -13,7 +13,10 @@ is imported first so it can set Numba's environment before Numba starts its thre
 from __future__ import annotations
 
 import functools
+import hashlib
+import logging
 import types
+from pathlib import Path
 
 # first: it sets Numba's environment (pool size, threading layer) before Numba loads
 from . import threads as _threads
@@ -21,7 +24,67 @@ from . import threads as _threads
 # isort: split
 import numba
 
-__all__ = ["PARALLEL_MIN_N", "jit", "kernel", "prange"]
+__all__ = ["PARALLEL_MIN_N", "jit", "kernel", "prange", "source_digest"]
+
+_LOG = logging.getLogger(__name__)
+_ROOT = Path(__file__).resolve().parent
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 (16 hex digits) of every ``.py`` file of the package, paths included."""
+    h = hashlib.sha256()
+    for path in sorted(_ROOT.rglob("*.py")):
+        h.update(path.relative_to(_ROOT).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _stamp_with_the_package() -> bool:
+    """Make the on-disk cache of the package's kernels stale whenever any source file of the
+    package changes, not only the kernel's own file.
+
+    Numba keys a cached function on its own file's stamp. A kernel that calls kernels of other
+    files (``rules.fused`` calls every rule's) then keeps running their old code from the cache
+    after they are edited, until its own file changes: measured here, an edit of
+    ``rules/evasion.py`` left the fused step flying the previous evasion rule. Each of Numba's
+    cache locators is given a twin, tried first, that serves the package's files only and adds
+    :func:`source_digest` to the stamp. Returns False (caching as Numba does it) if this Numba
+    has no such hook."""
+    try:
+        from numba.core.caching import CacheImpl
+    except ImportError:  # pragma: no cover - another Numba layout
+        return False
+    classes = getattr(CacheImpl, "_locator_classes", None)
+    if not isinstance(classes, list):  # pragma: no cover
+        return False
+    if any(getattr(c, "_swarmguard", False) for c in classes):
+        return True
+    twins = []
+    for base in classes:
+        if not hasattr(base, "get_source_stamp") or not hasattr(base, "from_function"):
+            continue  # pragma: no cover
+
+        def from_function(cls, py_func, py_file, _base=base):
+            try:
+                inside = Path(py_file).resolve().is_relative_to(_ROOT)
+            except (OSError, ValueError):
+                return None
+            return _base.from_function.__func__(cls, py_func, py_file) if inside else None
+
+        def get_source_stamp(self, _base=base):
+            return (_base.get_source_stamp(self), source_digest())
+
+        twins.append(type("Package" + base.__name__, (base,), {
+            "_swarmguard": True, "from_function": classmethod(from_function),
+            "get_source_stamp": get_source_stamp,
+        }))  # fmt: skip
+    classes[:0] = twins
+    _LOG.debug("kernel caches stamped with the package's sources (%s)", source_digest())
+    return True
+
+
+_stamp_with_the_package()
 
 #: serial helper: on-disk cache so a second process does not recompile, GIL released.
 jit = functools.partial(numba.njit, cache=True, nogil=True)
