@@ -232,3 +232,43 @@ def test_kernels_match_their_oracles():
     parts = w.layout.split(observe(*args, *nb))
     assert parts["mates"].shape == (w.rows.size, w.layout.k_mates, 6)
     assert set(np.unique(parts["mate_mask"])) <= {0.0, 1.0}
+
+
+@pytest.mark.parametrize("learners", [None, ["swarm 2"]])
+def test_step_outcome_matches_its_oracle(learners):
+    """The step's one-pass kernel (contacts, area, reward terms, observations) against the NumPy
+    twins it replaces, with some UAVs colliding and some learners outside the area; every UAV
+    learning (observations of all rows, in order) and half of them (rows mapped through
+    ``row_of``)."""
+    from swarmguard.envs.outcome import outcome, outcome_reference
+
+    env = SwarmParallelEnv("crossing", learners=learners, max_steps=1000)
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
+    w = env.world
+    s0, p = w.state, w.params
+    mates, threats = sense(s0, p)
+    s1 = sg.step(s0, p)
+    # a radius at the 30th percentile of the nearest sensed distances: some pairs in contact
+    _, near = contacts_reference(s1.pos, p.collision_radius, mates.idx, threats.idx)
+    p = p.evolve(collision_radius=np.full(s1.n, np.quantile(near[np.isfinite(near)], 0.3)))
+    target = np.where(np.arange(s1.n)[:, None] % 3 == 0, np.nan, s1.pos + 100.0)
+    area = (np.quantile(s1.pos, 0.1, axis=0), s1.pos.max(axis=0) + 1.0)  # some learners outside
+    shield = rng.random(w.rows.size) < 0.3
+    got = outcome(
+        w.layout, w._weights, s0.pos, s1, p, target, w.rows, w._row_of, mates.idx, threats.idx,
+        area, shield,
+    )  # fmt: skip
+    want = outcome_reference(
+        w.layout, w.reward_weights, s0.pos, s1, p, target, w.rows, mates.idx, threats.idx, area,
+        shield,
+    )  # fmt: skip
+    assert got.collided.any() and got.left_area.any() and not got.dead.all()
+    for name in ("collided", "left_area", "dead", "obs"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    for name in ("progress", "spacing", "reward"):
+        assert np.allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-12), name
+    low, high = w.layout.limits
+    assert ((got.obs >= low) & (got.obs <= high)).all()

@@ -193,49 +193,53 @@ def observe_reference(
 
 
 @kernel
-def _observe_kernel(
-    rows, pos, cos_psi, sin_psi, gamma, detection, target, mates, threats, low, high, out
-):
-    n_own, f = 6, 6
+def _observe_kernel(rows, pos, cos_psi, sin_psi, gamma, detection, target, mates, threats, out):
+    # every entry is written once, clipped to Layout.limits (its constants) as it is stored, in
+    # one pass over the row; the body is not a compiled helper called per row (measured 1.6x
+    # slower at 1,000 agents, inlined or not)
+    f = 6
     km, kt = mates.shape[1], threats.shape[1]
+    two_pi = 2.0 * math.pi
     for b in prange(rows.shape[0]):
         i = rows[b]
         c, s = cos_psi[i], sin_psi[i]
         inv = 1.0 / detection[i]
         o = out[b]
-        for q in range(o.shape[0]):
-            o[q] = 0.0
-        o[0] = gamma[i]
-        dx, dy, dz = target[b, 0] - pos[i, 0], target[b, 1] - pos[i, 1], target[b, 2] - pos[i, 2]
+        px, py, pz, gi = pos[i, 0], pos[i, 1], pos[i, 2], gamma[i]
+        o[0] = min(max(gi, -math.pi), math.pi)
+        dx, dy, dz = target[i, 0] - px, target[i, 1] - py, target[i, 2] - pz
         if math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dz):
             dist = math.sqrt(dx * dx + dy * dy + dz * dz)
             u = 1.0 / dist if dist > 0.0 else 1.0
-            o[1] = (c * dx + s * dy) * u
-            o[2] = (c * dy - s * dx) * u
-            o[3] = dz * u
-            o[4] = math.log1p(dist * inv)
+            o[1] = min(max((c * dx + s * dy) * u, -1.0), 1.0)
+            o[2] = min(max((c * dy - s * dx) * u, -1.0), 1.0)
+            o[3] = min(max(dz * u, -1.0), 1.0)
+            o[4] = min(max(math.log1p(dist * inv), 0.0), MAX_LOG_DISTANCE)
             o[5] = 1.0
+        else:
+            for q in range(1, 6):
+                o[q] = 0.0
         for part in range(2):
-            idx = mates if part == 0 else threats
             k = km if part == 0 else kt
-            base = n_own + (0 if part == 0 else km * f)
-            mask = n_own + (km + kt) * f + (0 if part == 0 else km)
+            base = 6 + (0 if part == 0 else km * f)
+            mask = 6 + (km + kt) * f + (0 if part == 0 else km)
             for m in range(k):
-                j = idx[b, m]
-                if j < 0:
-                    continue
-                ex, ey, ez = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+                j = mates[b, m] if part == 0 else threats[b, m]
                 a = base + m * f
-                o[a] = (c * ex + s * ey) * inv
-                o[a + 1] = (c * ey - s * ex) * inv
-                o[a + 2] = ez * inv
+                if j < 0:  # padding: zeros, mask 0
+                    for q in range(f):
+                        o[a + q] = 0.0
+                    o[mask + m] = 0.0
+                    continue
+                ex, ey, ez = pos[j, 0] - px, pos[j, 1] - py, pos[j, 2] - pz
+                o[a] = min(max((c * ex + s * ey) * inv, -MAX_RANGE), MAX_RANGE)
+                o[a + 1] = min(max((c * ey - s * ex) * inv, -MAX_RANGE), MAX_RANGE)
+                o[a + 2] = min(max(ez * inv, -MAX_RANGE), MAX_RANGE)
                 # cos and sin of psi_j - psi_i from the UAVs' own: no trigonometry per pair
-                o[a + 3] = cos_psi[j] * c + sin_psi[j] * s
-                o[a + 4] = sin_psi[j] * c - cos_psi[j] * s
-                o[a + 5] = gamma[j] - gamma[i]
+                o[a + 3] = min(max(cos_psi[j] * c + sin_psi[j] * s, -1.0), 1.0)
+                o[a + 4] = min(max(sin_psi[j] * c - cos_psi[j] * s, -1.0), 1.0)
+                o[a + 5] = min(max(gamma[j] - gi, -two_pi), two_pi)
                 o[mask + m] = 1.0
-        for q in range(o.shape[0]):
-            o[q] = min(max(o[q], low[q]), high[q])
 
 
 def observe(layout, pos, psi, gamma, detection, target, rows, mates, threats) -> np.ndarray:
@@ -246,16 +250,13 @@ def observe(layout, pos, psi, gamma, detection, target, rows, mates, threats) ->
         target: ``[N, 3]`` route targets [m] (NaN: none).
         rows: the observing UAVs' indices.
         mates, threats: ``[B, k]`` sensed neighbour indices of those UAVs, nearest first, -1
-            padding (``neighbors.Neighbors.idx`` rows); only the first ``layout.k_mates`` and
-            ``layout.k_threats`` columns are read.
+            padding (``neighbors.Neighbors.idx`` rows); only the first
+            ``layout.k_mates`` and ``layout.k_threats`` columns are read.
     """
     out = np.empty((rows.shape[0], layout.size), np.float32)
-    low, high = layout.limits
     _observe_kernel(
         np.ascontiguousarray(rows, np.int64), pos, np.cos(psi), np.sin(psi), gamma, detection,
-        np.ascontiguousarray(target[rows]),
-        np.ascontiguousarray(mates[:, : layout.k_mates]),
-        np.ascontiguousarray(threats[:, : layout.k_threats]), low, high, out,
+        target, mates[:, : layout.k_mates], threats[:, : layout.k_threats], out,
     )  # fmt: skip
     return out
 

@@ -40,8 +40,9 @@ from ..scenario.world import table_specs
 from ..simulate import step
 from ..state import SwarmState
 from ..waypoints import route
-from .observe import Layout, contacts, observe
-from .reward import RewardWeights, progress_along_route, spacing_term
+from .observe import Layout, observe
+from .outcome import outcome, weight_vector
+from .reward import RewardWeights
 
 __all__ = ["ACTIONS", "StepResult", "SwarmWorld"]
 
@@ -136,9 +137,11 @@ class _Learners:
         rows = w.rows
         rp_cmd, rg_cmd = w.commanded_rates(state, params, w.pending)
         n = state.n
-        rp, rg = np.full(n, np.nan), np.full(n, np.nan)
-        sel = w.selection
-        rp[sel], rg[sel] = rp_cmd, rg_cmd
+        if rows.size == n:  # every UAV learns: the commands are the whole override
+            rp, rg = rp_cmd, rg_cmd
+        else:
+            rp, rg = np.full(n, np.nan), np.full(n, np.nan)
+            rp[rows], rg[rows] = rp_cmd, rg_cmd
         self.shield = np.zeros(rows.size, bool)
         self.safety_class = np.zeros(rows.size, np.int8)
         if w.shield and rows.size:
@@ -192,6 +195,7 @@ class SwarmWorld:
         self.scenario = sc
         self.shield, self.action = bool(shield), action
         self.reward_weights = reward if reward is not None else RewardWeights()
+        self._weights = weight_vector(self.reward_weights)
         state, params = build(sc)
         mask = learners(state, params) if callable(learners) else learners
         mask = np.asarray(mask, dtype=bool)
@@ -260,7 +264,7 @@ class SwarmWorld:
         self.state, self.params = self._world(seed)
         if self.shield:
             self.tables  # noqa: B018 -- solved or loaded now, not inside the first step
-        self.rows = np.flatnonzero(self.learner)
+        self._set_rows(np.flatnonzero(self.learner))
         self.agents = np.arange(self.rows.size)
         self.steps = 0
         self.pending = np.zeros((self.rows.size, 2))
@@ -269,9 +273,17 @@ class SwarmWorld:
             self.state.pos, self.state.swarm, self.state.waypoint, self.params.waypoints,
             self.params.waypoint_first, self.params.waypoint_last, self.params.route_origin,
             self.params.lookahead, self.params.capture_radius, self.params.n_swarms,
+            self.params.route_hold,
         )  # fmt: skip
         obs = self._observe(self.state, target, mates.idx, threats.idx)
         return self.agents, obs
+
+    def _set_rows(self, rows: np.ndarray) -> None:
+        """The learners' rows ``[B]`` in the world's arrays, and their inverse ``[N]`` (-1: the
+        UAV flies the rules), which the step's one-pass kernel reads."""
+        self.rows = rows
+        self._row_of = np.full(self.state.n, -1, np.int64)
+        self._row_of[rows] = np.arange(rows.size)
 
     def _observe(self, state, target, mates, threats):
         s = state
@@ -311,47 +323,38 @@ class SwarmWorld:
         if actions.shape != (self.rows.size, 2):
             raise ValueError(f"actions: expected shape ({self.rows.size}, 2), got {actions.shape}")
         self.pending = actions
-        s0, params = self.state, self.params
+        s0, params, rows = self.state, self.params, self.rows
         s1 = step(s0, params, controller=self._controller)
         mates, threats, _ = self._controller.sensed
         shield, cls = self._controller.shield, self._controller.safety_class
         _, target = route(
             s1.pos, s1.swarm, s1.waypoint, params.waypoints, params.waypoint_first,
             params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
-            params.n_swarms,
+            params.n_swarms, params.route_hold,
         )  # fmt: skip
-        collided, nearest = contacts(s1.pos, params.collision_radius, mates.idx, threats.idx)
-        rows, sel = self.rows, self.selection
-        lo, hi = self.area
-        pos = s1.pos[sel]
-        left = ((pos < lo) | (pos > hi)).any(axis=1)
-        progress = progress_along_route(s0.pos, s1.pos, s1.waypoint, params, rows)
-        spacing = spacing_term(nearest[sel], params.min_interval[sel])
-        hit = collided[sel]
-        reward = self.reward_weights.total(progress, spacing, hit, left & ~hit, shield)
-        obs = self._observe(s1, target, mates.idx, threats.idx)
+        out = outcome(
+            self.layout, self._weights, s0.pos, s1, params, target, rows, self._row_of,
+            mates.idx, threats.idx, self.area, shield,
+        )  # fmt: skip
         self.steps += 1
-        terminated = hit | left
+        terminated = out.collided | out.left_area
         truncated = np.full(rows.size, self.steps >= self.max_steps)
         result = StepResult(
-            self.agents, obs, reward, terminated, truncated, shield, cls, hit, left & ~hit,
-            progress, spacing,
+            self.agents, out.obs, out.reward, terminated, truncated, shield, cls, out.collided,
+            out.left_area, out.progress, out.spacing,
         )  # fmt: skip
-        dead = collided.copy()
-        dead[rows] |= left
         self.state = s1
-        if dead.any():
-            keep = ~dead
+        if out.dead.any():
+            keep = ~out.dead
             self.state, self.params = take(s1, params, keep)
-            alive = keep[rows]
-            self.agents = self.agents[alive]
+            self.agents = self.agents[keep[rows]]
             learner = np.zeros(s1.n, bool)
             learner[rows] = True
-            self.rows = np.flatnonzero(learner[keep])
-            log.debug("step %d: %d UAVs left the world", self.steps, int(dead.sum()))
+            self._set_rows(np.flatnonzero(learner[keep]))
+            log.debug("step %d: %d UAVs left the world", self.steps, int(out.dead.sum()))
         if truncated.any():
             self.agents = self.agents[:0]
-            self.rows = self.rows[:0]
+            self._set_rows(self.rows[:0])
         return result
 
     def rule_actions(self, filtered: bool = False) -> np.ndarray:
