@@ -161,8 +161,8 @@ def profile(n: int, steps: int = 300, seed: int = 0) -> None:
         marks.append(pc())
         if w.agents.size != len(names):
             env.agents = [env.possible_agents[a] for a in w.agents.tolist()]
-        if env._names != names:
-            env._names, env._all_false = list(names), dict.fromkeys(names, False)
+        if env._names is not names or len(env._all_false) != len(names):
+            env._names, env._all_false = names, dict.fromkeys(names, False)
         marks.append(pc())
         out = [env._keyed(names, result.obs)]
         marks.append(pc())

@@ -176,6 +176,8 @@ class SwarmParallelEnv(ParallelEnv):
         if flags.all():
             return dict.fromkeys(names, True)
         out = self._all_false.copy()
+        if not flags.any():
+            return out
         for k in np.flatnonzero(flags).tolist():
             out[names[k]] = True
         return out
@@ -214,8 +216,10 @@ class SwarmParallelEnv(ParallelEnv):
         if self.world.agents.size != len(names):  # some agents died (or the episode ended)
             # indices as Python ints first: indexing a list with NumPy ints costs ~0.5 µs each
             self.agents = list(map(self.possible_agents.__getitem__, self.world.agents.tolist()))
-        if self._names != names:  # agents died or a new episode: one dict.fromkeys per change
-            self._names = list(names)
+        if self._names is not names or len(self._all_false) != len(names):
+            # agents died or a new episode (reset and step make a new list whenever the agents
+            # change): one dict.fromkeys per change, an O(1) test otherwise
+            self._names = names
             self._all_false = dict.fromkeys(names, False)
         return (
             self._keyed(names, result.obs),
