@@ -272,3 +272,25 @@ def test_step_outcome_matches_its_oracle(learners):
         assert np.allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-12), name
     low, high = w.layout.limits
     assert ((got.obs >= low) & (got.obs <= high)).all()
+
+
+def test_the_step_reuses_the_observations_route_exactly():
+    """``SwarmWorld.step`` hands the route it computed for the observations to the next
+    simulator step (``step(..., routed=...)``): the episode is bit for bit the one that
+    computes it again, through deaths (after which it is computed again)."""
+    envs = [SwarmParallelEnv("head-on", overrides=CLOSE, max_steps=400) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    deaths = reused = 0
+    while envs[0].agents:
+        draw = {a: rng.uniform(-1, 1, 2) for a in envs[0].agents}
+        reused += envs[0].world._routed is not None
+        envs[1].world._routed = None  # computed by the step itself
+        out = [env.step(draw) for env in envs]
+        assert list(out[0][0]) == list(out[1][0])
+        assert all(np.array_equal(out[0][0][a], out[1][0][a]) for a in out[0][0])
+        assert out[0][1] == out[1][1] and out[0][2] == out[1][2]
+        assert np.array_equal(envs[0].world.state.pos, envs[1].world.state.pos)
+        deaths += sum(out[0][2].values())
+    assert deaths > 0 and reused > 0

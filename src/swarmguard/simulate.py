@@ -192,6 +192,7 @@ def step(
     backend: str = "compiled",
     controller=None,
     clock: list | None = None,
+    routed: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SwarmState:
     """Advance every UAV by one ``params.dt``.
 
@@ -209,9 +210,13 @@ def step(
             mechanisms, the rules, the blend and the safety filter, from the sensed picture and
             the route target to the commanded rates. It is the rules' counterpart of an MPC
             controller's cycle time (``controller.command``), which starts from the same inputs.
+        routed: ``(waypoint [N], target [N, 3])`` exactly as ``waypoints.route`` returns them for
+            this ``state`` and ``params``, when the caller already computed them (the learning
+            environments do, for their observations after the previous step): the step uses them
+            instead of computing them again. Trusted, not checked; None: computed here.
     """
     check_inputs(state, params)  # every call: a caller may have changed the arrays in place
-    return _step(state, params, rules, backend, controller, clock)
+    return _step(state, params, rules, backend, controller, clock, routed)
 
 
 def _step(
@@ -221,6 +226,7 @@ def _step(
     backend: str,
     controller=None,
     clock: list | None = None,
+    routed=None,
 ) -> SwarmState:
     """:func:`step` without the input check (``simulate`` checks once, then feeds back step's own
     output). A compiled step above the parallel threshold is timed for the thread tuner
@@ -229,10 +235,10 @@ def _step(
         token = _threads.TUNER.begin(state.n * (int(params.max_neighbors) + 4))
         if token is not None:
             t0 = time.perf_counter()
-            new = _step_body(state, params, rules, backend, controller, clock)
+            new = _step_body(state, params, rules, backend, controller, clock, routed)
             _threads.TUNER.end(token, time.perf_counter() - t0)
             return new
-    return _step_body(state, params, rules, backend, controller, clock)
+    return _step_body(state, params, rules, backend, controller, clock, routed)
 
 
 def _step_body(
@@ -242,6 +248,7 @@ def _step_body(
     backend: str,
     controller=None,
     clock: list | None = None,
+    routed=None,
 ) -> SwarmState:
     """The step itself (see :func:`_step`)."""
     if backend not in BACKENDS:
@@ -260,11 +267,14 @@ def _step_body(
         find = knn_reference if ref else knn
         mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
         threats = _no_threats(n)
-    waypoint, target = (route_reference if ref else route)(
-        state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
-        params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
-        params.n_swarms, params.route_hold,
-    )  # fmt: skip
+    if routed is not None:  # the caller's (see step)
+        waypoint, target = routed
+    else:
+        waypoint, target = (route_reference if ref else route)(
+            state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
+            params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
+            params.n_swarms, params.route_hold,
+        )  # fmt: skip
     override = override_gamma = None
     if params.any_scripted:  # intruders fly their script, not a decision
         override = (scripted_rates_reference if ref else scripted_rates)(

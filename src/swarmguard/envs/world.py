@@ -221,6 +221,7 @@ class SwarmWorld:
         self._controller = _Learners(self)
         self._peek_params: tuple | None = None
         self.state: SwarmState | None = None
+        self._routed = None  # (waypoint, target) of the state, for the next step (simulate.step)
 
     # -- the world -------------------------------------------------------------------------
     @property
@@ -269,13 +270,13 @@ class SwarmWorld:
         self.steps = 0
         self.pending = np.zeros((self.rows.size, 2))
         mates, threats = sense(self.state, self.params)
-        _, target = route(
+        self._routed = route(  # the first step's route too
             self.state.pos, self.state.swarm, self.state.waypoint, self.params.waypoints,
             self.params.waypoint_first, self.params.waypoint_last, self.params.route_origin,
             self.params.lookahead, self.params.capture_radius, self.params.n_swarms,
             self.params.route_hold,
         )  # fmt: skip
-        obs = self._observe(self.state, target, mates.idx, threats.idx)
+        obs = self._observe(self.state, self._routed[1], mates.idx, threats.idx)
         return self.agents, obs
 
     def _set_rows(self, rows: np.ndarray) -> None:
@@ -324,14 +325,17 @@ class SwarmWorld:
             raise ValueError(f"actions: expected shape ({self.rows.size}, 2), got {actions.shape}")
         self.pending = actions
         s0, params, rows = self.state, self.params, self.rows
-        s1 = step(s0, params, controller=self._controller)
+        # the route of s0 was computed for the last step's observations (None after a reset or
+        # when UAVs left the world: a swarm's capture depends on its members)
+        s1 = step(s0, params, controller=self._controller, routed=self._routed)
         mates, threats, _ = self._controller.sensed
         shield, cls = self._controller.shield, self._controller.safety_class
-        _, target = route(
+        self._routed = route(
             s1.pos, s1.swarm, s1.waypoint, params.waypoints, params.waypoint_first,
             params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
             params.n_swarms, params.route_hold,
         )  # fmt: skip
+        target = self._routed[1]
         out = outcome(
             self.layout, self._weights, s0.pos, s1, params, target, rows, self._row_of,
             mates.idx, threats.idx, self.area, shield,
@@ -347,6 +351,7 @@ class SwarmWorld:
         if out.dead.any():
             keep = ~out.dead
             self.state, self.params = take(s1, params, keep)
+            self._routed = None
             self.agents = self.agents[keep[rows]]
             learner = np.zeros(s1.n, bool)
             learner[rows] = True
