@@ -43,7 +43,8 @@ import time
 
 import numpy as np
 
-from targets import check_line, exit_status  # benchmarks/ is the script's folder
+from step import _git_revision, _loadavg  # benchmarks/ is the script's folder
+from targets import check_line, exit_status
 
 DEFAULT_SIZES = (10, 100, 1_000)
 T_N, T_OVERHEAD = 1_000, 0.30
@@ -78,6 +79,10 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
     times: dict[str, list[float]] = {"simulator": [], "env": [], "world": []}
     # the simulator step timed right before each env / world step: its pair
     ref: dict[str, list[float]] = {"env": [], "world": []}
+    # the same pairs in the thread's CPU time (module docstring)
+    cpu: dict[str, list[float]] = {"env": [], "world": []}
+    cpu_ref: dict[str, list[float]] = {"env": [], "world": []}
+    wall, tt = time.perf_counter, time.thread_time
     for _ in range(rounds):
         for loop in ("env", "world"):
             for _ in range(block):
@@ -85,21 +90,27 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
                     env.reset(seed=sc.simulation.seed)
                 w = env.world
                 # the reference: the simulator's own step of the very state the env steps next
-                t0 = time.perf_counter()
+                c0, t0 = tt(), wall()
                 sg.step(w.state, w.params)
-                times["simulator"].append(time.perf_counter() - t0)
-                ref[loop].append(times["simulator"][-1])
+                t1, c1 = wall(), tt()
+                times["simulator"].append(t1 - t0)
+                ref[loop].append(t1 - t0)
+                cpu_ref[loop].append(c1 - c0)
                 if loop == "env":
                     acts = actions_dict()
-                    t0 = time.perf_counter()
+                    c0, t0 = tt(), wall()
                     env.step(acts)
                 else:
                     acts = rng.uniform(-1, 1, (w.rows.size, 2))
-                    t0 = time.perf_counter()
+                    c0, t0 = tt(), wall()
                     w.step(acts)
-                times[loop].append(time.perf_counter() - t0)
+                t1, c1 = wall(), tt()
+                times[loop].append(t1 - t0)
+                cpu[loop].append(c1 - c0)
             env.reset(seed=sc.simulation.seed)  # the world loop leaves env.agents stale
     med = {k: float(np.median(v)) for k, v in times.items()}
+    # the thread's CPU time holds only while every kernel runs its serial build (no worker thread)
+    serial = _serial(n, sc)
     return {
         "n": n,
         "agents": len(env.possible_agents),
@@ -112,7 +123,29 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         # the env's and the world's blocks moves both terms of a pair alike
         "paired_env": float(np.median(np.divide(times["env"], ref["env"]))) - 1.0,
         "paired_world": float(np.median(np.divide(times["world"], ref["world"]))) - 1.0,
+        "paired_env_cpu": _paired(cpu["env"], cpu_ref["env"]) if serial else float("nan"),
+        "paired_world_cpu": _paired(cpu["world"], cpu_ref["world"]) if serial else float("nan"),
+        "median_cpu_ms": {
+            k: float(np.median(v)) * 1e3
+            for k, v in (("simulator", cpu_ref["env"] + cpu_ref["world"]), *cpu.items())
+        },
     }
+
+
+def _paired(steps, refs) -> float:
+    """The median over steps of each step's time over its pair's, minus 1 (pairs whose reference
+    took no measurable CPU time, a coarse clock, are left out)."""
+    steps, refs = np.asarray(steps), np.asarray(refs)
+    ok = refs > 0
+    return float(np.median(steps[ok] / refs[ok])) - 1.0
+
+
+def _serial(n: int, sc) -> bool:
+    """Whether the step's kernels run their serial builds at ``n`` UAVs (``_jit.kernel``)."""
+    from swarmguard import threads
+
+    work = n * (sc.simulation.max_neighbors + 4)
+    return not threads.STATE.parallel or threads.STATE.threads <= 1 or work < threads.STATE.min_work
 
 
 def profile(n: int, steps: int = 300, seed: int = 0) -> None:
@@ -204,24 +237,30 @@ def main(argv=None) -> int:
         ap.error(f"--sizes: expected comma-separated integers, got {args.sizes!r}")
     if any(n < 2 for n in sizes) or args.rounds < 1 or args.block < 1:
         ap.error("--sizes: expected N >= 2; --rounds and --block >= 1")
+    load0 = _loadavg()
     rows = [measure(n, args.rounds, args.block) for n in sizes]
     cpu = os.cpu_count()
-    print(f"machine: {platform.machine()}, {cpu} cores, Python {platform.python_version()}")
+    print(f"machine: {platform.machine()}, {cpu} cores, Python {platform.python_version()}; "
+          f"swarmguard checkout {_git_revision()}")  # fmt: skip
+    print(f"load average (1/5/15 min) at start: {load0}, at end: {_loadavg()}")
     print("\n| N | simulator step (ms) | env.step (ms) | world.step (ms) | env steps/s | "
-          "env overhead | world overhead | env overhead, paired | world overhead, paired |")  # fmt: skip
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "env overhead | world overhead | env overhead, paired | world overhead, paired | "
+          "env overhead, paired CPU | world overhead, paired CPU |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         m = r["median_ms"]
         print(
             f"| {r['n']:,} | {m['simulator']:.3f} | {m['env']:.3f} | {m['world']:.3f} | "
             f"{r['steps_per_s']['env']:,.0f} | {r['overhead_env']:+.0%} | "
-            f"{r['overhead_world']:+.0%} | {r['paired_env']:+.0%} | {r['paired_world']:+.0%} |"
+            f"{r['overhead_world']:+.0%} | {r['paired_env']:+.0%} | {r['paired_world']:+.0%} | "
+            f"{r['paired_env_cpu']:+.0%} | {r['paired_world_cpu']:+.0%} |"
         )
     target = next((r for r in rows if r["n"] == T_N), None)
     ok = None if target is None else target["paired_env"] < T_OVERHEAD
     got = (
         "not measured" if target is None
-        else f"{target['paired_env']:+.1%} paired ({target['overhead_env']:+.1%} of the medians)"
+        else f"{target['paired_env']:+.1%} paired ({target['overhead_env']:+.1%} of the medians, "
+        f"{target['paired_env_cpu']:+.1%} paired in CPU time)"
     )  # fmt: skip
     checks = [check_line(f"env.step adds under {T_OVERHEAD:.0%} at N = {T_N:,}: {got}", ok)]
     print()
