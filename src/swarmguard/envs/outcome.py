@@ -1,15 +1,16 @@
-"""What one step did, in one compiled pass over the UAVs: who collided, which learners left the
-area, the learners' reward terms and their observations after the step.
+"""What one step did: who collided, which learners left the area, the learners' reward terms and
+their observations after the step.
 
 :meth:`~swarmguard.envs.world.SwarmWorld.step` needs all of these from the same arrays: the
-positions after the step and the neighbours the step sensed. As separate kernels and NumPy
-expressions they were about twenty operations on ``[N]`` arrays per step, which at 1,000 agents
-cost as much as the observations themselves (benchmarks/README.md, "envs.py"). The kernel here
-computes the same terms, term for term, in one visit of each UAV and its sensed pairs:
-``observe.observe_row`` (the observation), ``reward.progress_one`` (progress), the pair test of
-``observe.contacts`` (collided, nearest mate), ``reward.spacing_term`` and
-``RewardWeights.total``. :func:`outcome_reference` composes their NumPy twins; the tests compare
-the two.
+positions after the step and the neighbours the step sensed. The contacts, the area test, the
+spacing term and the weighted reward are one compiled pass over the UAVs here (they were a kernel
+and about fifteen NumPy operations on ``[N]`` and ``[B]`` arrays: 0.068 ms against 0.034 ms at
+1,000 agents, benchmarks/README.md "envs.py"); the route progress and the observations keep their
+own kernels (``reward.progress_along_route``, ``observe.observe``: a compiled helper called per
+row from one kernel measured slower than both). :func:`outcome_reference` composes the NumPy
+twins of every term (``observe.contacts_reference``, ``observe.observe_reference``,
+``reward.progress_along_route_reference``, ``reward.spacing_term``, ``RewardWeights.total``); the
+tests compare the two.
 """
 
 from __future__ import annotations
