@@ -25,8 +25,16 @@ one: on this shared machine the load changes between the env's and the world's b
 moves the pooled ratio (+25 % to +74 % in three runs a minute apart) but hits both terms of a
 pair alike. Exit status as in benchmarks/README.md (targets.py).
 
+The pairs are also timed in the thread's CPU time (``time.thread_time``: the ``paired CPU``
+columns; reported while the step's kernels run their serial builds, all the sizes here, since a
+worker thread's time is not the calling thread's). A process descheduled in the middle of a step
+waits without using CPU: on a machine shared by other processes that wait pads both terms of a
+wall-clock pair and pulls their ratio toward 1, which the CPU time does not see (it still sees
+the cache misses the other processes cause). The check stays on the wall-clock pairs; the CPU
+time is the steadier reading of the same overhead.
+
 ``--profile N`` instead runs ``env.step`` 300 times at N agents under cProfile and prints the
-functions by own time, and the median time of each part of the dict API measured as the
+functions by own time, and the median CPU time of each part of ``env.step`` measured as the
 benchmark runs it (a simulator step and a fresh actions dict before each env step)::
 
     .venv/bin/python benchmarks/envs.py --profile 1000
@@ -177,7 +185,7 @@ def profile(n: int, steps: int = 300, seed: int = 0) -> None:
         prof.disable()
     pstats.Stats(prof).sort_stats("tottime").print_stats(15)
     # the parts, as SwarmParallelEnv.step runs them, each timed on its own
-    pc = time.perf_counter
+    pc = time.thread_time  # CPU time: steadier than the wall clock beside other processes
     parts: dict[str, list[float]] = {}
     for _ in range(steps):
         if not env.agents:
@@ -212,7 +220,7 @@ def profile(n: int, steps: int = 300, seed: int = 0) -> None:
         for key, a, b in zip(names_, marks[:-1], marks[1:], strict=True):
             parts.setdefault(key, []).append(b - a)
         parts.setdefault("simulator step", []).append(sim)
-    print(f"N = {n}: median ms per step")
+    print(f"N = {n}: median CPU ms per step")
     for key, v in parts.items():
         print(f"  {key:16s} {np.median(v) * 1e3:8.3f}")
 
