@@ -4,11 +4,12 @@ their observations after the step.
 :meth:`~swarmguard.envs.world.SwarmWorld.step` needs all of these from the same arrays: the
 positions after the step and the neighbours the step sensed. The contacts, the area test, the
 spacing term and the weighted reward are one compiled pass over the UAVs here (they were a kernel
-and about fifteen NumPy operations on ``[N]`` and ``[B]`` arrays: 0.068 ms against 0.034 ms at
-1,000 agents, benchmarks/README.md "envs.py"); the route progress and the observations keep their
-own kernels (``reward.progress_along_route``, ``observe.observe``: a compiled helper called per
-row from one kernel measured slower than both). :func:`outcome_reference` composes the NumPy
-twins of every term (``observe.contacts_reference``, ``observe.observe_reference``,
+and about fifteen NumPy operations on ``[N]`` and ``[B]`` arrays, each a call and a temporary;
+benchmarks/README.md, "envs.py"); the route progress and the observations keep their own kernels
+(``reward.progress_along_route``, ``observe.observe``: the observation written from a compiled
+helper called per row measured slower, and one kernel for everything no faster).
+:func:`outcome_reference` composes the NumPy twins of every term
+(``observe.contacts_reference``, ``observe.observe_reference``,
 ``reward.progress_along_route_reference``, ``reward.spacing_term``, ``RewardWeights.total``); the
 tests compare the two.
 """
