@@ -1,7 +1,8 @@
 """Learning environments on the batched simulator: a PettingZoo ``ParallelEnv`` for the learning
 swarms (``parallel.py``), a Gymnasium ``Env`` for one learning UAV (``single.py``, registered as
 ``swarmguard/Swarm-v0``), the world both step (``world.py``), what an agent observes
-(``observe.py``) and its reward (``reward.py``)."""
+(``observe.py``), its reward (``reward.py``) and what one step did, in one compiled pass
+(``outcome.py``)."""
 
 import gymnasium
 

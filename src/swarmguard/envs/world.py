@@ -6,7 +6,9 @@ One :meth:`SwarmWorld.step` is one :func:`swarmguard.step` of the whole world. T
 and path-angle rates enter through the step's ``controller`` hook, which also hands back the
 picture the step sensed (mates, threats, route targets), so observing costs no second
 neighbour search: an observation shows the neighbours sensed at the start of the step, at their
-positions after it.
+positions after it. The route computed after the step for the observations is handed to the next
+step (``step(..., routed=...)``), so it is not computed twice; the contacts, the area exit and the
+reward are one compiled pass (``envs.outcome``).
 
 **Shield.** With ``shield=True`` the learners' heading-rate commands go through the HJI safety
 filter (``safety.filter.filter_commands``, the decision layer of ``safety = "filter"``) on the
