@@ -277,20 +277,33 @@ def test_step_outcome_matches_its_oracle(learners):
 def test_the_step_reuses_the_observations_route_exactly():
     """``SwarmWorld.step`` hands the route it computed for the observations to the next
     simulator step (``step(..., routed=...)``): the episode is bit for bit the one that
-    computes it again, through deaths (after which it is computed again)."""
-    envs = [SwarmParallelEnv("head-on", overrides=CLOSE, max_steps=400) for _ in range(2)]
+    computes it again, through deaths (after which it is computed again) and a state replaced
+    from outside (the route of the old one is not used). One swarm learns, so the route steers
+    the other's rules."""
+    envs = [
+        SwarmParallelEnv(
+            "head-on", learners=["swarm 1"], overrides=CLOSE, area_margin=20.0, max_steps=400
+        )
+        for _ in range(2)
+    ]
     for env in envs:
         env.reset(seed=5)
     rng = np.random.default_rng(0)
-    deaths = reused = 0
+    deaths = reused = steps = 0
     while envs[0].agents:
         draw = {a: rng.uniform(-1, 1, 2) for a in envs[0].agents}
-        reused += envs[0].world._routed is not None
+        w = envs[0].world
+        reused += w._routed is not None and w._routed[0] is w.state
         envs[1].world._routed = None  # computed by the step itself
+        if steps == 10:  # both sent on to their next waypoint from outside: a new state
+            for env in envs:
+                s, p = env.world.state, env.world.params
+                env.world.state = s.evolve(waypoint=np.minimum(s.waypoint + 1, p.waypoint_last + 1))
         out = [env.step(draw) for env in envs]
         assert list(out[0][0]) == list(out[1][0])
         assert all(np.array_equal(out[0][0][a], out[1][0][a]) for a in out[0][0])
         assert out[0][1] == out[1][1] and out[0][2] == out[1][2]
         assert np.array_equal(envs[0].world.state.pos, envs[1].world.state.pos)
         deaths += sum(out[0][2].values())
-    assert deaths > 0 and reused > 0
+        steps += 1
+    assert deaths > 0 and 0 < reused < steps

@@ -223,7 +223,8 @@ class SwarmWorld:
         self._controller = _Learners(self)
         self._peek_params: tuple | None = None
         self.state: SwarmState | None = None
-        self._routed = None  # (waypoint, target) of the state, for the next step (simulate.step)
+        # (state, params, (waypoint, target)): the route of the state, for the next step
+        self._routed: tuple | None = None
 
     # -- the world -------------------------------------------------------------------------
     @property
@@ -272,13 +273,14 @@ class SwarmWorld:
         self.steps = 0
         self.pending = np.zeros((self.rows.size, 2))
         mates, threats = sense(self.state, self.params)
-        self._routed = route(  # the first step's route too
+        wp_target = route(
             self.state.pos, self.state.swarm, self.state.waypoint, self.params.waypoints,
             self.params.waypoint_first, self.params.waypoint_last, self.params.route_origin,
             self.params.lookahead, self.params.capture_radius, self.params.n_swarms,
             self.params.route_hold,
         )  # fmt: skip
-        obs = self._observe(self.state, self._routed[1], mates.idx, threats.idx)
+        self._routed = (self.state, self.params, wp_target)  # the first step's route too
+        obs = self._observe(self.state, wp_target[1], mates.idx, threats.idx)
         return self.agents, obs
 
     def _set_rows(self, rows: np.ndarray) -> None:
@@ -327,17 +329,24 @@ class SwarmWorld:
             raise ValueError(f"actions: expected shape ({self.rows.size}, 2), got {actions.shape}")
         self.pending = actions
         s0, params, rows = self.state, self.params, self.rows
-        # the route of s0 was computed for the last step's observations (None after a reset or
-        # when UAVs left the world: a swarm's capture depends on its members)
-        s1 = step(s0, params, controller=self._controller, routed=self._routed)
+        # the route of s0 was computed for the last step's observations (or the reset's); not
+        # after UAVs left the world (a swarm's capture depends on its members), nor if the state
+        # or the params were replaced from outside since
+        routed = self._routed
+        if routed is not None and (routed[0] is not s0 or routed[1] is not params):
+            routed = None
+        s1 = step(
+            s0, params, controller=self._controller, routed=None if routed is None else routed[2]
+        )
         mates, threats, _ = self._controller.sensed
         shield, cls = self._controller.shield, self._controller.safety_class
-        self._routed = route(
+        wp_target = route(
             s1.pos, s1.swarm, s1.waypoint, params.waypoints, params.waypoint_first,
             params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
             params.n_swarms, params.route_hold,
         )  # fmt: skip
-        target = self._routed[1]
+        self._routed = (s1, params, wp_target)
+        target = wp_target[1]
         out = outcome(
             self.layout, self._weights, s0.pos, s1, params, target, rows, self._row_of,
             mates.idx, threats.idx, self.area, shield,
