@@ -232,3 +232,78 @@ def test_kernels_match_their_oracles():
     parts = w.layout.split(observe(*args, *nb))
     assert parts["mates"].shape == (w.rows.size, w.layout.k_mates, 6)
     assert set(np.unique(parts["mate_mask"])) <= {0.0, 1.0}
+
+
+@pytest.mark.parametrize("learners", [None, ["swarm 2"]])
+def test_step_outcome_matches_its_oracle(learners):
+    """The step's one-pass kernel (contacts, area, reward terms, observations) against the NumPy
+    twins it replaces, with some UAVs colliding and some learners outside the area; every UAV
+    learning (observations of all rows, in order) and half of them (rows mapped through
+    ``row_of``)."""
+    from swarmguard.envs.outcome import outcome, outcome_reference
+
+    env = SwarmParallelEnv("crossing", learners=learners, max_steps=1000)
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
+    w = env.world
+    s0, p = w.state, w.params
+    mates, threats = sense(s0, p)
+    s1 = sg.step(s0, p)
+    # a radius at the 30th percentile of the nearest sensed distances: some pairs in contact
+    _, near = contacts_reference(s1.pos, p.collision_radius, mates.idx, threats.idx)
+    p = p.evolve(collision_radius=np.full(s1.n, np.quantile(near[np.isfinite(near)], 0.3)))
+    target = np.where(np.arange(s1.n)[:, None] % 3 == 0, np.nan, s1.pos + 100.0)
+    area = (np.quantile(s1.pos, 0.1, axis=0), s1.pos.max(axis=0) + 1.0)  # some learners outside
+    shield = rng.random(w.rows.size) < 0.3
+    got = outcome(
+        w.layout, w._weights, s0.pos, s1, p, target, w.rows, w._row_of, mates.idx, threats.idx,
+        area, shield,
+    )  # fmt: skip
+    want = outcome_reference(
+        w.layout, w.reward_weights, s0.pos, s1, p, target, w.rows, mates.idx, threats.idx, area,
+        shield,
+    )  # fmt: skip
+    assert got.collided.any() and got.left_area.any() and not got.dead.all()
+    for name in ("collided", "left_area", "dead", "obs"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    for name in ("progress", "spacing", "reward"):
+        assert np.allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-12), name
+    low, high = w.layout.limits
+    assert ((got.obs >= low) & (got.obs <= high)).all()
+
+
+def test_the_step_reuses_the_observations_route_exactly():
+    """``SwarmWorld.step`` hands the route it computed for the observations to the next
+    simulator step (``step(..., routed=...)``): the episode is bit for bit the one that
+    computes it again, through deaths (after which it is computed again) and a state replaced
+    from outside (the route of the old one is not used). One swarm learns, so the route steers
+    the other's rules."""
+    envs = [
+        SwarmParallelEnv(
+            "head-on", learners=["swarm 1"], overrides=CLOSE, area_margin=20.0, max_steps=400
+        )
+        for _ in range(2)
+    ]
+    for env in envs:
+        env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    deaths = reused = steps = 0
+    while envs[0].agents:
+        draw = {a: rng.uniform(-1, 1, 2) for a in envs[0].agents}
+        w = envs[0].world
+        reused += w._routed is not None and w._routed[0] is w.state
+        envs[1].world._routed = None  # computed by the step itself
+        if steps == 10:  # both sent on to their next waypoint from outside: a new state
+            for env in envs:
+                s, p = env.world.state, env.world.params
+                env.world.state = s.evolve(waypoint=np.minimum(s.waypoint + 1, p.waypoint_last + 1))
+        out = [env.step(draw) for env in envs]
+        assert list(out[0][0]) == list(out[1][0])
+        assert all(np.array_equal(out[0][0][a], out[1][0][a]) for a in out[0][0])
+        assert out[0][1] == out[1][1] and out[0][2] == out[1][2]
+        assert np.array_equal(envs[0].world.state.pos, envs[1].world.state.pos)
+        deaths += sum(out[0][2].values())
+        steps += 1
+    assert deaths > 0 and 0 < reused < steps
