@@ -228,10 +228,12 @@ def test_same_results_in_a_loop_on_a_local_cluster_and_on_a_real_cluster(tmp_pat
     rc = main(["sweep", str(tmp_path / "study.toml"), "--out", str(tmp_path / "remote"),
                "--scheduler", address, "--quiet"])  # fmt: skip
     assert rc == 0
+    # workers that do not write to the store: one case per task, written by this process
+    sweep.run_study(study, tmp_path / "client", scheduler=address, worker_writes=False)
     loop = results(tmp_path / "serial")
     assert (loop["status"] == "ok").all() and len(loop) == 4
     assert loop["stable_scale_m"].between(50, 300).all()
-    for other in ("local", "remote"):
+    for other in ("local", "remote", "client"):
         pd.testing.assert_frame_equal(results(tmp_path / other), loop)  # bit for bit
     # and the workers ran their kernels on one thread each, both worker processes working
     for other in ("local", "remote"):
@@ -244,37 +246,94 @@ def test_same_results_in_a_loop_on_a_local_cluster_and_on_a_real_cluster(tmp_pat
     )
 
 
-def test_a_worker_killed_during_a_case_retries_it_and_duplicates_nothing(tmp_path, cluster):
+def _by_key(out: Path) -> dict[str, list[dict]]:
+    """case key -> every row the store holds for it (two would be a duplicate)."""
+    found: dict[str, list[dict]] = {}
+    for row in sweep.stored_rows(out):
+        found.setdefault(row["case_key"], []).append(row)
+    return found
+
+
+def test_a_worker_killed_mid_batch_loses_no_finished_case_and_duplicates_nothing(tmp_path, cluster):
     address, workers = cluster
-    study = sweep.load_study(write_study(tmp_path, duration=25.0))  # cases of ~0.3 s
+    study = sweep.load_study(write_study(tmp_path, duration=25.0))  # 4 cases of ~0.3 s
     out = tmp_path / "store"
     counts: dict = {}
     errors: list = []
 
     def run():
-        try:
-            counts.update(sweep.run_study(study, out, scheduler=address))
+        try:  # all four cases in one task: the kill comes in the middle of a batch
+            counts.update(sweep.run_study(study, out, scheduler=address, batch=4))
         except Exception as exc:  # reported below, not swallowed
             errors.append(exc)
 
     thread = threading.Thread(target=run)
     thread.start()
     deadline = time.monotonic() + 60
-    while not list((out / "cases").glob("*.parquet")) and time.monotonic() < deadline:
+    while not sweep.stored_rows(out) and time.monotonic() < deadline:
         time.sleep(0.02)
-    os.kill(workers[1].pid, signal.SIGKILL)  # mid-study: the other worker is busy with a case
-    workers[1].wait()
+    rows = sweep.stored_rows(out)
+    pid = int(rows[0]["worker"].rsplit(":", 1)[1])  # the worker running the batch
+    victim = next(w for w in workers if w.pid == pid)  # one of this test's own processes
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
+    before = {r["case_key"]: r for r in sweep.stored_rows(out)}
     thread.join(120)
     assert not errors and counts["computed"] == 4
-    files = sorted(p.stem for p in (out / "cases").glob("*.parquet"))
-    assert files == sorted(c.key for c in study.cases)  # each case once
+    assert 1 <= len(before) < 4, "the kill came too late to test a batch cut in its middle"
+    found = _by_key(out)
+    assert sorted(found) == sorted(c.key for c in study.cases)
+    assert all(len(v) == 1 for v in found.values())  # each case once
+    for key, row in before.items():  # the cases finished before the kill were kept, not redone
+        assert found[key][0]["worker"] == row["worker"] == rows[0]["worker"]
+        assert found[key][0]["finished_at"] == row["finished_at"]
+    assert {r[0]["worker"] for k, r in found.items() if k not in before} != {rows[0]["worker"]}
     df = results(out)
-    assert len(df) == 4 and set(df["case_key"]) == set(files)
-    ok = df["status"] == "ok"
-    assert (ok | df["error"].str.contains("KilledWorker")).all()
+    assert (df["status"] == "ok").all()
     sweep.run_study(study, tmp_path / "serial", scheduler="serial")
-    ref = results(tmp_path / "serial")
-    pd.testing.assert_frame_equal(df[ok], ref[ok])
+    pd.testing.assert_frame_equal(df, results(tmp_path / "serial"))
+    assert not list((out / "cases").glob(".journal-*"))  # every batch closed into Parquet
+
+
+def test_batch_sizes_follow_the_cost_of_a_case_and_shrink_at_the_end():
+    from swarmguard.sweep.engine import MAX_BATCH, batch_size
+
+    assert batch_size([], 1000, 2) == 1  # nothing measured yet
+    assert batch_size([0.017] * 10, 1000, 2) == 29  # 0.5 s of 17 ms cases
+    assert batch_size([0.017] * 10, 40, 2) == 10  # the last cases: 40 / (2 x 2 workers)
+    assert batch_size([2.0, 3.0, 1.0], 1000, 2) == 1  # long cases: one per task
+    assert batch_size([1e-5] * 5, 10**6, 1) == MAX_BATCH
+    assert batch_size([0.01, 0.01, 5.0], 1000, 1) == 50  # the median: one slow case is not the rule
+
+
+def _fails_on_seed_1(payload):
+    if payload["scenario"]["simulation"]["seed"] == 1:
+        raise RuntimeError("this case cannot be flown")
+    return sweep.run_case(payload)
+
+
+def test_a_batch_whose_middle_case_raises_records_it_and_runs_the_rest(tmp_path):
+    import cloudpickle
+
+    path = write_study(tmp_path, duration=2.0)
+    path.write_text(path.read_text().replace("seeds = 2", "seeds = 3").replace("0.2, 1.0", "0.2"))
+    study = sweep.load_study(path)  # seeds 0, 1, 2: one task of three, its middle one fails
+    this = sys.modules[__name__]
+    cloudpickle.register_pickle_by_value(this)  # the workers cannot import the tests
+    try:
+        counts = sweep.run_study(study, tmp_path / "s", workers=1, fn=_fails_on_seed_1, batch=3)
+    finally:
+        cloudpickle.unregister_pickle_by_value(this)
+    assert counts == {"cases": 3, "skipped": 0, "computed": 3, "failed": 1}
+    df = results(tmp_path / "s")
+    assert list(df["status"]) == ["ok", "error", "ok"]
+    assert df["error"][1].startswith("RuntimeError: this case cannot be flown")
+    assert df["stable_scale_m"][[0, 2]].notna().all() and np.isnan(df["stable_scale_m"][1])
+    assert len(list((tmp_path / "s" / "cases").glob("*.parquet"))) == 1  # one file, the batch's
+    # a restart computes the failed case again (here it fails again) and only it
+    again = sweep.run_study(study, tmp_path / "s", scheduler="serial", fn=_fails_on_seed_1)
+    assert again == {"cases": 3, "skipped": 2, "computed": 1, "failed": 1}
+    assert len(sweep.load_results(tmp_path / "s")) == 3
 
 
 # -------------------------------------------------------------------------------------------------
@@ -292,20 +351,21 @@ def test_a_sweep_killed_midway_restarts_without_recomputing(tmp_path):
     argv = [BIN / "swarmguard", "sweep", path, "--out", out, "--scheduler", "serial", "--quiet"]
     proc = subprocess.Popen(argv, start_new_session=True, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while len(list((out / "cases").glob("*.parquet"))) < 2 and time.monotonic() < deadline:
+    while len(sweep.stored_rows(out)) < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)  # a real kill: no handler runs
     proc.wait()
-    before = {k: v for k, v in _files(out).items() if k.endswith(".parquet")}
+    before = {r["case_key"]: r for r in sweep.stored_rows(out)}
     assert 2 <= len(before) < 8, "the kill came too late to test a restart"
     done = subprocess.run(argv[:-1], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"{len(before)} finished before, {8 - len(before)} computed, 0 failed" in done.stdout
-    after = _files(out)
-    assert all(after[k] == v for k, v in before.items())  # the finished files were not rewritten
-    assert sorted(k for k in after if not k.startswith(".")) == sorted(
-        f"{c.key}.parquet" for c in sweep.load_study(path).cases
-    )
+    found = _by_key(out)
+    assert sorted(found) == sorted(c.key for c in sweep.load_study(path).cases)
+    assert all(len(v) == 1 for v in found.values())  # each case once
+    for key, row in before.items():  # the finished cases were kept as they were, not recomputed
+        assert found[key][0] == row
+    assert not list((out / "cases").glob(".journal-*"))  # the open batch folded into Parquet
     df = sweep.load_results(out)
     assert (df["status"] == "ok").all() and df["case_key"].is_unique
 

@@ -23,13 +23,14 @@ from .engine import (
     SERIAL,
     CaseFailed,
     SchedulerError,
+    batch_size,
     call_case,
     check_scheduler,
     map_cases,
     map_values,
 )
 from .measures import MEASURES, run_case
-from .store import StudyChanged, is_store, load_dataset, load_results, run_study
+from .store import StudyChanged, is_store, load_dataset, load_results, run_study, stored_rows
 from .study import Case, Study, case_key, load_study, study_from_dict
 
 __all__ = [
@@ -40,6 +41,7 @@ __all__ = [
     "SchedulerError",
     "Study",
     "StudyChanged",
+    "batch_size",
     "call_case",
     "case_key",
     "check_scheduler",
@@ -51,5 +53,6 @@ __all__ = [
     "map_values",
     "run_case",
     "run_study",
+    "stored_rows",
     "study_from_dict",
 ]

@@ -25,6 +25,7 @@ in flight, and no case is written twice.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 import traceback
@@ -35,10 +36,12 @@ __all__ = [
     "SERIAL",
     "CaseFailed",
     "SchedulerError",
+    "batch_size",
     "call_case",
     "check_scheduler",
     "map_cases",
     "map_values",
+    "run_batch",
 ]
 
 #: the ``scheduler`` value for a plain loop in this process
@@ -154,40 +157,169 @@ def _start_local(workers: int, LocalCluster, logging):
     )  # fmt: skip
 
 
+#: the work a Dask task aims at [s]: short cases go several to a task, so Dask's own cost per task
+#: (scheduling, bookkeeping, one message each way, ~1 ms) is paid once for many cases
+TASK_SECONDS = 0.5
+#: the most cases in one task
+MAX_BATCH = 256
+#: tasks handed to the cluster ahead of the results, per worker thread: one running, one queued
+#: on the worker, so no worker idles for a round trip between two tasks
+AHEAD = 2
+#: a sink (the store) that the workers cannot reach: the client writes this many cases between two
+#: Parquet files
+CLIENT_PART = 64
+#: how often the client asks the cluster how many worker threads it has [s]
+RECOUNT_S = 5.0
+
+#: whether this process has run a case yet (its first case pays for loading the kernels)
+_WARM = {"done": False}
+
+
+def batch_size(costs: list[float], remaining: int, slots: int, target: float = TASK_SECONDS) -> int:
+    """How many cases the next task gets: ``target`` seconds of work at the median measured cost
+    per case (``costs``, [s], each process's first case left out), but at most
+    ``remaining / (2 slots)`` so that tasks shrink as the study ends and no worker is left with a
+    long last task while the others idle (guided self-scheduling); 1 before any cost is known."""
+    if not costs or remaining <= 0:
+        return 1
+    recent = sorted(costs[-64:])
+    per = max(recent[len(recent) // 2], 1e-6)
+    size = int(target / per)
+    guided = remaining // (2 * max(1, slots))
+    return max(1, min(size, guided, MAX_BATCH))
+
+
+def run_batch(
+    fn: Callable[[Any], Any],
+    batch: list[tuple[str, Any]],
+    batch_id: str,
+    sink: Any = None,
+    one_thread: bool = True,
+    each: Callable[[str, dict], None] | None = None,
+) -> dict[str, dict]:
+    """Run the cases of one task in turn (on a worker): key -> :func:`call_case`'s dict, with
+    ``"stored"`` (whether ``sink`` wrote it here) and ``"first"`` (the process's first case).
+
+    With a ``sink`` that this process reaches (``sink.reachable()``), each case is handed to
+    ``sink.add`` the moment it finishes (durable at once) and the batch is closed with
+    ``sink.close`` at the end. A task that Dask runs again (its worker died) first takes back from
+    ``sink.recover`` the cases its earlier attempt finished: they are neither computed nor written
+    twice. ``each(key, result)`` is called after each case (the plain loop's progress).
+    """
+    stored = sink is not None and sink.reachable()
+    done = sink.recover(batch_id) if stored else {}
+    out: dict[str, dict] = {}
+    for key, payload in batch:
+        if key in done:
+            res = done[key]
+        else:
+            first = not _WARM["done"]
+            res = call_case(fn, payload, one_thread)
+            _WARM["done"] = True
+            res["first"] = first
+            if stored:
+                sink.add(batch_id, key, payload, res)
+        res["stored"] = stored
+        out[key] = res
+        if each is not None:
+            each(key, res)
+    if stored:
+        sink.close(batch_id)
+    return out
+
+
+def _failed(error: str) -> dict:
+    return {
+        "status": "error", "error": error, "value": None, "metrics": {},
+        "wall_time_s": float("nan"), "worker": "", "numba_threads": 0, "stored": False,
+        "first": False,
+    }  # fmt: skip
+
+
 def map_cases(
     fn: Callable[[Any], Any],
     items: Iterable[tuple[str, Any]],
     on_result: Callable[[str, dict], None] | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
+    sink: Any = None,
+    batch: int | None = None,
 ) -> dict[str, dict]:
     """Run ``fn`` on every ``(key, payload)`` of ``items`` (keys unique) and return key -> result
-    (:func:`call_case`'s dict), calling ``on_result(key, result)`` as each one finishes.
+    (:func:`call_case`'s dict), calling ``on_result(key, result)`` for each finished case.
 
     ``scheduler`` and ``workers``: see the module doc (``workers`` counts local-cluster processes;
     ignored with an address or ``"serial"``). ``fn`` must be importable by the workers (a
     module-level function, or a ``functools.partial`` of one).
+
+    Cases go to the cluster in tasks of several cases (:func:`batch_size`, sized from the measured
+    cost per case; ``batch`` fixes the size instead). ``sink`` (picklable; the store's
+    :class:`~swarmguard.sweep.store.Sink`) is where the results must be durable: the workers write
+    each case to it as it finishes (:func:`run_batch`) when they reach it, and the results come
+    back per task. Workers that do not reach it (a cluster on other machines) get one case per
+    task, and this process writes each case as its result arrives. Without a sink, results come
+    back per task (``on_result`` is called as each task's cases arrive).
     """
+    import secrets
+
     items = list(items)
     keys = [k for k, _ in items]
     if len(set(keys)) < len(keys):
         raise ValueError("map_cases: expected unique keys")
+    if batch is not None and batch < 1:
+        raise ValueError(f"map_cases: batch {batch!r}: expected a size >= 1 or None")
     if scheduler is not None and scheduler != SERIAL:
         check_scheduler(scheduler)
     results: dict[str, dict] = {}
+    costs: list[float] = []
+    token = secrets.token_hex(4)
+    payloads = dict(items)
+    client_part = {"id": f"{token}-client-0", "count": 0, "n": 0}
 
     def done(key: str, res: dict) -> None:
+        if not res.get("first") and res["status"] == "ok" and math.isfinite(res["wall_time_s"]):
+            costs.append(res["wall_time_s"])
+        if sink is not None and not res.get("stored"):
+            # the workers did not reach the sink (or the task died): this process writes it
+            sink.add(client_part["id"], key, payloads[key], res)
+            client_part["count"] += 1
+            if client_part["count"] >= CLIENT_PART:
+                flush_client()
         results[key] = res
         if on_result is not None:
             on_result(key, res)
 
+    def flush_client() -> None:
+        if client_part["count"]:
+            sink.close(client_part["id"])
+            client_part["n"] += 1
+            client_part["id"], client_part["count"] = f"{token}-client-{client_part['n']}", 0
+
     if not items:
         return results
-    if scheduler == SERIAL:
-        for key, payload in items:
-            done(key, call_case(fn, payload, one_thread=False))
-        return results
+    pending = list(reversed(items))  # popped from the end: study order
 
+    def take(slots: int) -> list[tuple[str, Any]]:
+        size = batch or batch_size(costs, len(pending), slots)
+        return [pending.pop() for _ in range(min(size, len(pending)))]
+
+    try:
+        if scheduler == SERIAL:
+            n = 0
+            while pending:
+                part = take(1)
+                run_batch(fn, part, f"{token}-{n}", sink, False, done)
+                n += 1
+            return results
+        _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
+    finally:
+        if sink is not None:
+            flush_client()
+    return results
+
+
+def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done) -> None:
+    """The Dask side of :func:`map_cases`: tasks handed out as results come back."""
     from distributed import Client, as_completed
 
     cluster = None
@@ -196,29 +328,48 @@ def map_cases(
     try:
         target = cluster if cluster is not None else scheduler
         with Client(target, timeout=CONNECT_TIMEOUT, set_as_default=False) as client:
-            futures = client.map(
-                call_case, [fn] * len(items), [p for _, p in items],
-                key=[f"swarmguard-case-{k}" for k in keys], pure=False,
-            )  # fmt: skip
-            by_future = {f.key: k for f, k in zip(futures, keys, strict=True)}
-            # results are fetched in the background as cases finish, not one round trip each
-            stream = as_completed(futures, loop=client.loop, with_results=True, raise_errors=False)
+            state = {"slots": 1, "counted": -RECOUNT_S, "n": 0, "reach": True}
+            inflight: dict[str, tuple[str, list]] = {}
+            # results are fetched in the background as tasks finish, not one round trip each
+            stream = as_completed([], loop=client.loop, with_results=True, raise_errors=False)
+
+            def submit() -> None:
+                now = time.monotonic()
+                if now - state["counted"] >= RECOUNT_S:
+                    state["slots"] = max(1, sum(client.nthreads().values()))
+                    state["counted"] = now
+                while pending and len(inflight) < AHEAD * state["slots"]:
+                    part = take(state["slots"]) if state["reach"] else [pending.pop()]
+                    bid = f"{token}-{state['n']}"
+                    state["n"] += 1
+                    future = client.submit(
+                        run_batch, fn, part, bid, sink, key=f"swarmguard-batch-{bid}", pure=False
+                    )
+                    inflight[future.key] = (bid, part)
+                    stream.add(future)
+
+            submit()
             for future, out in stream:
-                key = by_future[future.key]
+                bid, part = inflight.pop(future.key)
                 if future.status == "finished":
-                    res = out
+                    got = out
+                    if sink is not None and not all(r["stored"] for r in got.values()):
+                        state["reach"] = False  # the workers do not see the store: 1 case a task
                 else:  # the task itself failed: its worker died too often (KilledWorker)
-                    res = {
-                        "status": "error", "error": f"{type(out).__name__}: {out}",
-                        "value": None, "metrics": {}, "wall_time_s": float("nan"), "worker": "",
-                        "numba_threads": 0,
-                    }  # fmt: skip
+                    got = dict(sink.recover(bid)) if sink is not None else {}
+                    if got:
+                        sink.close(bid)  # what the dead attempts finished, into the store
+                    for r in got.values():
+                        r["stored"] = True
+                    for key, _ in part:
+                        got.setdefault(key, _failed(f"{type(out).__name__}: {out}"))
                 future.release()
-                done(key, res)
+                for key, _ in part:
+                    done(key, got[key])
+                submit()
     finally:
         if cluster is not None:
             cluster.close()
-    return results
 
 
 def map_values(

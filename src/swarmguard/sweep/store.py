@@ -27,8 +27,9 @@ import os
 import secrets
 import shutil
 import subprocess
-import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -96,18 +97,187 @@ def _cases_dir(out: Path) -> Path:
     return out / "cases"
 
 
-def _finished(out: Path) -> dict[str, dict]:
-    """key -> {case_id, status} of every case file in the store."""
-    found = {}
-    folder = _cases_dir(out)
-    if not folder.is_dir():
-        return found
-    for p in folder.glob("*.parquet"):
-        if p.name.startswith("."):
+def _plain(v: Any) -> Any:
+    """A Parquet cell: None, bool, int, float or str (NumPy scalars as Python ones)."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    return v if v is None or isinstance(v, bool | int | float | str) else str(v)
+
+
+def _read_part(path: Path) -> list[dict]:
+    try:
+        return pq.read_table(path).to_pylist()
+    except FileNotFoundError:  # folded away meanwhile (a retry's close)
+        return []
+
+
+def _read_journal(path: Path) -> list[dict]:
+    """The rows of a journal: one JSON object per line; a last line without its newline (the
+    writer was killed mid-write) is not a row yet."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return []
+    rows = []
+    for line in data.split(b"\n")[:-1]:
+        try:
+            rows.append(json.loads(line))
+        except ValueError:  # pragma: no cover - each line is written whole, in one write()
             continue
-        t = pq.read_table(p, columns=["case_id", "status"])
-        found[p.stem] = {"case_id": t["case_id"][0].as_py(), "status": t["status"][0].as_py()}
-    return found
+    return rows
+
+
+def stored_rows(out: str | Path) -> list[dict]:
+    """Every row the store holds, as written (a case twice if two attempts wrote it): the rows of
+    the Parquet files (``*.parquet``, one or many cases each), then those of the journals of
+    batches not closed yet (``.journal-*.jsonl``). Hidden temporary files are skipped."""
+    folder = _cases_dir(Path(out))
+    if not folder.is_dir():
+        return []
+    rows: list[dict] = []
+    for p in sorted(folder.glob("*.parquet")):
+        if not p.name.startswith("."):
+            rows += _read_part(p)
+    for p in sorted(folder.glob(".journal-*.jsonl")):
+        rows += _read_journal(p)
+    return rows
+
+
+def _better(new: dict, old: dict) -> bool:
+    """Of two rows of one case: an ok one over a failed one, then the later one."""
+    rank_new, rank_old = new.get("status") == "ok", old.get("status") == "ok"
+    if rank_new != rank_old:
+        return rank_new
+    return str(new.get("finished_at") or "") >= str(old.get("finished_at") or "")
+
+
+def _rows(out: Path) -> dict[str, dict]:
+    """case key -> its row (one per case: see :func:`_better`)."""
+    best: dict[str, dict] = {}
+    for row in stored_rows(out):
+        key = row.get("case_key")
+        if key is not None and (key not in best or _better(row, best[key])):
+            best[key] = row
+    return best
+
+
+def _finished(out: Path) -> dict[str, dict]:
+    """key -> {case_id, status} of every case the store holds."""
+    return {k: {"case_id": r["case_id"], "status": r["status"]} for k, r in _rows(out).items()}
+
+
+def _column(values: list) -> pa.Array:
+    try:
+        return pa.array(values)
+    except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds (a bool and a float): as text
+        return pa.array([None if v is None else str(v) for v in values])
+
+
+def _write_part(path: Path, rows: list[dict]) -> None:
+    """Rows into one Parquet file, written to a hidden name and renamed into place."""
+    names: dict[str, None] = {}
+    for r in rows:
+        names.update(dict.fromkeys(r))
+    table = pa.table({k: _column([_plain(r.get(k)) for r in rows]) for k in names})
+    tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
+    # plain (uncompressed, no statistics) files: writing one costs about 1 ms whatever its rows
+    pq.write_table(table, tmp, compression="none", write_statistics=False, use_dictionary=False)
+    os.replace(tmp, path)
+
+
+@dataclass(frozen=True)
+class Sink:
+    """Where a study's cases go, as the engine hands them over (picklable: it travels to the
+    workers, which write to the store themselves when they reach its folder).
+
+    - :meth:`add`: a finished case is appended at once, as one line, to its batch's journal
+      ``cases/.journal-<batch>.jsonl`` (one ``write`` of a whole line: a kill leaves whole lines
+      and perhaps a partial last one, which readers ignore);
+    - :meth:`close`: at the end of the batch its rows go into one Parquet file
+      ``cases/part-<batch>.parquet`` (hidden name, then renamed) and the journal is removed;
+    - :meth:`recover`: what an earlier attempt at the same batch stored (a task that Dask runs
+      again after its worker died);
+    - :meth:`reachable`: whether this process sees the store (the probe file with this run's
+      token): a worker on another machine does not, and the client writes for it.
+    """
+
+    cases: str
+    probe: str
+    token: str
+
+    def reachable(self) -> bool:
+        try:
+            with open(self.probe) as f:
+                return f.read() == self.token
+        except OSError:
+            return False
+
+    def _journal(self, batch_id: str) -> str:
+        return os.path.join(self.cases, f".journal-{batch_id}.jsonl")
+
+    def _part(self, batch_id: str) -> Path:
+        return Path(self.cases) / f"part-{batch_id}.parquet"
+
+    def add(self, batch_id: str, key: str, payload: Any, res: dict) -> None:
+        row = case_row(payload["row"], res)
+        line = (json.dumps(row, allow_nan=True, default=_plain) + "\n").encode()
+        fd = os.open(self._journal(batch_id), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, line)
+        finally:
+            os.close(fd)
+
+    def recover(self, batch_id: str) -> dict[str, dict]:
+        rows = _read_part(self._part(batch_id)) if self._part(batch_id).exists() else []
+        rows += _read_journal(Path(self._journal(batch_id)))
+        out = {}
+        for r in rows:
+            out[r["case_key"]] = {
+                "status": r["status"], "error": r["error"], "value": None, "metrics": {},
+                "wall_time_s": r["wall_time_s"], "worker": r["worker"],
+                "numba_threads": r["numba_threads"], "first": True, "recovered": True,
+            }  # fmt: skip
+        return out
+
+    def close(self, batch_id: str) -> None:
+        journal = Path(self._journal(batch_id))
+        if not journal.exists():
+            return
+        part = self._part(batch_id)
+        rows = (_read_part(part) if part.exists() else []) + _read_journal(journal)
+        unique = {}
+        for r in rows:
+            if r["case_key"] not in unique or _better(r, unique[r["case_key"]]):
+                unique[r["case_key"]] = r
+        if unique:
+            _write_part(part, list(unique.values()))
+        journal.unlink(missing_ok=True)
+
+
+def case_row(base: dict, res: dict) -> dict:
+    """A case's row: ``base`` (params, ``case_id``, ``case_key``, versions), then the run's
+    columns (status, error, wall time, worker, threads, when), then the measure's scalars (a
+    name already taken gets ``metric.`` in front)."""
+    row = {
+        **base, "status": res["status"], "error": res["error"],
+        "wall_time_s": res["wall_time_s"], "worker": res["worker"],
+        "numba_threads": res.get("numba_threads", 0),
+        "finished_at": datetime.now().astimezone().isoformat(timespec="microseconds"),
+    }  # fmt: skip
+    for k, v in res["metrics"].items():
+        row[k if k not in row else f"metric.{k}"] = _plain(v)
+    return row
+
+
+def _fold(out: Path) -> None:
+    """Close the batches a killed run left open: their journals into Parquet files."""
+    sink = Sink(str(_cases_dir(out)), "", "")
+    for p in sorted(_cases_dir(out).glob(".journal-*.jsonl")):
+        sink.close(p.name[len(".journal-") : -len(".jsonl")])
+
+
+def _unwrap(fn: Callable[[Any], dict], item: dict) -> dict:
+    return fn(item["payload"])
 
 
 def _check_same(out: Path, study: Study, finished: dict[str, dict]) -> None:
@@ -127,23 +297,6 @@ def _check_same(out: Path, study: Study, finished: dict[str, dict]) -> None:
             f"--out {out}: the study changed: the store holds case {cid!r} (key {key}), which the "
             "study no longer has; use a new --out, or --overwrite to start again"
         )
-
-
-def _plain(v: Any) -> Any:
-    """A Parquet cell: None, bool, int, float or str (NumPy scalars as Python ones)."""
-    if isinstance(v, np.generic):
-        v = v.item()
-    return v if v is None or isinstance(v, bool | int | float | str) else str(v)
-
-
-def _write_case(out: Path, key: str, row: dict) -> None:
-    # one row: Table.from_pylist and a plain (uncompressed, no statistics) file cost the client
-    # about 1.9 ms a case, against about 4 ms with per-column arrays and the default writer
-    table = pa.Table.from_pylist([{k: _plain(v) for k, v in row.items()}])
-    folder = _cases_dir(out)
-    tmp = folder / f".{key}.{os.getpid()}.tmp"
-    pq.write_table(table, tmp, compression="none", write_statistics=False, use_dictionary=False)
-    os.replace(tmp, folder / f"{key}.parquet")
 
 
 def _write_study(out: Path, study: Study) -> None:
@@ -184,6 +337,8 @@ def run_study(
     progress: Callable[[int, int, int], None] | None = None,
     notes: list[str] | None = None,
     fn: Callable[[Any], dict] | None = None,
+    batch: int | None = None,
+    worker_writes: bool | None = None,
 ) -> dict[str, int]:
     """Run ``study`` into the store ``out`` and return ``{"cases", "skipped", "computed",
     "failed"}`` (unique cases: two ids of one meaning are computed once).
@@ -191,9 +346,12 @@ def run_study(
     ``out`` may be new, empty, or a store of the same study (a restart: its finished cases are
     skipped); with ``overwrite``, any swarmguard folder is replaced. ``scheduler`` and
     ``workers``: see :func:`swarmguard.sweep.engine.map_cases`. ``progress(done, failed,
-    total)`` after each case (``done`` counts skipped cases too). ``fn`` is the case function
-    (default: :func:`swarmguard.sweep.measures.run_case`). The folder's lock is held throughout,
-    so a second sweep into the same folder fails at once.
+    total)`` as cases finish (``done`` counts skipped cases too; on a cluster, once per task).
+    ``fn`` is the case function (default: :func:`swarmguard.sweep.measures.run_case`). ``batch``
+    fixes the cases per Dask task (default: sized from their cost). ``worker_writes``: whether the
+    workers write the cases to the store themselves (default: where they see its folder; False:
+    one case per task, written here as it arrives). The folder's lock is held throughout, so a
+    second sweep into the same folder fails at once.
     """
     from .. import __version__
     from .measures import run_case
@@ -203,6 +361,7 @@ def run_study(
     resume = out.is_dir() and is_store(out) and not overwrite
     with reserve(out, overwrite or resume, notes) as full:
         _start(full, fresh=overwrite and full.exists())
+        _fold(full)
         finished = _finished(full)
         _check_same(out, study, finished)
         _write_study(full, study)
@@ -212,30 +371,32 @@ def run_study(
             if c.key not in unique:
                 unique[c.key], first[c.key] = c.payload, c
         ok = {k for k, v in finished.items() if v["status"] == "ok"}
-        todo = [(k, p) for k, p in unique.items() if k not in ok]
-        total, state = len(unique), {"done": len(unique) - len(todo), "failed": 0}
         version, revision = __version__, git_revision()
+        todo = []
+        for k, p in unique.items():
+            if k not in ok:
+                c = first[k]
+                row = {**c.params, "case_id": c.id, "case_key": k}
+                row.update(swarmguard_version=version, git_revision=revision)
+                todo.append((k, {"payload": p, "row": row}))
+        total, state = len(unique), {"done": len(unique) - len(todo), "failed": 0}
         if progress is not None:
             progress(state["done"], 0, total)
 
-        def write(key: str, res: dict) -> None:
-            case = first[key]
-            row = {
-                **case.params, "case_id": case.id, "case_key": key, "status": res["status"],
-                "error": res["error"], "wall_time_s": res["wall_time_s"], "worker": res["worker"],
-                "numba_threads": res.get("numba_threads", 0),
-                "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "swarmguard_version": version, "git_revision": revision,
-            }  # fmt: skip
-            for k, v in res["metrics"].items():
-                row[k if k not in row else f"metric.{k}"] = v
-            _write_case(full, key, row)
+        def tick(key: str, res: dict) -> None:
             state["done"] += 1
             state["failed"] += res["status"] != "ok"
             if progress is not None:
                 progress(state["done"], state["failed"], total)
 
-        map_cases(fn, todo, write, scheduler, workers)
+        sink = None
+        if todo:
+            # the probe: a worker that reads this run's token there writes into the store itself
+            token = "" if worker_writes is False else secrets.token_hex(8)
+            probe = full / ".probe"
+            probe.write_text(token)
+            sink = Sink(str(_cases_dir(full)), str(probe), token)
+        map_cases(functools.partial(_unwrap, fn), todo, tick, scheduler, workers, sink, batch)
     return {
         "cases": total, "skipped": total - len(todo), "computed": len(todo),
         "failed": state["failed"],
@@ -255,10 +416,7 @@ def load_results(out: str | Path) -> Any:
     import pandas as pd
 
     info = _study_info(out)
-    rows = {}
-    for p in _cases_dir(Path(out)).glob("*.parquet"):
-        if not p.name.startswith("."):
-            rows[p.stem] = pq.read_table(p).to_pylist()[0]
+    rows = _rows(Path(out))
     records = []
     for c in info["cases"]:
         row = dict(rows.get(c["key"], {}))
