@@ -10,16 +10,20 @@ measured with ``"summary"``. Each round times, side by side in this one process 
 
 - ``loop``: the plain loop, ``[run_case(c.payload) for c in study.cases]``, no Dask, no store;
 - ``engine-1``: :func:`swarmguard.sweep.run_study` into a fresh store on a local cluster of one
-  worker (cluster start, Parquet writes and all);
-- ``engine-2``: the same with two workers.
+  worker (cluster start, worker imports, Parquet writes and all);
+- ``engine-2``: the same with two workers;
+- ``running-1`` and ``running-2``: ``run_study`` on a local cluster of one (two) workers started
+  and warmed before the timer (``scheduler=`` its address, as a notebook keeps one cluster for
+  many studies): what the engine costs per case, without its fixed start-up.
 
 It prints a Markdown report (machine, load, medians over the rounds, wall and CPU time; the CPU
-seconds of this process and its reaped workers measure what the engine itself costs even on a busy
-machine, where wall time also measures the others' work) and PASS/FAIL checks (on wall time) against
-the targets: the engine's overhead with one worker under 10 % of the loop, and a speed-up of at
-least 1.7x from one worker to two. On a machine shared with other work both can fail without a
-regression (the load average is printed beside them). Exit status: 0 when no check fails, 1 when
-a target fails (``TARGET FAILED: ...`` on stderr, see targets.py), 2 on bad options.
+seconds of this process and its workers measure what the engine itself costs even on a busy
+machine, where wall time also measures the others' work; each round's load average and the share
+of a core the loop got are in the table of rounds) and PASS/FAIL checks (on wall time, cold
+cluster) against the targets: the engine's overhead with one worker under 10 % of the loop, and a
+speed-up of at least 1.7x from one worker to two. On a machine shared with other work both can
+fail without a regression. Exit status: 0 when no check fails, 1 when a target fails
+(``TARGET FAILED: ...`` on stderr, see targets.py), 2 on bad options.
 """
 
 from __future__ import annotations
@@ -81,6 +85,40 @@ def _engine(study, workers: int, folder: Path) -> tuple[float, float]:
     return elapsed, _cpu() - c0
 
 
+def _running(study, workers: int, folder: Path) -> tuple[float, float]:
+    """run_study on a cluster started (and its kernels loaded) before the timer; CPU time of this
+    process and of the worker processes (psutil: they are not reaped children yet)."""
+    import psutil
+    from distributed import Client
+
+    from swarmguard.sweep import run_case, run_study
+    from swarmguard.sweep.engine import _local_cluster
+
+    cluster = _local_cluster(workers)
+    try:
+        with Client(cluster, set_as_default=False) as client:
+            client.run(run_case, study.cases[0].payload)  # imports and kernels, on every worker
+            procs = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
+
+        def used() -> float:
+            return _cpu() + sum(sum(p.cpu_times()[:2]) for p in procs)
+
+        c0, t0 = used(), time.perf_counter()
+        counts = run_study(
+            study, folder / f"running-{workers}", scheduler=cluster.scheduler_address,
+            overwrite=True,
+        )  # fmt: skip
+        elapsed, cpu = time.perf_counter() - t0, used() - c0
+    finally:
+        cluster.close()
+    if counts["failed"] or counts["computed"] != len(study):
+        raise SystemExit(f"running-{workers}: {counts}")
+    return elapsed, cpu
+
+
+RUNS = ("loop", "engine-1", "engine-2", "running-1", "running-2")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", type=int, default=1000, help="cases (seeds) in the study")
@@ -99,16 +137,24 @@ def main(argv: list[str] | None = None) -> int:
     build = time.perf_counter() - t0
     run_case(study.cases[0].payload)  # compile (or load) the kernels once before any timing
     load_before = os.getloadavg()
-    times: dict[str, list[float]] = {"loop": [], "engine-1": [], "engine-2": []}
-    cpu: dict[str, list[float]] = {k: [] for k in times}
+    times: dict[str, list[float]] = {k: [] for k in RUNS}
+    cpu: dict[str, list[float]] = {k: [] for k in RUNS}
+    loads: list[list[float]] = []
+    fns = {
+        "loop": lambda tmp: _loop(study),
+        "engine-1": lambda tmp: _engine(study, 1, tmp),
+        "engine-2": lambda tmp: _engine(study, 2, tmp),
+        "running-1": lambda tmp: _running(study, 1, tmp),
+        "running-2": lambda tmp: _running(study, 2, tmp),
+    }
     with tempfile.TemporaryDirectory(prefix="sweep-bench-") as tmp:
         for _ in range(args.repeats):
-            for k, fn in (("loop", lambda: _loop(study)),
-                          ("engine-1", lambda: _engine(study, 1, Path(tmp))),
-                          ("engine-2", lambda: _engine(study, 2, Path(tmp)))):  # fmt: skip
-                wall, used = fn()
+            loads.append([round(os.getloadavg()[0], 2)])
+            for k in RUNS:
+                wall, used = fns[k](Path(tmp))
                 times[k].append(wall)
                 cpu[k].append(used)
+                loads[-1].append(round(os.getloadavg()[0], 2))
     load_after = os.getloadavg()
     med = {k: statistics.median(v) for k, v in times.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
@@ -132,10 +178,18 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"| {k} | {v:.2f} | {n / v:.1f} | {1000 * v / n:.1f} | {c:.2f} | {1000 * c / n:.1f} |"
         )
-    print(f"\nCPU overhead of the engine against the loop (CPU seconds of this process and its "
-          f"workers; what the engine itself costs, whatever else the machine runs): 1 worker "
-          f"{med_cpu['engine-1'] / med_cpu['loop'] - 1:+.1%}, 2 workers "
-          f"{med_cpu['engine-2'] / med_cpu['loop'] - 1:+.1%}")  # fmt: skip
+    print("\n| round | 1-min load before each run (loop, engine-1, engine-2, running-1, running-2), "
+          "after | loop's share of a core (CPU / wall) |")  # fmt: skip
+    print("|---:|---|---:|")
+    for i, (lo, t, c) in enumerate(zip(loads, times["loop"], cpu["loop"], strict=True)):
+        print(f"| {i + 1} | {', '.join(f'{v:.1f}' for v in lo)} | {c / t:.0%} |")
+    cpu_over = {k: med_cpu[k] / med_cpu["loop"] - 1 for k in RUNS[1:]}
+    print("\nCPU overhead against the loop (CPU seconds of this process and its workers; what the "
+          "engine itself costs, whatever else the machine runs): "
+          + ", ".join(f"{k} {v:+.1%}" for k, v in cpu_over.items()))  # fmt: skip
+    print(f"Wall time on a running cluster: overhead (1 worker) "
+          f"{med['running-1'] / med['loop'] - 1:+.1%}, speed-up 1 -> 2 workers "
+          f"{med['running-1'] / med['running-2']:.2f}x")  # fmt: skip
     lines = [
         check_line(f"engine (1 worker) overhead against the loop < {T_OVERHEAD:.0%}: "
                    f"{overhead:+.1%}", overhead < T_OVERHEAD),
@@ -148,9 +202,9 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
             "cases": n, "duration_s": args.duration, "times_s": times, "median_s": med,
-            "cpu_s": cpu, "median_cpu_s": med_cpu,
+            "cpu_s": cpu, "median_cpu_s": med_cpu, "loads_1min": loads,
             "overhead": overhead, "speedup": speedup, "load_before": load_before,
-            "load_after": load_after,
+            "load_after": load_after, "git": git_revision(),
         }, indent=2) + "\n")  # fmt: skip
     return exit_status(lines)
 

@@ -137,9 +137,15 @@ def _local_cluster(workers: int):
     # when the last one is reported done, and the worker idles for that round trip each case
     # and no statistical profiler sampling each case's stack every 10 ms (it cost the workers
     # more CPU than the cases' bookkeeping)
+    # and the servers' health checks less often: the event loop's tick (every 20 ms), the system
+    # monitor (500 ms) and the memory monitor (100 ms) each wake a thread that takes the GIL
+    # from the case running beside it (about 0.8 ms of a worker's CPU per 17 ms case)
     config = {
         "distributed.scheduler.worker-saturation": float("inf"),
         "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "1s",
+        "distributed.admin.system-monitor.interval": "5s",
+        "distributed.worker.memory.monitor-interval": "1s",
     }
     with dask.config.set(config):
         return _start_local(workers, LocalCluster, logging)
