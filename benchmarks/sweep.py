@@ -14,7 +14,10 @@ measured with ``"summary"``. Each round times, side by side in this one process 
 - ``engine-2``: the same with two workers;
 - ``running-1`` and ``running-2``: ``run_study`` on a local cluster of one (two) workers started
   and warmed before the timer (``scheduler=`` its address, as a notebook keeps one cluster for
-  many studies): what the engine costs per case, without its fixed start-up.
+  many studies): what the engine costs per case, without its fixed start-up;
+- ``loop-2``: the reference for two workers: two plain loops in two processes (started, kernels
+  loaded, then timed from a common start), each over half the cases: what two cores give any
+  engine at that moment on a machine shared with other work.
 
 It prints a Markdown report (machine, load, medians over the rounds, wall and CPU time; the CPU
 seconds of this process and its workers measure what the engine itself costs even on a busy
@@ -85,6 +88,47 @@ def _engine(study, workers: int, folder: Path) -> tuple[float, float]:
     return elapsed, _cpu() - c0
 
 
+def _half(cases: int, duration: float, half: int) -> None:
+    """A ``loop-2`` process: its half of the study, timed from the line on stdin."""
+    from swarmguard.sweep import run_case
+
+    study = _study(cases, duration)
+    mine = study.cases[half::2]
+    run_case(mine[0].payload)
+    print("ready", flush=True)
+    sys.stdin.readline()
+    c0, t0 = time.process_time(), time.perf_counter()
+    for c in mine:
+        run_case(c.payload)
+    print(f"{time.perf_counter() - t0} {time.process_time() - c0}", flush=True)
+
+
+def _loop2(cases: int, duration: float) -> tuple[float, float]:
+    import subprocess
+
+    argv = [sys.executable, __file__, "--cases", str(cases), "--duration", str(duration)]
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}  # as the engine's workers
+    procs = [
+        subprocess.Popen([*argv, "--half", str(i)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                         text=True, env=env)
+        for i in (0, 1)
+    ]  # fmt: skip
+    try:
+        for p in procs:
+            if p.stdout.readline().strip() != "ready":
+                raise SystemExit("loop-2: a half did not start")
+        t0 = time.perf_counter()
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        used = [float(p.stdout.readline().split()[1]) for p in procs]
+        elapsed = time.perf_counter() - t0
+    finally:
+        for p in procs:
+            p.wait()
+    return elapsed, sum(used)
+
+
 def _running(study, workers: int, folder: Path) -> tuple[float, float]:
     """run_study on a cluster started (and its kernels loaded) before the timer; CPU time of this
     process and of the worker processes (psutil: they are not reaped children yet)."""
@@ -116,7 +160,7 @@ def _running(study, workers: int, folder: Path) -> tuple[float, float]:
     return elapsed, cpu
 
 
-RUNS = ("loop", "engine-1", "engine-2", "running-1", "running-2")
+RUNS = ("loop", "engine-1", "engine-2", "running-1", "running-2", "loop-2")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,9 +169,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=2.0, help="seconds flown per case")
     p.add_argument("--repeats", type=int, default=3, help="rounds (medians over them)")
     p.add_argument("--json", type=Path, help="also write the numbers here")
+    p.add_argument("--half", type=int, choices=(0, 1), help=argparse.SUPPRESS)  # a loop-2 process
     args = p.parse_args(argv)
     if args.cases < 2 or args.repeats < 1 or not args.duration > 0:
         p.error("expected --cases >= 2, --repeats >= 1, --duration > 0")
+    if args.half is not None:
+        _half(args.cases, args.duration, args.half)
+        return 0
     from swarmguard import __version__
     from swarmguard.sweep import run_case
     from swarmguard.sweep.store import git_revision
@@ -146,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         "engine-2": lambda tmp: _engine(study, 2, tmp),
         "running-1": lambda tmp: _running(study, 1, tmp),
         "running-2": lambda tmp: _running(study, 2, tmp),
+        "loop-2": lambda tmp: _loop2(args.cases, args.duration),
     }
     with tempfile.TemporaryDirectory(prefix="sweep-bench-") as tmp:
         for _ in range(args.repeats):
@@ -178,8 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"| {k} | {v:.2f} | {n / v:.1f} | {1000 * v / n:.1f} | {c:.2f} | {1000 * c / n:.1f} |"
         )
-    print("\n| round | 1-min load before each run (loop, engine-1, engine-2, running-1, running-2), "
-          "after | loop's share of a core (CPU / wall) |")  # fmt: skip
+    print(f"\n| round | 1-min load before each run ({', '.join(RUNS)}), after "
+          "| loop's share of a core (CPU / wall) |")  # fmt: skip
     print("|---:|---|---:|")
     for i, (lo, t, c) in enumerate(zip(loads, times["loop"], cpu["loop"], strict=True)):
         print(f"| {i + 1} | {', '.join(f'{v:.1f}' for v in lo)} | {c / t:.0%} |")
@@ -190,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Wall time on a running cluster: overhead (1 worker) "
           f"{med['running-1'] / med['loop'] - 1:+.1%}, speed-up 1 -> 2 workers "
           f"{med['running-1'] / med['running-2']:.2f}x")  # fmt: skip
+    print(f"What two cores gave at the time (loop / loop-2, two plain loops side by side): "
+          f"{med['loop'] / med['loop-2']:.2f}x")  # fmt: skip
     lines = [
         check_line(f"engine (1 worker) overhead against the loop < {T_OVERHEAD:.0%}: "
                    f"{overhead:+.1%}", overhead < T_OVERHEAD),

@@ -13,14 +13,25 @@ Every worker runs the compiled kernels on one thread (``numba.set_num_threads(1)
 case, and ``NUMBA_NUM_THREADS=1`` in the local cluster's worker environment): several workers each
 spawning a thread per core would oversubscribe the machine.
 
+Cases travel in **batches**: one Dask task runs several cases in turn (:func:`run_batch`), as many
+as make about :data:`TASK_SECONDS` of work at the median cost per case measured so far, fewer as
+the study ends, one per task for long cases (:func:`batch_size`). Dask's own cost per task
+(scheduling, the worker's bookkeeping, a message each way: about 1 ms) is then paid once per
+batch, not once per 17 ms case. Tasks are handed out as results come back, :data:`AHEAD` per
+worker thread, so each worker always has its next task queued.
+
 A case function takes the case's payload and returns a dict of scalars (what a store writes) or
 any picklable value (what :func:`map_cases` hands back, e.g. an experiment's record). It runs inside
 :func:`call_case`, which catches what it raises, so a failing case becomes a record with its
-error and the others go on. A worker that dies during a case (killed, out of memory) makes Dask
-run the case again elsewhere; a case that kills workers repeatedly ends as ``KilledWorker`` and is
-recorded as failed. Results come back to this process, which hands each to ``on_result`` (the
-store writes it at once) as it arrives: nothing is lost when this process is killed but the cases
-in flight, and no case is written twice.
+error and the others go on, the rest of its batch included. With a **sink** (a study's store) the
+worker itself writes each case there the moment it finishes, when it reaches the store's folder
+(always on the local cluster; on a cluster, when the workers share the filesystem), so a case is
+durable at once although its result comes back with its batch. Workers that do not reach it get
+one case per task and this process writes each case as it arrives. A worker that dies during a
+batch makes Dask run the batch again elsewhere; the new attempt takes back from the sink what the
+dead one finished (neither computed nor written twice) and runs the rest. A batch that kills
+workers repeatedly ends as ``KilledWorker``: what it finished is kept, the rest is recorded as
+failed.
 """
 
 from __future__ import annotations
@@ -334,7 +345,9 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
     try:
         target = cluster if cluster is not None else scheduler
         with Client(target, timeout=CONNECT_TIMEOUT, set_as_default=False) as client:
-            state = {"slots": 1, "counted": -RECOUNT_S, "n": 0, "reach": True}
+            # a sink with no token is one the workers must not write to: one case a task
+            reach = sink is None or bool(getattr(sink, "token", True))
+            state = {"slots": 1, "counted": -RECOUNT_S, "n": 0, "reach": reach}
             inflight: dict[str, tuple[str, list]] = {}
             # results are fetched in the background as tasks finish, not one round trip each
             stream = as_completed([], loop=client.loop, with_results=True, raise_errors=False)

@@ -1,16 +1,32 @@
-"""A sweep's store: one Parquet file per finished case, written the moment it finishes.
+"""A sweep's store: each finished case written the moment it finishes, in a Parquet dataset.
 
 The folder ``OUT`` of ``swarmguard sweep STUDY --out OUT`` holds:
 
 - ``.swarmguard-run.json``: the marker (kind ``"sweep"``), as every folder swarmguard writes;
 - ``study.toml``: the study file as last run; ``study.json``: its cases (id, key, params), axes
   and measure, what :func:`load_results` needs to put the rows in order;
-- ``cases/``: a Parquet dataset, one file ``<key>.parquet`` per case that has a result: the case's
-  params, ``seed``, ``case_id``, ``case_key``, ``status`` (``"ok"`` or ``"error"``), ``error``,
-  ``wall_time_s``, ``worker`` (host:pid), ``numba_threads`` (the compiled kernels' threads),
-  ``finished_at``, ``swarmguard_version``, ``git_revision``, and the
-  measure's scalars. Each file is written to a hidden name and renamed into place, so a kill
-  leaves whole files only (readers skip hidden names) and a case is never written twice.
+- ``.probe``: this run's token; a worker that reads it there writes into the store itself;
+- ``cases/``: a Parquet dataset, one file ``part-<batch>.parquet`` per batch of cases (the cases
+  one Dask task ran; a store of an earlier version has one file ``<key>.parquet`` per case, read
+  the same way). A row per case: its params, ``seed``, ``case_id``, ``case_key``, ``status``
+  (``"ok"`` or ``"error"``), ``error``, ``wall_time_s``, ``worker`` (host:pid), ``numba_threads``
+  (the compiled kernels' threads), ``finished_at``, ``swarmguard_version``, ``git_revision``, and
+  the measure's scalars.
+
+**The guarantee.** A case is in the store the moment it finishes: its row is appended, as one
+``write`` of one whole JSON line, to its batch's journal ``cases/.journal-<batch>.jsonl``, by the
+worker that ran it (or by this process, for workers that do not reach the folder). When the batch
+ends, its rows are written to ``part-<batch>.parquet`` (to a hidden name, then renamed) and the
+journal is removed. A kill at any point leaves whole Parquet files and whole journal lines (a
+partial last line is not a row), which readers count as stored; the next run folds what journals
+remain into Parquet files before it starts. So a kill loses only the cases in flight, never a
+finished one. Writing one Parquet file costs about 1 ms whatever its rows, against 0.03 ms for a
+journal line: per batch, not per 17 ms case.
+
+A case is stored once: a batch that Dask runs again after its worker died first reads back what
+its earlier attempt stored and skips it. Should two rows of one case ever meet (a worker cut off
+from its scheduler that still finishes), readers keep one: an ok row over a failed one, then the
+later one.
 
 A restart with the same study skips the cases that finished (``status`` ok) and computes the rest,
 failed ones included. A study whose edit changed what a finished case means (its key differs
@@ -43,12 +59,15 @@ from .study import Study
 
 __all__ = [
     "KIND",
+    "Sink",
     "StudyChanged",
+    "case_row",
     "git_revision",
     "is_store",
     "load_dataset",
     "load_results",
     "run_study",
+    "stored_rows",
 ]
 
 #: the marker's kind of a sweep store
@@ -129,17 +148,20 @@ def _read_journal(path: Path) -> list[dict]:
 
 def stored_rows(out: str | Path) -> list[dict]:
     """Every row the store holds, as written (a case twice if two attempts wrote it): the rows of
-    the Parquet files (``*.parquet``, one or many cases each), then those of the journals of
-    batches not closed yet (``.journal-*.jsonl``). Hidden temporary files are skipped."""
+    the journals of batches not closed yet (``.journal-*.jsonl``), then those of the Parquet files
+    (``*.parquet``, one or many cases each). Hidden temporary files are skipped.
+
+    Journals first: a batch closed while this reads has its rows in the journal read before or
+    in the Parquet file listed after (perhaps both), never in neither."""
     folder = _cases_dir(Path(out))
     if not folder.is_dir():
         return []
     rows: list[dict] = []
+    for p in sorted(folder.glob(".journal-*.jsonl")):
+        rows += _read_journal(p)
     for p in sorted(folder.glob("*.parquet")):
         if not p.name.startswith("."):
             rows += _read_part(p)
-    for p in sorted(folder.glob(".journal-*.jsonl")):
-        rows += _read_journal(p)
     return rows
 
 
