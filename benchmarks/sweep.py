@@ -160,6 +160,41 @@ def _running(study, workers: int, folder: Path) -> tuple[float, float]:
     return elapsed, cpu
 
 
+def _nothing(x):
+    return x
+
+
+def _startup(study) -> dict[str, float]:
+    """The fixed costs of a fresh one-worker local cluster, in wall time [s]: its start (spawn,
+    the worker's Dask imports), the first case (the worker imports swarmguard and loads the
+    kernels), a second case, Dask's cost per task (1,000 empty tasks handed out at once), and
+    closing the cluster."""
+    from distributed import Client
+
+    from swarmguard.sweep import run_case
+    from swarmguard.sweep.engine import _local_cluster
+
+    out = {}
+    t0 = time.perf_counter()
+    cluster = _local_cluster(1)
+    out["cluster start"] = time.perf_counter() - t0
+    try:
+        with Client(cluster, set_as_default=False) as client:
+            for name, payload in (("first case", study.cases[0].payload),
+                                  ("second case", study.cases[1].payload)):  # fmt: skip
+                t0 = time.perf_counter()
+                client.submit(run_case, payload, pure=False).result()
+                out[name] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            client.gather(client.map(_nothing, range(1000), pure=False))
+            out["empty task (1,000 at once, per task)"] = (time.perf_counter() - t0) / 1000
+    finally:
+        t0 = time.perf_counter()
+        cluster.close()
+        out["cluster close"] = time.perf_counter() - t0
+    return out
+
+
 RUNS = ("loop", "engine-1", "engine-2", "running-1", "running-2", "loop-2")
 
 
@@ -204,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
                 times[k].append(wall)
                 cpu[k].append(used)
                 loads[-1].append(round(os.getloadavg()[0], 2))
+        startup = _startup(study)
     load_after = os.getloadavg()
     med = {k: statistics.median(v) for k, v in times.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
@@ -232,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---:|---|---:|")
     for i, (lo, t, c) in enumerate(zip(loads, times["loop"], cpu["loop"], strict=True)):
         print(f"| {i + 1} | {', '.join(f'{v:.1f}' for v in lo)} | {c / t:.0%} |")
+    print("\nFixed costs of a fresh one-worker cluster (wall time, once, after the rounds): "
+          + ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in startup.items()))  # fmt: skip
     cpu_over = {k: med_cpu[k] / med_cpu["loop"] - 1 for k in RUNS[1:]}
     print("\nCPU overhead against the loop (CPU seconds of this process and its workers; what the "
           "engine itself costs, whatever else the machine runs): "
@@ -255,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
             "cases": n, "duration_s": args.duration, "times_s": times, "median_s": med,
             "cpu_s": cpu, "median_cpu_s": med_cpu, "loads_1min": loads,
             "overhead": overhead, "speedup": speedup, "load_before": load_before,
-            "load_after": load_after, "git": git_revision(),
+            "load_after": load_after, "git": git_revision(), "startup_s": startup,
         }, indent=2) + "\n")  # fmt: skip
     return exit_status(lines)
 
