@@ -192,6 +192,35 @@ def _startup(study) -> dict[str, float]:
         t0 = time.perf_counter()
         cluster.close()
         out["cluster close"] = time.perf_counter() - t0
+    out.update(_store_costs(study))
+    return out
+
+
+def _store_costs(study) -> dict[str, float]:
+    """The store's writes [s]: one journal line (a finished case), and closing a batch of 1 and
+    of 30 rows (reading its journal back, one Parquet file, removing the journal), medians of
+    50, in a scratch store."""
+    from swarmguard.sweep import run_case
+    from swarmguard.sweep.store import Sink
+
+    res = {"status": "ok", "error": None, "wall_time_s": 0.02, "worker": "here:1",
+           "numba_threads": 1, "metrics": run_case(study.cases[0].payload)}  # fmt: skip
+    item = {"row": {"seed": 0, "case_id": "seed=0", "case_key": "0" * 16}}
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="sweep-store-") as tmp:
+        for label, rows in (("journal line", 1), ("closing a batch of 1 case", 1),
+                            ("closing a batch of 30 cases", 30)):  # fmt: skip
+            times = []
+            for i in range(50):
+                sink = Sink(tmp, "", "")
+                for r in range(rows):
+                    t0 = time.perf_counter()
+                    sink.add(f"b{i}", f"{r:016d}", item, res)
+                    lined = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                sink.close(f"b{i}")
+                times.append(lined if label == "journal line" else time.perf_counter() - t0)
+            out[label] = statistics.median(times)
     return out
 
 
@@ -269,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     for i, (lo, t, c) in enumerate(zip(loads, times["loop"], cpu["loop"], strict=True)):
         print(f"| {i + 1} | {', '.join(f'{v:.1f}' for v in lo)} | {c / t:.0%} |")
     print("\nFixed costs of a fresh one-worker cluster (wall time, once, after the rounds): "
-          + ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in startup.items()))  # fmt: skip
+          + ", ".join(f"{k} {1000 * v:.{0 if v >= 0.01 else 2}f} ms"
+                      for k, v in startup.items()))  # fmt: skip
     cpu_over = {k: med_cpu[k] / med_cpu["loop"] - 1 for k in RUNS[1:]}
     print("\nCPU overhead against the loop (CPU seconds of this process and its workers; what the "
           "engine itself costs, whatever else the machine runs): "

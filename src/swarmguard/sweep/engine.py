@@ -16,7 +16,7 @@ spawning a thread per core would oversubscribe the machine.
 Cases travel in **batches**: one Dask task runs several cases in turn (:func:`run_batch`), as many
 as make about :data:`TASK_SECONDS` of work at the median cost per case measured so far, fewer as
 the study ends, one per task for long cases (:func:`batch_size`). Dask's own cost per task
-(scheduling, the worker's bookkeeping, a message each way: about 1 ms) is then paid once per
+(scheduling, the worker's bookkeeping, a message each way: 1.4-2 ms) is then paid once per
 batch, not once per 17 ms case. Tasks are handed out as results come back, :data:`AHEAD` per
 worker thread, so each worker always has its next task queued.
 

@@ -20,8 +20,8 @@ ends, its rows are written to ``part-<batch>.parquet`` (to a hidden name, then r
 journal is removed. A kill at any point leaves whole Parquet files and whole journal lines (a
 partial last line is not a row), which readers count as stored; the next run folds what journals
 remain into Parquet files before it starts. So a kill loses only the cases in flight, never a
-finished one. Writing one Parquet file costs about 1 ms whatever its rows, against 0.03 ms for a
-journal line: per batch, not per 17 ms case.
+finished one. Closing a batch costs about 5 ms whatever its rows, a journal line about 0.2 ms
+(``benchmarks/sweep.py``): the Parquet file is paid per batch, not per 17 ms case.
 
 A case is stored once: a batch that Dask runs again after its worker died first reads back what
 its earlier attempt stored and skips it. Should two rows of one case ever meet (a worker cut off
@@ -202,7 +202,7 @@ def _write_part(path: Path, rows: list[dict]) -> None:
         names.update(dict.fromkeys(r))
     table = pa.table({k: _column([_plain(r.get(k)) for r in rows]) for k in names})
     tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
-    # plain (uncompressed, no statistics) files: writing one costs about 1 ms whatever its rows
+    # plain files (uncompressed, no statistics, no dictionaries): the cheapest pyarrow writes
     pq.write_table(table, tmp, compression="none", write_statistics=False, use_dictionary=False)
     os.replace(tmp, path)
 
