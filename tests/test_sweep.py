@@ -230,6 +230,8 @@ def test_same_results_in_a_loop_on_a_local_cluster_and_on_a_real_cluster(tmp_pat
     assert rc == 0
     # workers that do not write to the store: one case per task, written by this process
     sweep.run_study(study, tmp_path / "client", scheduler=address, worker_writes=False)
+    parts = list((tmp_path / "client" / "cases").glob("*.parquet"))
+    assert parts and all("-client-" in p.name for p in parts)  # written here, not by a worker
     loop = results(tmp_path / "serial")
     assert (loop["status"] == "ok").all() and len(loop) == 4
     assert loop["stable_scale_m"].between(50, 300).all()

@@ -228,6 +228,8 @@ class Sink:
     token: str
 
     def reachable(self) -> bool:
+        if not self.token:  # a sink for this process alone (``worker_writes=False``)
+            return False
         try:
             with open(self.probe) as f:
                 return f.read() == self.token
