@@ -213,3 +213,15 @@ def test_unequal_speeds_stay_live_with_the_right_of_way(tmp_path, monkeypatch):
     assert (ratio <= ge.COMPLETION_FACTOR).all() and strand.sum() == 0, (ratio, strand)
     ratio, strand = out[False]  # without it, the same encounters fail (the test can fail)
     assert (ratio > ge.COMPLETION_FACTOR).any() and strand.sum() > 0, (ratio, strand)
+
+
+@pytest.mark.parametrize("family", [f for f in FAMILIES if f != "alone"])
+def test_swarms_start_apart(family):
+    # issue 11: a `turns` draw could start one swarm inside the other (26 of 300 at seed 5,
+    # centres 50 m apart): members inside the collision radius at t = 0, counted as collisions
+    from swarmguard.encounters import START_GAP, _start_gap
+
+    for seed in (5, 21):
+        for e in generate(family, 150, seed=seed):
+            if len(e.swarms) > 1:
+                assert _start_gap(e.swarms) >= START_GAP, (family, seed, e.index)

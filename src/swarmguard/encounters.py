@@ -197,6 +197,54 @@ def _intruder(rng, k, swarm_speed, swarm_bearing, arrive, climb: bool, half: flo
     }  # fmt: skip
 
 
+#: no member starts within this distance [m] of another swarm's disc (the evasion distance,
+#: DistancesConfig's default): a swarm never starts inside or against another one
+START_GAP = 150.0
+#: the pre-roll grows in these steps [s], up to PRE_ROLL_MAX
+PRE_ROLL_STEP, PRE_ROLL_MAX = 5.0, 60.0
+
+
+def _start_gap(swarms) -> float:
+    """The smallest gap [m] between two swarms' starting discs (centre distance less spreads)."""
+    gap = math.inf
+    for a, b in itertools.combinations(swarms, 2):
+        d = math.dist(a["center"][:2], b["center"][:2])
+        gap = min(gap, d - a["spread"] - b["spread"])
+    return gap
+
+
+def _pre_roll(swarms: list[dict], intruders: list[dict]) -> float | None:
+    """Start every UAV earlier by the same time Δ [s] until no two swarms' starting discs lie
+    within :data:`START_GAP` of each other; returns Δ (0 for almost every draw), or None if no Δ
+    up to :data:`PRE_ROLL_MAX` does it (routes side by side from the start).
+
+    Each swarm's start moves back along its first leg, and each intruder's along its initial
+    heading, by speed × Δ, so every UAV reaches its route's first waypoint Δ later and the
+    encounter's geometry and timing after that are unchanged. Only the start was wrong: in the
+    ``turns`` family the lead time is laid out for straight routes, and a first leg toward the
+    turn waypoint could start a swarm inside the other one (26 of 300 draws at seed 5, centres
+    50 m apart: members within the collision radius at t = 0). Where the first legs run side by
+    side no pre-roll separates them, and the draw is not an encounter."""
+    if len(swarms) < 2 or _start_gap(swarms) >= START_GAP:
+        return 0.0
+    base = [(list(s["center"]), s) for s in swarms]
+    firsts = [np.asarray(s["waypoints"][0], float) - np.asarray(s["center"], float) for s in swarms]
+    back = [-(f / np.linalg.norm(f)) if np.linalg.norm(f) > 0 else np.zeros(3) for f in firsts]
+    starts = [(list(i["start"]), i) for i in intruders]
+    delta = 0.0
+    while _start_gap(swarms) < START_GAP:
+        if delta >= PRE_ROLL_MAX:
+            return None
+        delta += PRE_ROLL_STEP
+        for (c0, s), u in zip(base, back, strict=True):
+            s["center"] = [float(v) for v in np.asarray(c0) + u * s["uav"]["speed"] * delta]
+        for p0, it in starts:
+            h = math.radians(it["heading_deg"])
+            shift = it["speed"] * delta * np.array([math.cos(h), math.sin(h), 0.0])
+            it["start"] = [float(v) for v in np.asarray(p0) - shift]
+    return delta
+
+
 def _bearings(rng, k: int, min_gap: float) -> np.ndarray:
     while True:
         b = rng.uniform(-math.pi, math.pi, k)
@@ -206,6 +254,16 @@ def _bearings(rng, k: int, min_gap: float) -> np.ndarray:
 
 
 def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncounter:
+    """One encounter: the first draw whose swarms can start apart (:func:`_pre_roll`); the next
+    draw of the same generator otherwise (a draw that starts apart is the one drawn before)."""
+    for _ in range(100):
+        e = _draw_once(family, rng, index)
+        if e is not None:
+            return e
+    raise RuntimeError(f"no {family} encounter {index} with swarms that start apart")  # unreachable
+
+
+def _draw_once(family: str, rng: np.random.Generator, index: int) -> GeneratedEncounter | None:
     swarms: list[dict] = []
     intruders: list[dict] = []
     planar = True
@@ -300,6 +358,8 @@ def _draw(family: str, rng: np.random.Generator, index: int) -> GeneratedEncount
         drawn = {"counts": [count]}
     else:
         raise ValueError(f"expected a family in {FAMILIES}, got {family!r}")
+    if _pre_roll(swarms, intruders) is None:
+        return None  # the routes run side by side from the start: not an encounter, draw again
     longest = max(_route_time(s) for s in swarms)
     duration = float(math.ceil(1.5 * longest + 10.0))
     return GeneratedEncounter(family, index, swarms, intruders, planar, duration, drawn)
