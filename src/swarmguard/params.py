@@ -55,6 +55,9 @@ class FlightParams:
             pair; None when no swarm filters).
         safety_airframe: ``[N]`` int64, each UAV's airframe index in ``safety_tables`` (None: 0
             for every UAV).
+        safety_radius: ``[N]`` the separation the decision layer protects [m]
+            (``simulation.safety_radius``): the radius its tables are solved for, before
+            inflation, and the altitude gap its vertical hold keeps; None: ``collision_radius``.
         guided: ``[N]`` bool, an intruder that follows its waypoints (``intruders.guided_rates``);
             None: none does.
         route_hold: ``[N]`` bool, the UAV's swarm holds (loiters) on its last waypoint once its
@@ -95,6 +98,7 @@ class FlightParams:
     safety_on: np.ndarray
     safety_tables: object = None
     safety_airframe: np.ndarray | None = None
+    safety_radius: np.ndarray | None = None
     guided: np.ndarray | None = None
     route_hold: np.ndarray | None = None
 

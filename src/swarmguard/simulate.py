@@ -317,8 +317,11 @@ def _step_body(
         # in 3-D, the pairs the UAV can keep vertically apart are held on its path angle
         vertical = None
         if not params.planar:
+            protect = (
+                params.collision_radius if params.safety_radius is None else params.safety_radius
+            )
             vertical = (state.gamma, params.gamma_max, params.gamma_rate_max, state.speed,
-                        params.collision_radius)  # fmt: skip
+                        protect)  # fmt: skip
         out = (filter_commands_reference if ref else filter_commands)(
             params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
             params.k_psi, dpsi, params.psi_rate_max, params.dt, params.safety_airframe, vertical,

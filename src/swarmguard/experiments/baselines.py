@@ -4,7 +4,9 @@ encounters, measured the same way.
 The methods (``METHODS``), each flying the same scenario with the same starts and seed:
 
 - ``rules+hji/overall``, ``rules+hji/member``: the seed's rules under each evasion mechanism, with
-  the HJI safety filter (``safety = "filter"``);
+  the HJI safety filter (``safety = "filter"``) protecting the NMAC volume
+  (``simulation.safety_radius`` = the NMAC threshold, 10 m: to promise no NMAC the filter must
+  guard it, not the 5 m collision radius; docs/model.md);
 - ``mpc``: the distributed MPC baseline (``mpc-distributed``; CasADi + IPOPT), on the sets of at
   most ``max_n_mpc`` UAVs (its per-UAV NLPs make the larger ones take hours);
 - ``orca``, ``mvp``, ``cbf``: the peer methods on the rules' command (mechanism "none", no HJI
@@ -80,11 +82,14 @@ SUPER_RADIUS = 600.0
 DT = 0.05
 
 
-def scenario_for(raw: dict, method: str) -> Scenario:
+def scenario_for(raw: dict, method: str, protect: float | None = None) -> Scenario:
     """The scenario dict ``raw`` flown by ``method`` (``METHODS``): the controller, and every
-    swarm's mechanism and safety setting."""
+    swarm's mechanism and safety setting. A method with the HJI filter protects ``protect`` [m]
+    (``simulation.safety_radius``; None: the collision radius)."""
     controller, mechanism, safety = METHODS[method]
     out = {**raw, "controller": controller}
+    if safety == "filter" and protect is not None:
+        out["simulation"] = {**raw.get("simulation", {}), "safety_radius": float(protect)}
     out["swarms"] = [{**s, "mechanism": mechanism, "safety": safety} for s in raw["swarms"]]
     return parse_scenario(out, f"{raw.get('name', 'scenario')} ({method})")
 
@@ -270,7 +275,7 @@ def run_all(
     jobs = [(c, m) for c in cases for m in methods if m != "mpc" or _n_uav(c[2]) <= max_n_mpc]
     out = []
     for k, ((set_name, case, raw, groups, n_enc), method) in enumerate(jobs):
-        sc = scenario_for(raw, method)
+        sc = scenario_for(raw, method, settings.nmac)
         out.append(fly(sc, set_name, case, method, settings, groups, n_enc))
         if progress is not None:
             progress(k + 1, len(jobs), f"{set_name} {case} {method}")

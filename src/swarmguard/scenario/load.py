@@ -139,6 +139,7 @@ def _check_relations(sc: Scenario, source: str) -> None:
                     f"swarms[{i}].safety", s.safety, f"'off' with controller {sc.controller!r}",
                     source,
                 )  # fmt: skip
+    _check_safety_radius(sc, source)
     for i, s in enumerate(sc.swarms):
         d = s.distances
         chain = ["detection", "extended", "evasion", "min_interval", "collision_radius"]
@@ -202,6 +203,30 @@ def _check_relations(sc: Scenario, source: str) -> None:
     from ..budget import check_scenario  # here: budget imports this package
 
     check_scenario(sc, source)  # derived sizes finite, state and tables within memory
+
+
+def _check_safety_radius(sc: Scenario, source: str) -> None:
+    """``simulation.safety_radius`` guards at least the collision volume (a smaller one would let
+    pairs collide without ever being in conflict) and lies below every filtering swarm's minimum
+    interval (the rules' own spacing: a larger protected volume would hold mates in conflict in
+    normal flight)."""
+    r = sc.simulation.safety_radius
+    if r is None:
+        return
+    rc = max([s.distances.collision_radius for s in sc.swarms]
+             + [i.collision_radius for i in sc.intruders])  # fmt: skip
+    if r < rc:
+        raise ScenarioError(
+            "simulation.safety_radius", r,
+            f">= the largest collision radius ({rc} m): the filter must guard the collision volume",
+            source,
+        )  # fmt: skip
+    for i, s in enumerate(sc.swarms):
+        if s.safety == "filter" and not r < s.distances.min_interval:
+            raise ScenarioError(
+                "simulation.safety_radius", r,
+                f"< swarms[{i}].distances.min_interval ({s.distances.min_interval} m)", source,
+            )  # fmt: skip
 
 
 def builtin_scenarios() -> dict[str, str]:

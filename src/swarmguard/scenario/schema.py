@@ -185,6 +185,10 @@ class SimulationConfig(_Model):
     safety_grid: int = Field(41, ge=11, le=201)
     safety_preset: Literal["low", "medium", "high"] = "medium"
     safety_margin: float = Field(2.0, ge=0, le=MAX_LENGTH)
+    # the separation the HJI filter protects [m]: its tables are solved for this radius (then
+    # inflated by safety_margin); None: the scenario's largest collision radius. Set it to the
+    # NMAC threshold to promise no NMAC (docs/model.md §10)
+    safety_radius: float | None = Field(None, gt=0, le=MAX_LENGTH)
     # 0: a table per airframe pair; w > 0: one conservative table per class of speeds of
     # relative width w (safety.tables.classed), so a world of many speeds solves few tables
     safety_speed_classes: float = Field(0.0, ge=0, le=1)

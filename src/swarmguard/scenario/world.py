@@ -21,7 +21,15 @@ from ..state import SwarmState
 from .load import lattice_side
 from .schema import DistancesConfig, Scenario, SwarmConfig
 
-__all__ = ["airframe_turn_rate", "airframes", "build", "schedule", "table_spec", "table_specs"]
+__all__ = [
+    "airframe_turn_rate",
+    "airframes",
+    "build",
+    "protected_radius",
+    "schedule",
+    "table_spec",
+    "table_specs",
+]
 
 
 def _initial_positions(s: SwarmConfig, dim: int, rng: np.random.Generator) -> np.ndarray:
@@ -163,6 +171,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         safety_on=_safety_on(sc),
         safety_tables=_tables(sc),
         safety_airframe=airframes(sc)[1],
+        safety_radius=None if sim.safety_radius is None else np.full(n_total, sim.safety_radius),
         guided=np.concatenate(guided),
         route_hold=np.concatenate(hold) if any(s.hold for s in sc.swarms) else None,
         **arr,
@@ -225,8 +234,9 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
     with the airframes of :func:`airframes`. Empty if no swarm filters.
 
     Every sensed pair (i, j) is filtered on the table of (airframe of i, airframe of j): mates on
-    their own airframe's table, a faster intruder on its own. The collision radius is the largest
-    of the scenario, inflated by ``simulation.safety_margin`` and by at least one grid cell's
+    their own airframe's table, a faster intruder on its own. The radius is the protected one
+    (:func:`protected_radius`: ``simulation.safety_radius``, by default the scenario's largest
+    collision radius), inflated by ``simulation.safety_margin`` and by at least one grid cell's
     diagonal (``safety.tables.table_radius``). With ``simulation.safety_speed_classes`` > 0 each
     spec is replaced by its class (``safety.tables.classed``): one conservative table for every
     pair of airframes in the class. Off the plane, pairs at least
@@ -235,10 +245,7 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
     """
     labels, index = airframes(sc)
     sim = sc.simulation
-    radius = max(
-        [s.distances.collision_radius for s in sc.swarms]
-        + [i.collision_radius for i in sc.intruders]
-    )
+    radius = protected_radius(sc)
     filtering = {int(a) for a, on in zip(index, _safety_on(sc), strict=True) if on}
     specs = {}
     for a in sorted(filtering):
@@ -251,6 +258,17 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
             )  # fmt: skip
             specs[(a, b)] = classed(spec, sim.safety_speed_classes)
     return specs, labels
+
+
+def protected_radius(sc: Scenario) -> float:
+    """The separation the decision layer protects [m]: ``simulation.safety_radius``, or the
+    scenario's largest collision radius when it is not set (``load`` checks it is no smaller)."""
+    if sc.simulation.safety_radius is not None:
+        return float(sc.simulation.safety_radius)
+    return float(
+        max([s.distances.collision_radius for s in sc.swarms]
+            + [i.collision_radius for i in sc.intruders])
+    )  # fmt: skip
 
 
 def table_spec(sc: Scenario) -> TableSpec | None:
