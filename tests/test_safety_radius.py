@@ -84,3 +84,12 @@ def test_the_benchmark_flies_the_filter_on_the_nmac_volume():
         sc = bl.scenario_for(raw, method, nmac)
         assert sc.simulation.safety_radius == (nmac if safety == "filter" else None)
     assert bl.scenario_for(raw, "rules+hji/member").simulation.safety_radius is None
+
+
+def test_the_benchmark_refuses_a_protected_radius_below_the_collision_radius(tmp_path, capsys):
+    out = tmp_path / "bl"
+    argv = ["experiment", "baselines", "--out", str(out), "--safety-radius", "4", "--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--safety-radius" in err and "collision radius" in err
+    assert not out.exists()

@@ -391,6 +391,11 @@ def _parser() -> argparse.ArgumentParser:
         help="the MPC flies only the cases of at most this many UAVs",
     )  # fmt: skip
     bl.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every encounter")
+    bl.add_argument(
+        "--safety-radius", type=_positive(float),
+        help="the separation the HJI filter protects [m] (simulation.safety_radius; default: the "
+        "NMAC threshold, 10 m)",
+    )  # fmt: skip
     bl.add_argument("--overwrite", action="store_true", help=_OVERWRITE)
     bl.add_argument("--quiet", action="store_true", help="no progress and no table")
     return p
@@ -695,11 +700,16 @@ def _cmd_baselines(args, claim) -> int:
         raise ScenarioError("--builtin", args.builtin, "at least one encounter set")
     largest = max([*sizes, 1])
     budget.check(budget.flights_cost(largest, 300.0, len(sizes) + 1, len(methods), "--sizes"))
+    if args.safety_radius is not None:  # checked on a probe before the folder is claimed
+        try:
+            bl.scenario_for(bl.super_conflict(2), "rules+hji/member", args.safety_radius)
+        except ScenarioError as exc:
+            raise ScenarioError("--safety-radius", args.safety_radius, exc.expected) from None
     claim(args.out)
     with _experiment_progress(args.quiet, "flight") as progress:
         flights = bl.run_all(
             methods, builtin, families, args.n_generated, sizes, args.max_n_mpc, args.seed,
-            args.max_duration, progress=progress,
+            args.max_duration, progress=progress, safety_radius=args.safety_radius,
         )  # fmt: skip
     rows, totals = bl.rows(flights), bl.totals(flights)
     options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}

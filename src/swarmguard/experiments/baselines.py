@@ -265,17 +265,19 @@ def run_all(
     families: Sequence[str] = ("converging", "intruders"), n_generated: int = 3,
     sizes: Sequence[int] = DEFAULT_SIZES, max_n_mpc: int = 8, seed: int = 0,
     max_duration: float | None = None, settings: ConflictSettings | None = None,
-    progress: Callable[[int, int, str], None] | None = None,
+    progress: Callable[[int, int, str], None] | None = None, safety_radius: float | None = None,
 ) -> list[Flight]:  # fmt: skip
     """Fly every method on every encounter set (the module doc); ``progress(done, total, label)``
     after each flight. The MPC flies only the cases of at most ``max_n_mpc`` UAVs;
-    ``max_duration`` [s] cuts every flight short (None: each case's own duration)."""
+    ``max_duration`` [s] cuts every flight short (None: each case's own duration). The HJI filter
+    protects ``safety_radius`` [m] (None: the NMAC threshold of ``settings``)."""
     settings = settings or ConflictSettings()
+    protect = settings.nmac if safety_radius is None else float(safety_radius)
     cases = _cases(builtin, families, n_generated, sizes, seed, max_duration)
     jobs = [(c, m) for c in cases for m in methods if m != "mpc" or _n_uav(c[2]) <= max_n_mpc]
     out = []
     for k, ((set_name, case, raw, groups, n_enc), method) in enumerate(jobs):
-        sc = scenario_for(raw, method, settings.nmac)
+        sc = scenario_for(raw, method, protect)
         out.append(fly(sc, set_name, case, method, settings, groups, n_enc))
         if progress is not None:
             progress(k + 1, len(jobs), f"{set_name} {case} {method}")
