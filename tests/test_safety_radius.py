@@ -51,8 +51,8 @@ def test_the_protected_radius_sizes_and_keys_the_tables():
 
 @pytest.mark.parametrize(
     ("value", "expected"),
-    [(0.0, "> 0"), (-1.0, "> 0"), ("ten", "number"), (math.inf, "finite"), (2e7, "<="), (3.0, "collision radius"),
-     (60.0, "min_interval")],
+    [(0.0, "> 0"), (-1.0, "> 0"), ("ten", "number"), (math.inf, "finite"), (2e7, "<="),
+     (3.0, "collision radius"), (60.0, "min_interval")],
 )  # fmt: skip
 def test_bad_protected_radii_are_one_clear_error(value, expected):
     with pytest.raises(ScenarioError) as info:
@@ -93,3 +93,23 @@ def test_the_benchmark_refuses_a_protected_radius_below_the_collision_radius(tmp
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--safety-radius" in err and "collision radius" in err
     assert not out.exists()
+
+
+def test_a_speed_class_of_one_airframe_pair_keeps_its_exact_table():
+    # the class table's bands buy nothing when a single pair of the run falls in the class, and
+    # make two UAVs of one speed side by side look as if they were closing (issue 12's trace)
+    from swarmguard.safety.tables import classed
+    from swarmguard.scenario.world import table_specs
+
+    def specs(speeds):
+        swarms = [{"name": f"s{i}", "count": 2, "center": [i * 3000.0, 0.0, 100.0],
+                   "safety": "filter", "uav": {"speed": v}} for i, v in enumerate(speeds)]  # fmt: skip
+        sim = {"duration": 1.0, "safety_speed_classes": 0.1}
+        return table_specs(parse_scenario({"name": "t", "swarms": swarms, "simulation": sim}))[0]
+
+    one = specs([20.0, 20.0])
+    assert {(s.va, s.vb, s.va_band) for s in one.values()} == {(20.0, 20.0, 0.0)}
+    two = specs([20.0, 20.3])  # one class, four airframe pairs: one shared class table
+    assert len(set(two.values())) == 1
+    (shared,) = set(two.values())
+    assert shared.va_band > 0 and shared == classed(next(iter(one.values())), 0.1)

@@ -239,7 +239,8 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
     collision radius), inflated by ``simulation.safety_margin`` and by at least one grid cell's
     diagonal (``safety.tables.table_radius``). With ``simulation.safety_speed_classes`` > 0 each
     spec is replaced by its class (``safety.tables.classed``): one conservative table for every
-    pair of airframes in the class. Off the plane, pairs at least
+    pair of airframes in the class (a class that holds a single pair keeps its exact spec,
+    :func:`_share`). Off the plane, pairs at least
     :func:`~swarmguard.safety.vertical_clearance` apart in altitude (from both airframes' climb)
     are free.
     """
@@ -256,8 +257,27 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
                 preset=sim.safety_preset, margin=sim.safety_margin, climb=ca,
                 climb_b=None if cb == ca else cb,
             )  # fmt: skip
-            specs[(a, b)] = classed(spec, sim.safety_speed_classes)
-    return specs, labels
+            specs[(a, b)] = spec
+    return _share(specs, sim.safety_speed_classes), labels
+
+
+def _share(specs: dict[tuple[int, int], TableSpec], width: float) -> dict:
+    """``specs`` with each spec replaced by its speed class (``safety.tables.classed``) where the
+    class covers more than one of them; a class that covers a single exact spec keeps it.
+
+    A class table is there to let several airframe pairs share one table, and it pays for that in
+    conservatism: the speeds vary at will inside their bands, so even two UAVs of one speed flying
+    side by side look as if they were closing. Where no other pair shares the class, that cost
+    buys nothing (traced in issue 12: with 10 m protected, pairs of 20 m/s UAVs of two swarms were
+    held parallel 24.6 m abeam on the band table's victory boundary for over 100 s, V = 8.4 m
+    on the exact table; docs/model.md §10)."""
+    if width == 0:
+        return specs
+    cls = {key: classed(spec, width) for key, spec in specs.items()}
+    members: dict[TableSpec, set[TableSpec]] = {}
+    for key, spec in specs.items():
+        members.setdefault(cls[key], set()).add(spec)
+    return {key: cls[key] if len(members[cls[key]]) > 1 else spec for key, spec in specs.items()}
 
 
 def protected_radius(sc: Scenario) -> float:
