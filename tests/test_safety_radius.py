@@ -113,3 +113,11 @@ def test_a_speed_class_of_one_airframe_pair_keeps_its_exact_table():
     assert len(set(two.values())) == 1
     (shared,) = set(two.values())
     assert shared.va_band > 0 and shared == classed(next(iter(one.values())), 0.1)
+
+
+def test_every_uav_of_the_super_conflict_senses_every_other():
+    from swarmguard.experiments import baselines as bl
+
+    for n in (2, 5, 100):
+        assert bl.scenario_for(bl.super_conflict(n), "orca").simulation.max_neighbors == n - 1
+    assert bl.super_conflict(1000)["simulation"]["max_neighbors"] == bl.SUPER_MAX_NEIGHBORS

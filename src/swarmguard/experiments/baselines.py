@@ -79,6 +79,8 @@ SPEED = 20.0  # m/s, the default airframe's
 #: super-conflict: start spacing along the circle [m] (the radius grows with N) and least radius
 SUPER_SPACING = 60.0
 SUPER_RADIUS = 600.0
+#: super-conflict: the sensing capacity is every other UAV, up to this (the schema's bound)
+SUPER_MAX_NEIGHBORS = 256
 DT = 0.05
 
 
@@ -98,7 +100,9 @@ def super_conflict(n: int, seed: int = 0) -> dict:
     """The super-conflict of ``n`` UAVs as a scenario dict: one single-UAV swarm per UAV, evenly
     on a circle of radius max(SUPER_RADIUS, n SUPER_SPACING / 2π), heading for the antipode (its
     waypoint). The angular positions and headings are jittered by up to ±0.5° (drawn from
-    ``seed``, the same for every method) so that no method is handed an exactly symmetric tie."""
+    ``seed``, the same for every method) so that no method is handed an exactly symmetric tie.
+    Every UAV senses all the others (``simulation.max_neighbors`` = n − 1, at most
+    :data:`SUPER_MAX_NEIGHBORS`): the k-nearest picture's truncation is not what is measured."""
     rng = np.random.default_rng([seed, n])
     radius = max(SUPER_RADIUS, n * SUPER_SPACING / (2.0 * math.pi))
     jitter = np.radians(rng.uniform(-0.5, 0.5, size=(n, 2)))
@@ -114,11 +118,16 @@ def super_conflict(n: int, seed: int = 0) -> dict:
             "capture_radius": 50.0,
         })  # fmt: skip
     duration = 1.5 * 2.0 * radius / SPEED + 20.0
+    # every UAV senses every other within detection (the seed's model; at most the schema's 256):
+    # with the default 12 nearest, the crowd in the centre hid the pairs closing head-on from
+    # 150 m behind nearer, harmless ones (N = 128: a collision, both UAVs sensing each other only
+    # at 52 m, deep in the unavoidable set; docs/results.md)
     return {
         "name": f"super-{n}",
         "description": f"{n} UAVs on a circle of {radius:.0f} m, each flying to its antipode.",
         "simulation": {"duration": round(duration, 1), "dt": DT, "seed": int(seed),
-                       "planar": True, "record_interval": round(duration, 1)},
+                       "planar": True, "record_interval": round(duration, 1),
+                       "max_neighbors": max(1, min(n - 1, SUPER_MAX_NEIGHBORS))},
         "swarms": swarms,
     }  # fmt: skip
 
