@@ -268,9 +268,9 @@ def _share(specs: dict[tuple[int, int], TableSpec], width: float) -> dict:
     A class table is there to let several airframe pairs share one table, and it pays for that in
     conservatism: the speeds vary at will inside their bands, so even two UAVs of one speed flying
     side by side look as if they were closing. Where no other pair shares the class, that cost
-    buys nothing (traced in issue 12: with 10 m protected, pairs of 20 m/s UAVs of two swarms were
-    held parallel 24.6 m abeam on the band table's victory boundary for over 100 s, V = 8.4 m
-    on the exact table; docs/model.md §10)."""
+    buys nothing (traced in issue 12: with 10 m protected, two 20 m/s UAVs of two swarms were held
+    parallel 24.6 m abeam on the band table's victory boundary for the whole trace, 42-130 s;
+    docs/model.md §10)."""
     if width == 0:
         return specs
     cls = {key: classed(spec, width) for key, spec in specs.items()}
