@@ -9,7 +9,8 @@ Run by hand (not in the suite)::
     .venv/bin/python benchmarks/nmac_trace.py lock --family converging --method rules+hji/member \
         --safety-radius 10 --speed-classes 0.1 --swarms 10,11 --bands
 
-``super``: flies the benchmark's super-conflict of ``--n`` UAVs step by step and, for each of the
+``super``: flies the benchmark's super-conflict of ``--n`` UAVs (or, with ``--family``, the packed
+world of ``--n`` encounters of a generated family) step by step and, for each of the
 first ``--pairs`` pairs that come closer than ``--threshold`` [m], prints the last 4 s of the pair
 every 0.25 s: the distance, both headings, and for each UAV the pair's value V on its table and
 class (``not sensed``: the pair is not among the UAV's ``max_neighbors`` nearest), how many of
@@ -45,13 +46,17 @@ def _nearest(state, k):
 
 def trace_super(args) -> None:
     raw = bl.super_conflict(args.n, 0)
+    if args.family is not None:  # the packed world of a generated family instead
+        (case,) = bl._cases((), (args.family,), args.n, (), 0, None)
+        raw = case[2]
     if args.max_neighbors is not None:
         raw["simulation"]["max_neighbors"] = args.max_neighbors
     sc = bl.scenario_for(raw, args.method, args.safety_radius)
     state, params = build(sc)
     tset = TableSet.of(params.safety_tables)
     k = int(params.max_neighbors)
-    print(f"super-conflict N = {args.n}, {args.method}, protected {args.safety_radius} m, k = {k}")
+    what = f"super-conflict N = {args.n}" if args.family is None else f"{args.family} x {args.n}"
+    print(f"{what}, {args.method}, protected {args.safety_radius} m, k = {k}")
     hist = collections.deque(maxlen=round(4.0 / params.dt))
     seen, steps = set(), round(sc.simulation.duration / sc.simulation.dt)
     for _ in range(steps):
@@ -62,7 +67,8 @@ def trace_super(args) -> None:
                 continue
             seen.add((i, j))
             d = np.linalg.norm(state.pos[i, :2] - state.pos[j, :2])
-            print(f"=== pair {i}, {j} at t = {state.t:.2f} s, {d:.2f} m")
+            kind = ["intruder" if params.scripted[u] else f"swarm {state.swarm[u]}" for u in (i, j)]
+            print(f"=== pair {i} ({kind[0]}), {j} ({kind[1]}) at t = {state.t:.2f} s, {d:.2f} m")
             for s in [*list(hist)[::5], state]:
                 nbr = _nearest(s, k)
                 cls, v, _ = _pair_terms(tset, s.pos, s.psi, nbr, params.safety_airframe, params.dt)
@@ -122,7 +128,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="what", required=True)
     s = sub.add_parser("super")
-    s.add_argument("--n", type=int, default=64)
+    s.add_argument("--n", type=int, default=64, help="N, or the encounters of --family")
+    s.add_argument("--family", choices=bl.FAMILIES, help="a generated family's packed world")
     s.add_argument("--max-neighbors", type=int, help="default: the benchmark's (N - 1)")
     s.add_argument("--threshold", type=float, default=10.0)
     s.add_argument("--pairs", type=int, default=2)
