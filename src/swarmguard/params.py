@@ -57,6 +57,9 @@ class FlightParams:
             for every UAV).
         safety_right_of_way: the decision layer's right of way of cooperative pairs of unequal
             speeds (``safety.stands_on``): the slower UAV leaves the pair to the faster.
+        safety_radius: ``[N]`` the separation the decision layer protects [m]
+            (``simulation.safety_radius``): the radius its tables are solved for, before
+            inflation, and the altitude gap its vertical hold keeps; None: ``collision_radius``.
         guided: ``[N]`` bool, an intruder that follows its waypoints (``intruders.guided_rates``);
             None: none does.
         route_hold: ``[N]`` bool, the UAV's swarm holds (loiters) on its last waypoint once its
@@ -98,6 +101,7 @@ class FlightParams:
     safety_tables: object = None
     safety_airframe: np.ndarray | None = None
     safety_right_of_way: bool = True
+    safety_radius: np.ndarray | None = None
     guided: np.ndarray | None = None
     route_hold: np.ndarray | None = None
 

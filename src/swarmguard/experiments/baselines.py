@@ -4,7 +4,9 @@ encounters, measured the same way.
 The methods (``METHODS``), each flying the same scenario with the same starts and seed:
 
 - ``rules+hji/overall``, ``rules+hji/member``: the seed's rules under each evasion mechanism, with
-  the HJI safety filter (``safety = "filter"``);
+  the HJI safety filter (``safety = "filter"``) protecting the NMAC volume
+  (``simulation.safety_radius`` = the NMAC threshold, 10 m: to promise no NMAC the filter must
+  guard it, not the 5 m collision radius; docs/model.md);
 - ``mpc``: the distributed MPC baseline (``mpc-distributed``; CasADi + IPOPT), on the sets of at
   most ``max_n_mpc`` UAVs (its per-UAV NLPs make the larger ones take hours);
 - ``orca``, ``mvp``, ``cbf``: the peer methods on the rules' command (mechanism "none", no HJI
@@ -77,14 +79,19 @@ SPEED = 20.0  # m/s, the default airframe's
 #: super-conflict: start spacing along the circle [m] (the radius grows with N) and least radius
 SUPER_SPACING = 60.0
 SUPER_RADIUS = 600.0
+#: super-conflict: the sensing capacity is every other UAV, up to this (the schema's bound)
+SUPER_MAX_NEIGHBORS = 256
 DT = 0.05
 
 
-def scenario_for(raw: dict, method: str) -> Scenario:
+def scenario_for(raw: dict, method: str, protect: float | None = None) -> Scenario:
     """The scenario dict ``raw`` flown by ``method`` (``METHODS``): the controller, and every
-    swarm's mechanism and safety setting."""
+    swarm's mechanism and safety setting. A method with the HJI filter protects ``protect`` [m]
+    (``simulation.safety_radius``; None: the collision radius)."""
     controller, mechanism, safety = METHODS[method]
     out = {**raw, "controller": controller}
+    if safety == "filter" and protect is not None:
+        out["simulation"] = {**raw.get("simulation", {}), "safety_radius": float(protect)}
     out["swarms"] = [{**s, "mechanism": mechanism, "safety": safety} for s in raw["swarms"]]
     return parse_scenario(out, f"{raw.get('name', 'scenario')} ({method})")
 
@@ -93,7 +100,9 @@ def super_conflict(n: int, seed: int = 0) -> dict:
     """The super-conflict of ``n`` UAVs as a scenario dict: one single-UAV swarm per UAV, evenly
     on a circle of radius max(SUPER_RADIUS, n SUPER_SPACING / 2π), heading for the antipode (its
     waypoint). The angular positions and headings are jittered by up to ±0.5° (drawn from
-    ``seed``, the same for every method) so that no method is handed an exactly symmetric tie."""
+    ``seed``, the same for every method) so that no method is handed an exactly symmetric tie.
+    Every UAV senses all the others (``simulation.max_neighbors`` = n − 1, at most
+    :data:`SUPER_MAX_NEIGHBORS`): the k-nearest picture's truncation is not what is measured."""
     rng = np.random.default_rng([seed, n])
     radius = max(SUPER_RADIUS, n * SUPER_SPACING / (2.0 * math.pi))
     jitter = np.radians(rng.uniform(-0.5, 0.5, size=(n, 2)))
@@ -109,11 +118,16 @@ def super_conflict(n: int, seed: int = 0) -> dict:
             "capture_radius": 50.0,
         })  # fmt: skip
     duration = 1.5 * 2.0 * radius / SPEED + 20.0
+    # every UAV senses every other within detection (the seed's model; at most the schema's 256):
+    # with the default 12 nearest, the crowd in the centre hid the pairs closing head-on from
+    # 150 m behind nearer, harmless ones (N = 128: a collision, both UAVs sensing each other only
+    # at 52 m, deep in the unavoidable set; docs/results.md)
     return {
         "name": f"super-{n}",
         "description": f"{n} UAVs on a circle of {radius:.0f} m, each flying to its antipode.",
         "simulation": {"duration": round(duration, 1), "dt": DT, "seed": int(seed),
-                       "planar": True, "record_interval": round(duration, 1)},
+                       "planar": True, "record_interval": round(duration, 1),
+                       "max_neighbors": max(1, min(n - 1, SUPER_MAX_NEIGHBORS))},
         "swarms": swarms,
     }  # fmt: skip
 
@@ -260,17 +274,19 @@ def run_all(
     families: Sequence[str] = ("converging", "intruders"), n_generated: int = 3,
     sizes: Sequence[int] = DEFAULT_SIZES, max_n_mpc: int = 8, seed: int = 0,
     max_duration: float | None = None, settings: ConflictSettings | None = None,
-    progress: Callable[[int, int, str], None] | None = None,
+    progress: Callable[[int, int, str], None] | None = None, safety_radius: float | None = None,
 ) -> list[Flight]:  # fmt: skip
     """Fly every method on every encounter set (the module doc); ``progress(done, total, label)``
     after each flight. The MPC flies only the cases of at most ``max_n_mpc`` UAVs;
-    ``max_duration`` [s] cuts every flight short (None: each case's own duration)."""
+    ``max_duration`` [s] cuts every flight short (None: each case's own duration). The HJI filter
+    protects ``safety_radius`` [m] (None: the NMAC threshold of ``settings``)."""
     settings = settings or ConflictSettings()
+    protect = settings.nmac if safety_radius is None else float(safety_radius)
     cases = _cases(builtin, families, n_generated, sizes, seed, max_duration)
     jobs = [(c, m) for c in cases for m in methods if m != "mpc" or _n_uav(c[2]) <= max_n_mpc]
     out = []
     for k, ((set_name, case, raw, groups, n_enc), method) in enumerate(jobs):
-        sc = scenario_for(raw, method)
+        sc = scenario_for(raw, method, protect)
         out.append(fly(sc, set_name, case, method, settings, groups, n_enc))
         if progress is not None:
             progress(k + 1, len(jobs), f"{set_name} {case} {method}")

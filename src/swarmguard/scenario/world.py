@@ -21,7 +21,15 @@ from ..state import SwarmState
 from .load import lattice_side
 from .schema import DistancesConfig, Scenario, SwarmConfig
 
-__all__ = ["airframe_turn_rate", "airframes", "build", "schedule", "table_spec", "table_specs"]
+__all__ = [
+    "airframe_turn_rate",
+    "airframes",
+    "build",
+    "protected_radius",
+    "schedule",
+    "table_spec",
+    "table_specs",
+]
 
 
 def _initial_positions(s: SwarmConfig, dim: int, rng: np.random.Generator) -> np.ndarray:
@@ -164,6 +172,7 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         safety_tables=_tables(sc),
         safety_airframe=airframes(sc)[1],
         safety_right_of_way=sc.simulation.safety_right_of_way,
+        safety_radius=None if sim.safety_radius is None else np.full(n_total, sim.safety_radius),
         guided=np.concatenate(guided),
         route_hold=np.concatenate(hold) if any(s.hold for s in sc.swarms) else None,
         **arr,
@@ -226,20 +235,19 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
     with the airframes of :func:`airframes`. Empty if no swarm filters.
 
     Every sensed pair (i, j) is filtered on the table of (airframe of i, airframe of j): mates on
-    their own airframe's table, a faster intruder on its own. The collision radius is the largest
-    of the scenario, inflated by ``simulation.safety_margin`` and by at least one grid cell's
+    their own airframe's table, a faster intruder on its own. The radius is the protected one
+    (:func:`protected_radius`: ``simulation.safety_radius``, by default the scenario's largest
+    collision radius), inflated by ``simulation.safety_margin`` and by at least one grid cell's
     diagonal (``safety.tables.table_radius``). With ``simulation.safety_speed_classes`` > 0 each
     spec is replaced by its class (``safety.tables.classed``): one conservative table for every
-    pair of airframes in the class. Off the plane, pairs at least
+    pair of airframes in the class (a class that holds a single pair keeps its exact spec,
+    :func:`_share`). Off the plane, pairs at least
     :func:`~swarmguard.safety.vertical_clearance` apart in altitude (from both airframes' climb)
     are free.
     """
     labels, index = airframes(sc)
     sim = sc.simulation
-    radius = max(
-        [s.distances.collision_radius for s in sc.swarms]
-        + [i.collision_radius for i in sc.intruders]
-    )
+    radius = protected_radius(sc)
     filtering = {int(a) for a, on in zip(index, _safety_on(sc), strict=True) if on}
     specs = {}
     for a in sorted(filtering):
@@ -250,8 +258,38 @@ def table_specs(sc: Scenario) -> tuple[dict[tuple[int, int], TableSpec], list]:
                 preset=sim.safety_preset, margin=sim.safety_margin, climb=ca,
                 climb_b=None if cb == ca else cb,
             )  # fmt: skip
-            specs[(a, b)] = classed(spec, sim.safety_speed_classes)
-    return specs, labels
+            specs[(a, b)] = spec
+    return _share(specs, sim.safety_speed_classes), labels
+
+
+def _share(specs: dict[tuple[int, int], TableSpec], width: float) -> dict:
+    """``specs`` with each spec replaced by its speed class (``safety.tables.classed``) where the
+    class covers more than one of them; a class that covers a single exact spec keeps it.
+
+    A class table is there to let several airframe pairs share one table, and it pays for that in
+    conservatism: the speeds vary at will inside their bands, so even two UAVs of one speed flying
+    side by side look as if they were closing. Where no other pair shares the class, that cost
+    buys nothing (traced in issue 12: with 10 m protected, two 20 m/s UAVs of two swarms were held
+    parallel 24.6 m abeam on the band table's victory boundary for the whole trace, 42-130 s;
+    docs/model.md §10)."""
+    if width == 0:
+        return specs
+    cls = {key: classed(spec, width) for key, spec in specs.items()}
+    members: dict[TableSpec, set[TableSpec]] = {}
+    for key, spec in specs.items():
+        members.setdefault(cls[key], set()).add(spec)
+    return {key: cls[key] if len(members[cls[key]]) > 1 else spec for key, spec in specs.items()}
+
+
+def protected_radius(sc: Scenario) -> float:
+    """The separation the decision layer protects [m]: ``simulation.safety_radius``, or the
+    scenario's largest collision radius when it is not set (``load`` checks it is no smaller)."""
+    if sc.simulation.safety_radius is not None:
+        return float(sc.simulation.safety_radius)
+    return float(
+        max([s.distances.collision_radius for s in sc.swarms]
+            + [i.collision_radius for i in sc.intruders])
+    )  # fmt: skip
 
 
 def table_spec(sc: Scenario) -> TableSpec | None:
