@@ -261,25 +261,30 @@ def observe(layout, pos, psi, gamma, detection, target, rows, mates, threats) ->
     return out
 
 
+@jit(inline="always")
+def contact_of(i, pos, radius, mates, threats):
+    """``(collided, nearest_mate)`` of UAV i (see :func:`contacts`): compiled, for kernels."""
+    hit = False
+    near = np.inf
+    for part in range(2):
+        idx = mates if part == 0 else threats
+        for m in range(idx.shape[1]):
+            j = idx[i, m]
+            if j < 0:
+                continue
+            dx, dy, dz = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < max(radius[i], radius[j]):
+                hit = True
+            if part == 0 and d < near:
+                near = d
+    return hit, near
+
+
 @jit
 def _contacts_kernel(pos, radius, mates, threats, collided, nearest_mate):
     for i in range(pos.shape[0]):
-        hit = False
-        near = np.inf
-        for part in range(2):
-            idx = mates if part == 0 else threats
-            for m in range(idx.shape[1]):
-                j = idx[i, m]
-                if j < 0:
-                    continue
-                dx, dy, dz = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
-                d = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if d < max(radius[i], radius[j]):
-                    hit = True
-                if part == 0 and d < near:
-                    near = d
-        collided[i] = hit
-        nearest_mate[i] = near
+        collided[i], nearest_mate[i] = contact_of(i, pos, radius, mates, threats)
 
 
 def contacts(pos, radius, mates, threats) -> tuple[np.ndarray, np.ndarray]:

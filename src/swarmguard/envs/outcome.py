@@ -16,13 +16,12 @@ tests compare the two.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._jit import jit
-from .observe import Layout, contacts_reference, observe, observe_reference
+from .observe import Layout, contact_of, contacts_reference, observe, observe_reference
 from .reward import (
     RewardWeights,
     progress_along_route,
@@ -68,21 +67,7 @@ def _outcome_kernel(
     dead, collided, left_area, spacing, reward,
 ):  # fmt: skip
     for i in range(row_of.shape[0]):
-        # contacts: every sensed pair, mates and threats (as observe.contacts)
-        hit = False
-        near = np.inf
-        for part in range(2):
-            k = mates.shape[1] if part == 0 else threats.shape[1]
-            for m in range(k):
-                j = mates[i, m] if part == 0 else threats[i, m]
-                if j < 0:
-                    continue
-                dx, dy, dz = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
-                d = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if d < max(radius[i], radius[j]):
-                    hit = True
-                if part == 0 and d < near:
-                    near = d
+        hit, near = contact_of(i, pos, radius, mates, threats)  # every sensed pair
         b = row_of[i]
         if b < 0:  # flown by the rules: it leaves the world if it collided
             dead[i] = hit
