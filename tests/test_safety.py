@@ -213,6 +213,79 @@ def test_emergency_pairs_are_held_on_the_nominal_game(fast_tables):
     assert (na + nb * r_bare[0::2] < 0)[can].sum() >= 3
 
 
+def _fly_between_two(tab, backend, offset):
+    # issue 11, traced in `intruders`: a 20 m/s UAV and two 45 m/s intruders crossing its track
+    # from both sides, each timed to be where the UAV will be in 3 s; the UAV's rules fly it
+    # straight, the filter acts; exact arcs, the intruders hold their courses
+    from swarmguard.safety.filter import filter_commands, filter_commands_reference
+
+    fn = filter_commands if backend == "compiled" else filter_commands_reference
+    dt, v = 0.05, np.array([20.0, 45.0, 45.0])
+    pos = np.array([[0.0, 0, 0], [60.0 + offset, -135.0, 0], [60.0 - offset, 135.0, 0]])
+    psi = np.array([0.0, math.pi / 2, -math.pi / 2])
+    nbr, none = np.array([[1, 2], [-1, -1], [-1, -1]]), np.full((3, 0), -1, np.int64)
+    on = np.array([True, False, False])
+    closest, rates, both = math.inf, [], 0
+    for _ in range(160):
+        r, cls, _ = fn(tab, pos, psi, nbr, none, on, np.ones(3), np.zeros(3), np.full(3, 0.667),
+                       dt, speed=v)  # fmt: skip
+        u = np.array([r[0], 0.0, 0.0])
+        pairs, _, _ = _pair_terms(tab.as_set, pos, psi, nbr, np.zeros(3, np.int64), dt)
+        both += int((pairs[:2] == EMERGENCY).all())
+        rates.append(u[0])
+        turn = np.abs(u) > 1e-12
+        w = np.where(turn, u, 1.0)
+        pos[:, 0] += np.where(turn, v / w * (np.sin(psi + u * dt) - np.sin(psi)),
+                              v * np.cos(psi) * dt)  # fmt: skip
+        pos[:, 1] += np.where(turn, -v / w * (np.cos(psi + u * dt) - np.cos(psi)),
+                              v * np.sin(psi) * dt)  # fmt: skip
+        psi = psi + u * dt
+        closest = min(closest, float(np.hypot(*(pos[1:, :2] - pos[0, :2]).T).min()))
+    return closest, np.array(rates), both
+
+
+@pytest.mark.parametrize("offset", [0.0, 10.0])
+def test_the_escape_clears_two_intruders_closing_from_both_sides(fast_tables, offset, monkeypatch):
+    from swarmguard.safety import filter as filt
+
+    radius = 5.0  # the tables' collision radius R
+    far, rates, both = _fly_between_two(fast_tables, "compiled", offset)
+    ref_far, ref_rates, _ = _fly_between_two(fast_tables, "numpy", offset)
+    assert both > 20  # two emergency pairs at once for a second or more: the escape's case
+    np.testing.assert_allclose(rates, ref_rates, atol=1e-9)
+    assert far > radius and abs(far - ref_far) < 1e-6
+    if offset:
+        return
+    # the one-step max-min of the held lines alone (the fallback) holds the UAV between them
+    monkeypatch.setattr(filt, "_escape", lambda geo, m, va, umax, horizon, fallback: fallback)
+    near, _, _ = _fly_between_two(fast_tables, "numpy", offset)
+    assert near < radius
+
+
+def test_the_escape_reads_the_given_speeds(fast_tables):
+    # the multi-threat escape predicts with the UAVs' own speeds where they are given; the
+    # compiled filter and its oracle agree with and without them
+    from swarmguard.neighbors import ANY, knn
+    from swarmguard.safety.filter import filter_commands, filter_commands_reference
+
+    rng = np.random.default_rng(8)
+    n = 300
+    pos = np.c_[rng.uniform(0, 600, (n, 2)), np.zeros(n)]
+    psi = rng.uniform(-np.pi, np.pi, n)
+    nbr = knn(pos, 0, 120.0, 5, ANY).idx
+    args = (fast_tables, pos, psi, nbr, np.full((n, 0), -1, np.int64), np.ones(n, np.bool_),
+            np.ones(n), rng.uniform(-1, 1, n), np.full(n, 0.667), 0.05)  # fmt: skip
+    speed = rng.uniform(15.0, 50.0, n)
+    out = {}
+    for sp in (None, speed):
+        r1, c1, _ = filter_commands(*args, speed=sp)
+        r2, c2, _ = filter_commands_reference(*args, speed=sp)
+        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_allclose(r1, r2, atol=1e-9)
+        out[sp is None] = r1
+    assert (out[True] != out[False]).sum() > 0  # the speeds change some escapes
+
+
 @pytest.mark.parametrize("nominal", [False, True])
 @pytest.mark.parametrize("dt", [0.0, 0.05])
 def test_compiled_filter_matches_the_numpy_filter_with_a_faster_other(fast_tables, dt, nominal):

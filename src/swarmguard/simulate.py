@@ -336,6 +336,7 @@ def _step_body(
             params.safety_tables, state.pos, state.psi, mates.idx, threats.idx, params.safety_on,
             params.k_psi, dpsi, params.psi_rate_max, params.dt, params.safety_airframe, vertical,
             state.safety if params.safety_right_of_way else None,
+            state.speed if params.planar else state.speed * np.cos(state.gamma),
         )  # fmt: skip
         filtered, safety_class, off_table = out[:3]
         override = (

@@ -152,6 +152,7 @@ class _Learners:
             filtered, cls, _ = filter_commands(
                 w.tables, state.pos, state.psi, mates.idx, threats.idx, on, np.ones(n),
                 np.where(on, rp, 0.0), params.psi_rate_max, params.dt, params.safety_airframe,
+                speed=state.speed if params.planar else state.speed * np.cos(state.gamma),
             )  # fmt: skip
             self.shield = np.abs(filtered[rows] - rp_cmd) > 1e-9
             self.safety_class = cls[rows]

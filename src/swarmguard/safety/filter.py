@@ -216,6 +216,8 @@ class TableSet:
             np.array([float(t.nominal_dynamics.d_max[0]) for t in ts]),
             np.array([float(getattr(t.dynamics, "va_band", 0.0)) for t in ts]),
             np.array([float(getattr(t.dynamics, "vb_band", 0.0)) for t in ts]),
+            np.array([float(t.victory.radius) for t in ts]),
+            np.array([float(t.victory.horizon) for t in ts]),
         )  # fmt: skip
 
 
@@ -224,6 +226,10 @@ TIE = 1e-9
 #: in an emergency, worst-case lines that vary by less than this [m per step] over the safe
 #: interval give no escape direction (the worst-case table is flat there)
 FLAT = 1e-3
+#: the multi-threat escape (:func:`_escape`): how many constant turn rates it tries (odd, so
+#: that straight is one), its time step [s], the predicted miss [tables' radii] beyond which
+#: every rate is as good, and the miss [m] within which two rates tie
+ESCAPE_RATES, ESCAPE_STEP, ESCAPE_CLEAR, ESCAPE_TIE = 13, 0.1, 1.0, 0.5
 
 
 def maximin_rate(a: np.ndarray, b: np.ndarray, umax: float) -> float:
@@ -284,7 +290,47 @@ def _intersection(a, b, m, umax):
     return lo, hi
 
 
-def _choose(la, lb, na, nb, em, m, cls, rate, umax):
+def _miss(geo, m, u, va, horizon):
+    """The smallest predicted horizontal miss over the first ``m`` pairs, each less its tables'
+    radius [m], within ``horizon`` [s]: the UAV (speed ``va``) turning at the constant rate ``u``,
+    each other holding its course. ``geo`` ``[k, 5]``: per pair its relative state ``(x_r, y_r,
+    ψ_r)`` in the UAV's frame, the other's speed and the tables' radius."""
+    worst = math.inf
+    n_t = int(math.ceil(horizon / ESCAPE_STEP))
+    for s in range(n_t + 1):
+        t = s * ESCAPE_STEP
+        if abs(u) > 1e-9:  # the UAV on its arc, in the frame it had at t = 0
+            ux, uy = va * math.sin(u * t) / u, va * (1.0 - math.cos(u * t)) / u
+        else:
+            ux, uy = va * t, 0.0
+        for p in range(m):
+            ox = geo[p, 0] + geo[p, 3] * math.cos(geo[p, 2]) * t
+            oy = geo[p, 1] + geo[p, 3] * math.sin(geo[p, 2]) * t
+            worst = min(worst, math.hypot(ox - ux, oy - uy) - geo[p, 4])
+    return worst
+
+
+def _escape(geo, m, va, umax, horizon, fallback):
+    """The multi-threat escape (docs/model.md §10): of :data:`ESCAPE_RATES` constant turn rates
+    spread over ``[−umax, umax]`` and ``fallback``, the one whose :func:`_miss` (capped at
+    :data:`ESCAPE_CLEAR` radii) is largest; rates within :data:`ESCAPE_TIE` of the best go to the
+    one nearest ``fallback`` (the max–min rate of the held lines)."""
+    clear = ESCAPE_CLEAR * geo[0, 4]
+    best = min(_miss(geo, m, fallback, va, horizon), clear)
+    for c in range(ESCAPE_RATES):
+        best = max(best, min(_miss(geo, m, umax * (2.0 * c / (ESCAPE_RATES - 1) - 1.0), va,
+                                   horizon), clear))  # fmt: skip
+    if min(_miss(geo, m, fallback, va, horizon), clear) >= best - ESCAPE_TIE:
+        return fallback
+    u_best, gap = fallback, math.inf
+    for c in range(ESCAPE_RATES):
+        u = umax * (2.0 * c / (ESCAPE_RATES - 1) - 1.0)
+        if min(_miss(geo, m, u, va, horizon), clear) >= best - ESCAPE_TIE and abs(u - fallback) < gap:
+            u_best, gap = u, abs(u - fallback)
+    return u_best
+
+
+def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     """The filtered turn rate of one UAV from its ``m`` acting pairs (docs/model.md §10).
 
     ``la + lb u``: each pair's worst-case (V) line; ``na + nb u``: the line the pair is held on,
@@ -292,21 +338,31 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax):
     command ``rate`` projected onto the common safe interval of the V lines (maximin if empty).
     Emergency: the common interval of the held lines (nominal safety), and within it the rate that
     recovers the emergency pairs' worst case the most; maximin over the held lines if the interval
-    is empty, or if the worst case is flat on it (varies by less than :data:`FLAT`).
+    is empty, or if the worst case is flat on it (varies by less than :data:`FLAT`). With two
+    emergency pairs or more, that maximin is only the fallback of :func:`_escape` (``geo``,
+    ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the tables' horizon).
     """
     if cls == CONFLICT:
         lo, hi = _intersection(la, lb, m, umax)
         if lo <= hi:
             return min(max(rate, lo), hi)
         return _maximin(la, lb, em, m, False, -umax, umax)[0]
+    n_em = 0
+    for p in range(m):
+        n_em += 1 if em[p] else 0
     lo, hi = _intersection(na, nb, m, umax)
-    if lo > hi:
-        return _maximin(na, nb, em, m, False, -umax, umax)[0]
-    u, best = _maximin(la, lb, em, m, True, lo, hi)
-    worst = min(_envelope(la, lb, em, m, True, lo), _envelope(la, lb, em, m, True, hi))
-    if best - worst < FLAT:
-        # the worst case is flat here: no escape direction in it; escape the nominal game
-        return _maximin(na, nb, em, m, False, -umax, umax)[0]
+    if lo <= hi:
+        u, best = _maximin(la, lb, em, m, True, lo, hi)
+        worst = min(_envelope(la, lb, em, m, True, lo), _envelope(la, lb, em, m, True, hi))
+        if best - worst >= FLAT:
+            return u
+    # the held lines admit no common rate, or the worst case is flat on them (no escape
+    # direction in it): escape the nominal game, max–min on its lines; against several
+    # emergency pairs that one-step max–min can hold a UAV straight between two others
+    # closing from both sides, so the escape looks ahead over the horizon
+    u = _maximin(na, nb, em, m, False, -umax, umax)[0]
+    if n_em >= 2:
+        return _escape(geo, m, va, umax, horizon, u)
     return u
 
 
@@ -460,6 +516,7 @@ def filter_rates(
     airframe: np.ndarray | None = None,
     vertical: tuple | None = None,
     give_way: tuple | None = None,
+    speed: np.ndarray | None = None,
 ):
     """Filter the commanded heading rates ``[N]`` [rad/s] on the pairs in ``nbr`` ``[N, k]``.
 
@@ -483,6 +540,9 @@ def filter_rates(
     ``give_way`` = ``(on [N], prev [N])``, the UAVs filtered and their classes at the last step,
     turns on the right of way of cooperative pairs: the pairs :func:`stands_on` leaves to the
     faster UAV are free for the slower one.
+
+    ``speed`` ``[N]`` [m/s]: the UAVs' speeds, with which the multi-threat escape of a UAV with two
+    emergency pairs or more predicts (None: the tables' speeds).
 
     Returns:
         ``(rates [N], class [N])``: the filtered rates, and each UAV's class (its worst pair);
@@ -509,6 +569,7 @@ def filter_rates(
         off = (pair_cls == -2).sum(axis=1).astype(np.int64)
         act = pair_cls >= CONFLICT
         cls = np.where(act, pair_cls, 0).max(axis=1).astype(np.int8)
+        rel = relative_states(pos, psi, nbr)
         for i in np.flatnonzero(cls > FREE):  # the oracle may loop over the UAVs that act
             tab = tset.tables[int(tset.pair[airframe[i], airframe[i]])]
             umax = float(tab.dynamics.u_max[0])
@@ -528,9 +589,20 @@ def filter_rates(
                     if not on.any():
                         continue  # the rule command stands
             em = pair_cls[i, on] == EMERGENCY
+            j = nbr[i, on]
+            t_of = tset.pair[airframe[i], airframe[j]]
+            ts = [tset.tables[int(t)] for t in t_of]
+            vb = np.array([float(t.dynamics.vb) for t in ts])
+            geo = np.column_stack([
+                rel[i, on],
+                vb if speed is None else speed[j],
+                [t.victory.radius for t in ts],
+            ])  # fmt: skip
+            va = float(ts[0].dynamics.va) if speed is None else float(speed[i])
             rates[i] = _choose(
                 la[i, on], lb[i, on], na[i, on], nb[i, on], em, int(on.sum()),
-                EMERGENCY if em.any() else CONFLICT, float(rates[i]), umax,
+                EMERGENCY if em.any() else CONFLICT, float(rates[i]), umax, geo, va,
+                max(t.victory.horizon for t in ts),
             )  # fmt: skip
     out = (rates, cls, off) if return_off_table else (rates, cls)
     return (*out, grate) if vertical is not None else out
@@ -548,7 +620,7 @@ def _compiled(*fns):
     return names[fns[-1].__name__]
 
 
-_choose_jit = _compiled(_envelope, _maximin, _intersection, _choose)
+_choose_jit = _compiled(_envelope, _maximin, _intersection, _miss, _escape, _choose)
 
 
 @jit(inline="always")
@@ -629,8 +701,8 @@ def _stands_on(
 def _air3d_filter(
     pos, psi, nbr_a, nbr_b, on, airframe, gain, dpsi, rate_max, dt, pair, lo, step, v_tab, c_tab,
     gx_tab, gy_tab, gp_tab, va, vb, umax, dmax, z_clear, n_tab, nx_tab, ny_tab, np_tab, dmax_n,
-    va_band, vb_band, line_a, line_b, held_a, held_b, em, vert, gamma, gmax, grm, speed, rc, hold,
-    give, prev, out_rates, out_cls, out_off, out_grate,
+    va_band, vb_band, r_tab, t_tab, line_a, line_b, held_a, held_b, em, geo, vel, vert, gamma, gmax,
+    grm, speed, rc, hold, give, prev, out_rates, out_cls, out_off, out_grate,
 ):  # fmt: skip
     # pairs are the rows of nbr_a then nbr_b (mates, then threats); pair (i, j) is read on table
     # pair[airframe[i], airframe[j]]. A UAV with on[i] False is not filtered (rate NaN, class
@@ -638,7 +710,8 @@ def _air3d_filter(
     # are free only because they lie off the table. line_*, held_*, em, hold [N, ka + kb]:
     # scratch. With vert, the vertical hold (hold_direction): out_grate[i] is the path-angle rate
     # of a held UAV (NaN: not held). With give, the right of way (stands_on; prev [N] the
-    # classes of the last step).
+    # classes of the last step). geo [N, ka + kb, 5]: scratch, each acting pair's geometry for the
+    # multi-threat escape; vel [N] the UAVs' speeds (NaN: the tables' speeds).
     n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
     two_pi = 2.0 * math.pi
     ka, kb = nbr_a.shape[1], nbr_b.shape[1]
@@ -648,7 +721,7 @@ def _air3d_filter(
             out_rates[i], out_cls[i], out_off[i] = math.nan, 0, 0
             continue
         cls, m, off = 0, 0, 0
-        u_i = 0.0
+        u_i, va_i, h_i = 0.0, 0.0, 0.0
         ci, si = math.cos(psi[i]), math.sin(psi[i])
         for q in range(ka + kb):
             j = nbr_a[i, q] if q < ka else nbr_b[i, q - ka]
@@ -692,6 +765,11 @@ def _air3d_filter(
                     dmax_n[t], va_band[t], vb_band[t], cr, sr, xr, yr, dt,
                 )  # fmt: skip
             held_a[i, m], held_b[i, m] = a, b
+            geo[i, m, 0], geo[i, m, 1], geo[i, m, 2] = xr, yr, pr
+            geo[i, m, 3] = vel[j] if vel[j] == vel[j] else vb[t]
+            geo[i, m, 4] = r_tab[t]
+            va_i = vel[i] if vel[i] == vel[i] else va[t]
+            h_i = max(h_i, t_tab[t])
             hold[i, m] = 0
             if vert:
                 hold[i, m] = _hold(
@@ -718,12 +796,17 @@ def _air3d_filter(
                         line_a[i, kept], line_b[i, kept] = line_a[i, q], line_b[i, q]
                         held_a[i, kept], held_b[i, kept] = held_a[i, q], held_b[i, q]
                         em[i, kept] = em[i, q]
+                        for c in range(5):
+                            geo[i, kept, c] = geo[i, q, c]
                         if em[i, q]:
                             cls = EMERGENCY
                         kept += 1
                 m = kept
         if cls > 0 and m > 0:
-            rate = _choose_jit(line_a[i], line_b[i], held_a[i], held_b[i], em[i], m, cls, rate, u_i)
+            rate = _choose_jit(
+                line_a[i], line_b[i], held_a[i], held_b[i], em[i], m, cls, rate, u_i, geo[i], va_i,
+                h_i,
+            )  # fmt: skip
         out_rates[i] = rate
 
 
@@ -739,7 +822,7 @@ def filter_rates_air3d(tables, pos, psi, nbr, command, dt, return_off_table=Fals
 
 def filter_commands(
     tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None,
-    prev=None,
+    prev=None, speed=None,
 ):  # fmt: skip
     """The decision layer as one compiled call, for the simulator: UAV i's command
     ``clip(gain·dpsi, ±rate_max)`` [rad/s] is filtered on its pairs ``mates`` ``[N, k]`` and
@@ -754,7 +837,8 @@ def filter_commands(
         :func:`filter_commands_reference` is its NumPy oracle.
 
     ``prev`` ``[N]``, the classes of the last step, turns on the right of way of cooperative
-    pairs (:func:`stands_on`); None (the first step): every pair acts.
+    pairs (:func:`stands_on`); None (the first step): every pair acts. ``speed`` ``[N]`` [m/s], the
+    UAVs' speeds, is what the multi-threat escape predicts with (None: the tables' speeds).
     """
     tset = TableSet.of(tables)
     n = pos.shape[0]
@@ -763,6 +847,7 @@ def filter_commands(
     grate = np.empty(n)
     width = max(1, mates.shape[1] + threats.shape[1])
     scratch = [np.empty((n, width)) for _ in range(4)] + [np.empty((n, width), np.bool_)]
+    scratch += [np.empty((n, width, 5)), _speeds(speed, n)]
     if vertical is None:
         zero = np.zeros(n)
         vert = (False, zero, zero, zero, zero, zero)
@@ -778,16 +863,22 @@ def filter_commands(
     return (rates, cls, off) if vertical is None else (rates, cls, off, grate)
 
 
+def _speeds(speed, n: int) -> np.ndarray:
+    if speed is None:
+        return np.full(n, np.nan)
+    return np.ascontiguousarray(speed, dtype=float)
+
+
 def filter_commands_reference(
     tables, pos, psi, mates, threats, on, gain, dpsi, rate_max, dt, airframe=None, vertical=None,
-    prev=None,
+    prev=None, speed=None,
 ):  # fmt: skip
     """NumPy oracle of :func:`filter_commands` (through :func:`filter_rates`)."""
     command = np.clip(gain * dpsi, -rate_max, rate_max)
     pairs = np.where(on[:, None], np.concatenate([mates, threats], axis=1), -1)
     out = filter_rates(
         tables, pos, psi, pairs, command, dt, return_off_table=True, airframe=airframe,
-        vertical=vertical, give_way=None if prev is None else (on, prev),
+        vertical=vertical, give_way=None if prev is None else (on, prev), speed=speed,
     )  # fmt: skip
     rates, cls, off = out[:3]
     if vertical is None:
