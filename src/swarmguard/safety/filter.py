@@ -224,7 +224,8 @@ class TableSet:
 #: two candidate turn rates whose worst predicted values differ by less than this [m] are a tie
 TIE = 1e-9
 #: in an emergency, worst-case lines that vary by less than this [m per step] over the safe
-#: interval give no escape direction (the worst-case table is flat there)
+#: interval give no escape direction (the worst-case table is flat there); against a faster
+#: other, a rate that raises the worst V by less than this does not recover it
 FLAT = 1e-3
 #: the multi-threat escape (:func:`_escape`): how many constant turn rates it tries (odd, so
 #: that straight is one), its time step [s], the predicted miss [tables' radii] beyond which
@@ -293,8 +294,9 @@ def _intersection(a, b, m, umax):
 def _miss(geo, m, u, va, horizon):
     """The smallest predicted horizontal miss over the first ``m`` pairs, each less its tables'
     radius [m], within ``horizon`` [s]: the UAV (speed ``va``) turning at the constant rate ``u``,
-    each other holding its course. ``geo`` ``[k, 5]``: per pair its relative state ``(x_r, y_r,
-    ψ_r)`` in the UAV's frame, the other's speed and the tables' radius."""
+    each other holding its course. ``geo`` ``[k, 6]``: per pair its relative state ``(x_r, y_r,
+    ψ_r)`` in the UAV's frame, the other's speed, the tables' radius and (unused here) the pair's
+    value V now (0 when the lines are rates, dt = 0)."""
     worst = math.inf
     n_t = int(math.ceil(horizon / ESCAPE_STEP))
     for s in range(n_t + 1):
@@ -337,29 +339,35 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     its nominal (V₀) line if it is an emergency pair (``em``), else its V line. Conflict only: the
     command ``rate`` projected onto the common safe interval of the V lines (maximin if empty).
     Emergency: the common interval of the held lines (nominal safety), and within it the rate that
-    recovers the emergency pairs' worst case the most; maximin over the held lines if the interval
-    is empty, or if the worst case is flat on it (varies by less than :data:`FLAT`). With two
-    emergency pairs or more, that maximin is only the fallback of :func:`_escape` (``geo``,
-    ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the tables' horizon).
+    recovers the emergency pairs' worst case the most; the maximin over the held lines if the
+    interval is empty, if the worst case is flat on it (varies by less than :data:`FLAT`), or if
+    an emergency pair's other is faster than the UAV and no rate in it raises the worst V by
+    :data:`FLAT` (``geo[:, 5]``: the pairs' V now; ``geo[:, 3]`` the others' speeds). With two emergency pairs or more, that maximin is only the fallback of
+    :func:`_escape` (``geo``, ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the
+    tables' horizon).
     """
     if cls == CONFLICT:
         lo, hi = _intersection(la, lb, m, umax)
         if lo <= hi:
             return min(max(rate, lo), hi)
         return _maximin(la, lb, em, m, False, -umax, umax)[0]
-    n_em = 0
+    n_em, now, faster = 0, math.inf, False
     for p in range(m):
-        n_em += 1 if em[p] else 0
+        if em[p]:
+            n_em += 1
+            now = min(now, geo[p, 5])
+            faster = faster or geo[p, 3] > va
     lo, hi = _intersection(na, nb, m, umax)
     if lo <= hi:
         u, best = _maximin(la, lb, em, m, True, lo, hi)
         worst = min(_envelope(la, lb, em, m, True, lo), _envelope(la, lb, em, m, True, hi))
-        if best - worst >= FLAT:
+        if best - worst >= FLAT and (best - now >= FLAT or not faster):
             return u
     # the held lines admit no common rate, or the worst case is flat on them (no escape
-    # direction in it): escape the nominal game, max–min on its lines; against several
-    # emergency pairs that one-step max–min can hold a UAV straight between two others
-    # closing from both sides, so the escape looks ahead over the horizon
+    # direction in it), or lost for good against a faster other (no rate raises it: chasing it
+    # spends the nominal margin, traced in `intruders`): escape the nominal game, max–min on its
+    # lines; against several emergency pairs that one-step max–min can hold a UAV straight
+    # between two others closing from both sides, so the escape looks ahead over the horizon
     u = _maximin(na, nb, em, m, False, -umax, umax)[0]
     if n_em >= 2:
         return _escape(geo, m, va, umax, horizon, u)
@@ -559,8 +567,8 @@ def filter_rates(
     off = np.zeros(n, dtype=np.int64)
     grate = np.full(n, np.nan)
     if n and k:
-        pair_cls, _, lines = _pair_terms(tset, pos, psi, nbr, airframe, dt)
-        pair_cls = pair_cls.reshape(n, k)
+        pair_cls, pair_v, lines = _pair_terms(tset, pos, psi, nbr, airframe, dt)
+        pair_cls, pair_v = pair_cls.reshape(n, k), pair_v.reshape(n, k)
         if give_way is not None:
             on_all, prev = give_way
             yields = stands_on(tset, pos, psi, nbr, np.asarray(on_all, bool), airframe, prev)
@@ -597,6 +605,7 @@ def filter_rates(
                 rel[i, on],
                 vb if speed is None else speed[j],
                 [t.victory.radius for t in ts],
+                pair_v[i, on] if dt > 0 else np.zeros(j.size),
             ])  # fmt: skip
             va = float(ts[0].dynamics.va) if speed is None else float(speed[i])
             rates[i] = _choose(
@@ -710,7 +719,7 @@ def _air3d_filter(
     # are free only because they lie off the table. line_*, held_*, em, hold [N, ka + kb]:
     # scratch. With vert, the vertical hold (hold_direction): out_grate[i] is the path-angle rate
     # of a held UAV (NaN: not held). With give, the right of way (stands_on; prev [N] the
-    # classes of the last step). geo [N, ka + kb, 5]: scratch, each acting pair's geometry for the
+    # classes of the last step). geo [N, ka + kb, 6]: scratch, each acting pair's geometry for the
     # multi-threat escape; vel [N] the UAVs' speeds (NaN: the tables' speeds).
     n_x, n_y, n_p = v_tab.shape[1], v_tab.shape[2], v_tab.shape[3]
     two_pi = 2.0 * math.pi
@@ -768,6 +777,7 @@ def _air3d_filter(
             geo[i, m, 0], geo[i, m, 1], geo[i, m, 2] = xr, yr, pr
             geo[i, m, 3] = vel[j] if vel[j] == vel[j] else vb[t]
             geo[i, m, 4] = r_tab[t]
+            geo[i, m, 5] = v if dt > 0.0 else 0.0
             va_i = vel[i] if vel[i] == vel[i] else va[t]
             h_i = max(h_i, t_tab[t])
             hold[i, m] = 0
@@ -796,7 +806,7 @@ def _air3d_filter(
                         line_a[i, kept], line_b[i, kept] = line_a[i, q], line_b[i, q]
                         held_a[i, kept], held_b[i, kept] = held_a[i, q], held_b[i, q]
                         em[i, kept] = em[i, q]
-                        for c in range(5):
+                        for c in range(6):
                             geo[i, kept, c] = geo[i, q, c]
                         if em[i, q]:
                             cls = EMERGENCY
@@ -847,7 +857,7 @@ def filter_commands(
     grate = np.empty(n)
     width = max(1, mates.shape[1] + threats.shape[1])
     scratch = [np.empty((n, width)) for _ in range(4)] + [np.empty((n, width), np.bool_)]
-    scratch += [np.empty((n, width, 5)), _speeds(speed, n)]
+    scratch += [np.empty((n, width, 6)), _speeds(speed, n)]
     if vertical is None:
         zero = np.zeros(n)
         vert = (False, zero, zero, zero, zero, zero)
