@@ -205,7 +205,11 @@ def step(
             ``command(state, params, target, mates, threats)`` turn rates replace the rule command
             wherever they are not NaN (scripted intruders keep their script). It may return a
             pair ``(psi_rates, gamma_rates)``: then its path-angle rates replace the rule's too.
-            With a controller the step is no longer pure: the controller keeps its plans.
+            With a controller the step is no longer pure: the controller keeps its plans. A
+            controller whose ``replaces_rules(state, params)`` returns True promises finite
+            rates of both kinds for every UAV: the rules' command, which nothing would read, is
+            not computed (unless its output has a NaN after all; not with ``clock``, a scripted
+            UAV or a safety filter in the params; see ``SKIP_OVERRIDDEN_RULES``).
         clock: if a list, the wall time [s] of this step's decision is appended to it: the
             mechanisms, the rules, the blend and the safety filter, from the sensed picture and
             the route target to the commanded rates. It is the rules' counterpart of an MPC
@@ -289,38 +293,52 @@ def _step_body(
     decision_start = time.perf_counter() if clock is not None else 0.0
     decision = (decide_reference if ref else decide)(state.swarm, threats, params)
     silent = params.silent_rules if len(rules) == len(params.rule_names) else None
-    if (
-        not ref and FUSED_RULES and (rules is RULES or tuple(rules) == RULES)
-        and (not _threads.STATE.parallel
-             or n * (int(params.max_neighbors) + 4) < _threads.STATE.min_work)
-    ):  # fmt: skip
-        # below the parallel threshold: the flight directions, the six rules and the blend in
-        # one compiled call, from the same fields a Sense record would hold (none is built)
-        _, (dpsi, dgamma) = rules_and_blend(
-            state.pos, None, state.speed, state.psi, state.gamma, state.swarm, mates,
-            state.partner, target, decision.min_interval, params.collision_radius, threats,
-            params.evasion, params.gamma_max, decision.common, silent, decision.weights,
-            _rule_rows(len(rules), n),
-        )  # fmt: skip
-    else:
-        sense = Sense(
-            pos=state.pos,
-            vel=velocity(state.psi, state.gamma) if ref else unit_velocity(state.psi, state.gamma),
-            psi=state.psi,
-            gamma=state.gamma,
-            swarm=state.swarm,
-            mates=mates,
-            target=target,
-            partner=state.partner,
-            min_interval=decision.min_interval,
-            collision_radius=params.collision_radius,
-            speed=state.speed,
-            threats=threats,
-            common=decision.common,
-            evasion_distance=params.evasion,
-            gamma_max=params.gamma_max,
-        )
-        dpsi, dgamma = _rules_and_blend(sense, rules, silent, ref, decision.weights)
+
+    def rule_command():
+        """The rules' blended deviations ``(dpsi, dgamma)`` ``[N]``."""
+        if (
+            not ref and FUSED_RULES and (rules is RULES or tuple(rules) == RULES)
+            and (not _threads.STATE.parallel
+                 or n * (int(params.max_neighbors) + 4) < _threads.STATE.min_work)
+        ):  # fmt: skip
+            # below the parallel threshold: the flight directions, the six rules and the blend in
+            # one compiled call, from the same fields a Sense record would hold (none is built)
+            return rules_and_blend(
+                state.pos, None, state.speed, state.psi, state.gamma, state.swarm, mates,
+                state.partner, target, decision.min_interval, params.collision_radius, threats,
+                params.evasion, params.gamma_max, decision.common, silent, decision.weights,
+                _rule_rows(len(rules), n),
+            )[1]  # fmt: skip
+        else:
+            vel = velocity if ref else unit_velocity
+            sense = Sense(
+                pos=state.pos,
+                vel=vel(state.psi, state.gamma),
+                psi=state.psi,
+                gamma=state.gamma,
+                swarm=state.swarm,
+                mates=mates,
+                target=target,
+                partner=state.partner,
+                min_interval=decision.min_interval,
+                collision_radius=params.collision_radius,
+                speed=state.speed,
+                threats=threats,
+                common=decision.common,
+                evasion_distance=params.evasion,
+                gamma_max=params.gamma_max,
+            )
+            return _rules_and_blend(sense, rules, silent, ref, decision.weights)
+
+    # a controller that flies every UAV in both rates (an environment whose every UAV learns)
+    # leaves the rules' command unread: it is not computed (the step is bit for bit the same;
+    # checked on the controller's output below, the rules run after all if it left a UAV)
+    skip_rules = (
+        SKIP_OVERRIDDEN_RULES and controller is not None and clock is None and override is None
+        and params.safety_tables is None and not getattr(controller, "uses_rules", False)
+        and getattr(controller, "replaces_rules", _never)(state, params)
+    )  # fmt: skip
+    dpsi, dgamma = (None, None) if skip_rules else rule_command()
     safety_class = off_table = None
     if params.safety_tables is not None:
         # the decision layer filters the rule command on every sensed pair, mates and threats
@@ -363,6 +381,11 @@ def _step_body(
                 else np.where(np.isnan(override_gamma), planned_gamma, override_gamma)
             )
         override = planned if override is None else np.where(np.isnan(override), planned, override)
+    if dpsi is None:  # skipped: unread unless the controller left some UAV's rate (NaN)
+        if override_gamma is None or np.isnan(override).any() or np.isnan(override_gamma).any():
+            dpsi, dgamma = rule_command()
+        else:
+            dpsi = dgamma = np.zeros(n)  # never read: every rate is overridden
     pos, psi, gamma, _, _ = (advance_reference if ref else advance)(
         state.pos, state.psi, state.gamma, state.speed, dpsi, dgamma, params, override,
         override_gamma,
@@ -391,6 +414,16 @@ def _step_body(
         off_table=off_table,
     )
     return new
+
+
+def _never(state, params) -> bool:
+    return False
+
+
+#: a controller whose ``replaces_rules(state, params)`` is true (it flies every UAV in both rates)
+#: leaves the rules' command unread, and the step does not compute it; False: always computed
+#: (the benchmarks' like-for-like reference, the tests' oracle)
+SKIP_OVERRIDDEN_RULES = True
 
 
 #: the default rule table below the parallel threshold runs as one compiled call

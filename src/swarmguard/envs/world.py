@@ -134,6 +134,10 @@ class _Learners:
         self.sensed = None
         self.shield = self.safety_class = None
 
+    def replaces_rules(self, state, params) -> bool:
+        """Every UAV learns: the step need not compute the rules' command (nothing reads it)."""
+        return self.world.rows.size == state.n
+
     def command(self, state, params, target, mates, threats):
         w = self.world
         rows = w.rows
