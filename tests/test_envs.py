@@ -4,6 +4,8 @@ against their NumPy oracles."""
 
 from __future__ import annotations
 
+import importlib
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -307,3 +309,57 @@ def test_the_step_reuses_the_observations_route_exactly():
         deaths += sum(out[0][2].values())
         steps += 1
     assert deaths > 0 and 0 < reused < steps
+
+
+def test_the_rules_are_skipped_only_where_nothing_reads_them(monkeypatch):
+    """When every UAV learns, the step does not compute the rules' command (the learners'
+    rates replace all of it): the episode is bit for bit the one that computes it, through
+    deaths. With one swarm learning, or a controller that claims every UAV but leaves one to
+    the rules (a NaN rate), the rules run."""
+    simulate = importlib.import_module("swarmguard.simulate")  # the module, not the function
+    calls = []
+    real = simulate.rules_and_blend
+    monkeypatch.setattr(simulate, "rules_and_blend", lambda *a: calls.append(1) or real(*a))
+    runs = []
+    for skip in (True, False):
+        monkeypatch.setattr(simulate, "SKIP_OVERRIDDEN_RULES", skip)
+        env = SwarmParallelEnv("head-on", overrides=CLOSE, area_margin=20.0, max_steps=150)
+        env.reset(seed=5)
+        rng = np.random.default_rng(0)
+        calls.clear()
+        obs, deaths = [], 0
+        while env.agents:
+            out = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+            obs.append(out[0])
+            deaths += sum(out[2].values())
+        runs.append((env.world.state, obs, len(calls), deaths))
+    (s_skip, o_skip, c_skip, d_skip), (s_full, o_full, c_full, _) = runs
+    assert c_skip == 0 and c_full == 150 and d_skip > 0
+    assert np.array_equal(s_skip.pos, s_full.pos) and np.array_equal(s_skip.psi, s_full.psi)
+    assert all(
+        a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+        for a, b in zip(o_skip, o_full, strict=True)
+    )
+    monkeypatch.setattr(simulate, "SKIP_OVERRIDDEN_RULES", True)
+    env = SwarmParallelEnv("head-on", learners=["swarm 1"], max_steps=5)
+    env.reset(seed=5)
+    calls.clear()
+    env.step({a: np.zeros(2) for a in env.agents})
+    assert len(calls) == 1  # one swarm learns: the other flies the rules
+
+    class Liar:  # claims every UAV, then leaves UAV 0 to the rules
+        def replaces_rules(self, state, params):
+            return True
+
+        def command(self, state, params, target, mates, threats):
+            rp, rg = np.zeros(state.n), np.zeros(state.n)
+            rp[0] = rg[0] = np.nan
+            return rp, rg
+
+    state, params = sg.build(sg.load_scenario("head-on"))
+    calls.clear()
+    got = sg.step(state, params, controller=Liar())
+    assert len(calls) == 1
+    monkeypatch.setattr(simulate, "SKIP_OVERRIDDEN_RULES", False)
+    want = sg.step(state, params, controller=Liar())
+    assert np.array_equal(got.pos, want.pos) and np.array_equal(got.psi, want.psi)
