@@ -14,7 +14,13 @@ grown with sqrt(N), so the density stays that of the built-in), and every UAV is
 - ``simulator``: ``swarmguard.step(state, params)`` of the very world state the env steps next
   (the reference: the rules flying every UAV, on the same geometry);
 - ``env``: ``env.step(actions)``, PettingZoo's dict API, random actions drawn beforehand;
-- ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out).
+- ``world``: ``env.world.step(actions)``, the batched core the env wraps (arrays in, arrays out);
+- ``env, rules computed``: ``env.step(actions)`` with ``simulate.SKIP_OVERRIDDEN_RULES`` off.
+  Every UAV is an agent here, so the env's step does not compute the rules' command, which the
+  learners' rates replace everywhere (``simulate.step``'s ``replaces_rules``); this loop computes
+  it and throws it away, as the simulator's step does: the like-for-like reading of what the
+  dict API and the world's own work cost, beside the target's (the env as it runs against the
+  simulator's full step).
 
 The episode is reset whenever it ends (or every agent is gone). The report gives the median
 step time of each loop, steps per second, and the env's overhead over the simulator's step two
@@ -69,8 +75,15 @@ def _world(n: int):
     return sc, SwarmParallelEnv(sc, max_steps=10_000)
 
 
+LOOPS = ("env", "world", "env_rules")
+
+
 def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
+    import importlib
+
     import swarmguard as sg
+
+    simulate = importlib.import_module("swarmguard.simulate")  # the module, not the function
 
     sc, env = _world(n)
     rng = np.random.default_rng(seed)
@@ -84,15 +97,16 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         state = sg.step(state, params)
         env.step(actions_dict())
         env.world.step(rng.uniform(-1, 1, (env.world.rows.size, 2)))
-    times: dict[str, list[float]] = {"simulator": [], "env": [], "world": []}
-    # the simulator step timed right before each env / world step: its pair
-    ref: dict[str, list[float]] = {"env": [], "world": []}
+    times: dict[str, list[float]] = {"simulator": [], **{k: [] for k in LOOPS}}
+    # the simulator step timed right before each loop's step: its pair
+    ref: dict[str, list[float]] = {k: [] for k in LOOPS}
     # the same pairs in the thread's CPU time (module docstring)
-    cpu: dict[str, list[float]] = {"env": [], "world": []}
-    cpu_ref: dict[str, list[float]] = {"env": [], "world": []}
+    cpu: dict[str, list[float]] = {k: [] for k in LOOPS}
+    cpu_ref: dict[str, list[float]] = {k: [] for k in LOOPS}
     wall, tt = time.perf_counter, time.thread_time
     for _ in range(rounds):
-        for loop in ("env", "world"):
+        for loop in LOOPS:
+            simulate.SKIP_OVERRIDDEN_RULES = loop != "env_rules"
             for _ in range(block):
                 if not env.agents:
                     env.reset(seed=sc.simulation.seed)
@@ -104,7 +118,7 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
                 times["simulator"].append(t1 - t0)
                 ref[loop].append(t1 - t0)
                 cpu_ref[loop].append(c1 - c0)
-                if loop == "env":
+                if loop != "world":
                     acts = actions_dict()
                     c0, t0 = tt(), wall()
                     env.step(acts)
@@ -116,6 +130,7 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
                 times[loop].append(t1 - t0)
                 cpu[loop].append(c1 - c0)
             env.reset(seed=sc.simulation.seed)  # the world loop leaves env.agents stale
+    simulate.SKIP_OVERRIDDEN_RULES = True
     med = {k: float(np.median(v)) for k, v in times.items()}
     # the thread's CPU time holds only while every kernel runs its serial build (no worker thread)
     serial = _serial(n, sc)
@@ -127,22 +142,27 @@ def measure(n: int, rounds: int, block: int, seed: int = 0) -> dict:
         "steps_per_s": {k: 1.0 / v for k, v in med.items()},
         "overhead_env": med["env"] / med["simulator"] - 1.0,
         "overhead_world": med["world"] / med["simulator"] - 1.0,
+        "overhead_env_rules": med["env_rules"] / med["simulator"] - 1.0,
         # median over steps of (step / its paired simulator step): a load that changes between
         # the env's and the world's blocks moves both terms of a pair alike
-        "paired_env": float(np.median(np.divide(times["env"], ref["env"]))) - 1.0,
-        "paired_world": float(np.median(np.divide(times["world"], ref["world"]))) - 1.0,
+        "paired_env": _paired(times["env"], ref["env"]),
+        "paired_world": _paired(times["world"], ref["world"]),
+        "paired_env_rules": _paired(times["env_rules"], ref["env_rules"]),
         "paired_env_cpu": _paired(cpu["env"], cpu_ref["env"]) if serial else float("nan"),
         "paired_world_cpu": _paired(cpu["world"], cpu_ref["world"]) if serial else float("nan"),
+        "paired_env_rules_cpu": (
+            _paired(cpu["env_rules"], cpu_ref["env_rules"]) if serial else float("nan")
+        ),
         "median_cpu_ms": {
             k: float(np.median(v)) * 1e3
-            for k, v in (("simulator", cpu_ref["env"] + cpu_ref["world"]), *cpu.items())
+            for k, v in (("simulator", np.concatenate(list(cpu_ref.values()))), *cpu.items())
         },
     }
 
 
 def _paired(steps, refs) -> float:
     """The median over steps of each step's time over its pair's, minus 1 (pairs whose reference
-    took no measurable CPU time, a coarse clock, are left out)."""
+    took no measurable time, a coarse CPU clock, are left out)."""
     steps, refs = np.asarray(steps), np.asarray(refs)
     ok = refs > 0
     return float(np.median(steps[ok] / refs[ok])) - 1.0
@@ -253,22 +273,26 @@ def main(argv=None) -> int:
     print(f"load average (1/5/15 min) at start: {load0}, at end: {_loadavg()}")
     print("\n| N | simulator step (ms) | env.step (ms) | world.step (ms) | env steps/s | "
           "env overhead | world overhead | env overhead, paired | world overhead, paired | "
-          "env overhead, paired CPU | world overhead, paired CPU |")  # fmt: skip
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "env overhead, paired CPU | world overhead, paired CPU | "
+          "env, rules computed: overhead, paired | same, paired CPU |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         m = r["median_ms"]
         print(
             f"| {r['n']:,} | {m['simulator']:.3f} | {m['env']:.3f} | {m['world']:.3f} | "
             f"{r['steps_per_s']['env']:,.0f} | {r['overhead_env']:+.0%} | "
             f"{r['overhead_world']:+.0%} | {r['paired_env']:+.0%} | {r['paired_world']:+.0%} | "
-            f"{r['paired_env_cpu']:+.0%} | {r['paired_world_cpu']:+.0%} |"
+            f"{r['paired_env_cpu']:+.0%} | {r['paired_world_cpu']:+.0%} | "
+            f"{r['paired_env_rules']:+.0%} | {r['paired_env_rules_cpu']:+.0%} |"
         )
     target = next((r for r in rows if r["n"] == T_N), None)
     ok = None if target is None else target["paired_env"] < T_OVERHEAD
     got = (
         "not measured" if target is None
         else f"{target['paired_env']:+.1%} paired ({target['overhead_env']:+.1%} of the medians, "
-        f"{target['paired_env_cpu']:+.1%} paired in CPU time)"
+        f"{target['paired_env_cpu']:+.1%} paired in CPU time; with the rules computed "
+        f"{target['paired_env_rules']:+.1%} paired, {target['paired_env_rules_cpu']:+.1%} in CPU "
+        "time)"
     )  # fmt: skip
     checks = [check_line(f"env.step adds under {T_OVERHEAD:.0%} at N = {T_N:,}: {got}", ok)]
     print()
