@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._jit import jit
 from ..kinematics import wrap_angle
 from ..neighbors import SAME, Neighbors, knn, mates_and_threats
 from ..params import FlightParams
@@ -98,6 +99,26 @@ def sense(state: SwarmState, params: FlightParams) -> tuple[Neighbors, Neighbors
         np.zeros(state.n, np.int64),
     )
     return mates, none
+
+
+@jit
+def _scaled_rates(actions, rows, psi_rate_max, gamma_rate_max, rp, rg):
+    """``rp, rg`` ``[B]``: the actions ``[B, 2]`` clipped to [-1, 1] (a NaN: 0, straight) times
+    the learners' (``rows``) rate limits; the same bits as ``np.clip`` then the product."""
+    for b in range(rows.shape[0]):
+        i = rows[b]
+        for q in range(2):
+            v = actions[b, q]
+            if math.isnan(v):
+                v = 0.0
+            elif v > 1.0:
+                v = 1.0
+            elif v < -1.0:
+                v = -1.0
+            if q == 0:
+                rp[b] = v * psi_rate_max[i]
+            else:
+                rg[b] = v * gamma_rate_max[i]
 
 
 def take(state: SwarmState, params: FlightParams, keep: np.ndarray):
@@ -311,14 +332,16 @@ class SwarmWorld:
     def commanded_rates(self, state, params, actions):
         """The learners' commanded (heading, path-angle) rates ``[B]`` [rad/s] from their actions
         ``[B, 2]`` in [-1, 1], within the manoeuvre limits."""
+        if self.action == "rates":  # one compiled pass (it was seven NumPy calls)
+            rp, rg = np.empty(actions.shape[0]), np.empty(actions.shape[0])
+            _scaled_rates(actions, self.rows, params.psi_rate_max, params.gamma_rate_max, rp, rg)
+            return rp, rg
         rows = self.selection
         a = np.clip(actions, -1.0, 1.0)  # +-inf to +-1; a NaN (the clip keeps it) flies straight
         nan = np.isnan(a)
         if nan.any():
             a[nan] = 0.0
         pmax, gmax = params.psi_rate_max[rows], params.gamma_rate_max[rows]
-        if self.action == "rates":
-            return a[:, 0] * pmax, a[:, 1] * gmax
         rp = params.k_psi[rows] * wrap_angle(a[:, 0] * math.pi - state.psi[rows])
         rg = params.k_gamma[rows] * (a[:, 1] * params.gamma_max[rows] - state.gamma[rows])
         return np.clip(rp, -pmax, pmax), np.clip(rg, -gmax, gmax)
