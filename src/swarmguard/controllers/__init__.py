@@ -9,7 +9,9 @@
 A controller is a stateful object with ``command(state, params, target, mates, threats)`` returning
 a turn-rate override ``[N]`` [rad/s] (NaN: fly the rule command); ``simulate.step`` calls it once
 per step when a scenario's ``controller`` is not ``"rules"``, and passes the rules' heading
-deviation as ``nominal=`` to a controller whose ``uses_rules`` is true.
+deviation as ``nominal=`` to a controller whose ``uses_rules`` is true. A controller whose
+``replaces_rules(state, params)`` is true flies every UAV in both rates (the learning
+environments' hook when every UAV learns): the step then does not compute the rules' command.
 """
 
 from .mpc import (
