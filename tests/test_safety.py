@@ -227,7 +227,7 @@ def _fly_between_two(tab, backend, offset):
     on = np.array([True, False, False])
     closest, rates, both = math.inf, [], 0
     for _ in range(160):
-        r, cls, _ = fn(tab, pos, psi, nbr, none, on, np.ones(3), np.zeros(3), np.full(3, 0.667),
+        r, _, _ = fn(tab, pos, psi, nbr, none, on, np.ones(3), np.zeros(3), np.full(3, 0.667),
                        dt, speed=v)  # fmt: skip
         u = np.array([r[0], 0.0, 0.0])
         pairs, _, _ = _pair_terms(tab.as_set, pos, psi, nbr, np.zeros(3, np.int64), dt)

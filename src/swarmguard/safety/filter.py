@@ -298,7 +298,7 @@ def _miss(geo, m, u, va, horizon):
     ψ_r)`` in the UAV's frame, the other's speed, the tables' radius and (unused here) the pair's
     value V now (0 when the lines are rates, dt = 0)."""
     worst = math.inf
-    n_t = int(math.ceil(horizon / ESCAPE_STEP))
+    n_t = math.ceil(horizon / ESCAPE_STEP)
     for s in range(n_t + 1):
         t = s * ESCAPE_STEP
         if abs(u) > 1e-9:  # the UAV on its arc, in the frame it had at t = 0
@@ -327,7 +327,10 @@ def _escape(geo, m, va, umax, horizon, fallback):
     u_best, gap = fallback, math.inf
     for c in range(ESCAPE_RATES):
         u = umax * (2.0 * c / (ESCAPE_RATES - 1) - 1.0)
-        if min(_miss(geo, m, u, va, horizon), clear) >= best - ESCAPE_TIE and abs(u - fallback) < gap:
+        if (
+            min(_miss(geo, m, u, va, horizon), clear) >= best - ESCAPE_TIE
+            and abs(u - fallback) < gap
+        ):
             u_best, gap = u, abs(u - fallback)
     return u_best
 
@@ -342,9 +345,9 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     recovers the emergency pairs' worst case the most; the maximin over the held lines if the
     interval is empty, if the worst case is flat on it (varies by less than :data:`FLAT`), or if
     an emergency pair's other is faster than the UAV and no rate in it raises the worst V by
-    :data:`FLAT` (``geo[:, 5]``: the pairs' V now; ``geo[:, 3]`` the others' speeds). With two emergency pairs or more, that maximin is only the fallback of
-    :func:`_escape` (``geo``, ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the
-    tables' horizon).
+    :data:`FLAT` (``geo[:, 5]``: the pairs' V now; ``geo[:, 3]`` the others' speeds). With two
+    emergency pairs or more, that maximin is only the fallback of :func:`_escape` (``geo``,
+    ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the tables' horizon).
     """
     if cls == CONFLICT:
         lo, hi = _intersection(la, lb, m, umax)
