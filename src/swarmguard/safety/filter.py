@@ -346,7 +346,8 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     interval is empty, if the worst case is flat on it (varies by less than :data:`FLAT`), or if
     an emergency pair's other is faster than the UAV and no rate in it raises the worst V by
     :data:`FLAT` (``geo[:, 5]``: the pairs' V now; ``geo[:, 3]`` the others' speeds). With two
-    emergency pairs or more, that maximin is only the fallback of :func:`_escape` (``geo``,
+    emergency pairs or more, one of them against a faster other (where the tables' horizon makes
+    no lasting promise), that maximin is only the fallback of :func:`_escape` (``geo``,
     ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the tables' horizon).
     """
     if cls == CONFLICT:
@@ -372,7 +373,7 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     # lines; against several emergency pairs that one-step max–min can hold a UAV straight
     # between two others closing from both sides, so the escape looks ahead over the horizon
     u = _maximin(na, nb, em, m, False, -umax, umax)[0]
-    if n_em >= 2:
+    if n_em >= 2 and faster:
         return _escape(geo, m, va, umax, horizon, u)
     return u
 
