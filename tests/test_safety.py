@@ -213,6 +213,43 @@ def test_emergency_pairs_are_held_on_the_nominal_game(fast_tables):
     assert (na + nb * r_bare[0::2] < 0)[can].sum() >= 3
 
 
+def test_a_lost_worst_case_against_a_faster_other_is_not_chased(fast_tables):
+    # issue 11, traced in `intruders`: deep in a faster other's unavoidable set, with a wide
+    # nominal margin (every rate V0-safe), the rate that slowed V's fall spent that margin;
+    # where no rate raises V, the UAV flies the nominal game's escape u_max sign(b0)
+    from swarmguard.safety import filter_rates_air3d
+    from swarmguard.safety.filter import FLAT
+
+    tab = fast_tables
+    g = tab.victory.grid
+    x = g.states.reshape(-1, 3)
+    v = tab.victory.values.reshape(-1)
+    v0 = tab.nominal.values.reshape(-1)
+    pick = np.flatnonzero((v < -10.0) & (v0 > 15.0) & (np.hypot(x[:, 0], x[:, 1]) > 60.0))
+    rng = np.random.default_rng(11)
+    states = x[rng.choice(pick, min(60, pick.size), replace=False)]
+    n = states.shape[0]
+    pos = np.zeros((2 * n, 3))
+    pos[1::2, :2] = states[:, :2]
+    psi = np.zeros(2 * n)
+    psi[1::2] = states[:, 2]
+    nbr = np.full((2 * n, 1), -1, np.int64)
+    nbr[0::2, 0] = np.arange(1, 2 * n, 2)
+    cmd = rng.uniform(-0.6, 0.6, 2 * n)
+    _, val, (la, lb, na, nb) = _pair_terms(
+        tab.as_set, pos, psi, nbr, np.zeros(2 * n, np.int64), 0.05
+    )
+    val, la, lb, na, nb = (a[0::2] for a in (val, la, lb, na, nb))
+    umax = 0.667
+    rise = np.maximum(la - umax * lb, la + umax * lb) - val  # the best rate's gain in V
+    lost = rise < FLAT
+    assert lost.sum() > 10 and (na - umax * np.abs(nb) >= 0).all()  # every rate V0-safe
+    for fn in (filter_rates, filter_rates_air3d):
+        rates, cls = fn(tab, pos, psi, nbr, cmd, 0.05)
+        assert (cls[0::2] == EMERGENCY).all()
+        np.testing.assert_allclose(rates[0::2][lost], umax * np.sign(nb[lost]))
+
+
 def _fly_between_two(tab, backend, offset):
     # issue 11, traced in `intruders`: a 20 m/s UAV and two 45 m/s intruders crossing its track
     # from both sides, each timed to be where the UAV will be in 3 s; the UAV's rules fly it
