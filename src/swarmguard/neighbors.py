@@ -130,9 +130,25 @@ def _brute_both(pos, group, radius, k):
     return idx_s, d2_s, count_s, seen_s > k, idx_o, d2_o, count_o, seen_o > k
 
 
-@kernel(cost=4, width=12)  # the cells around a UAV, each candidate in them
+@kernel(cost=4, width=13)  # the cells around a UAV, each candidate in them
 def _grid_kernel(
-    spos, sgroup, r2, radius, mode, h, lo, cell, ids, starts, order, ncell, idx, d2out, over, count
+    spos,
+    sgroup,
+    r2,
+    radius,
+    mode,
+    h,
+    lo,
+    cell,
+    ids,
+    starts,
+    ends,
+    order,
+    ncell,
+    idx,
+    d2out,
+    over,
+    count,
 ):
     # UAVs are visited, and candidates read, in cell order (``spos``, ``sgroup`` are sorted by cell):
     # the candidates of neighbouring UAVs then share cache lines, which is most of the speed.
@@ -171,10 +187,14 @@ def _grid_kernel(
                         if gap2 > r2[qi] or (seen > k and gap2 > d2out[i, k - 1]):
                             continue
                         key = (a * ny + b) * nz + c
-                        p = np.searchsorted(ids, key)
-                        if p >= ids.shape[0] or ids[p] != key:
-                            continue
-                        for q in range(starts[p], starts[p + 1]):
+                        if ends.shape[0] > 0:  # a dense box: the cell's run read directly
+                            q0, q1 = (ends[key - 1] if key > 0 else 0), ends[key]
+                        else:  # sparse: the occupied cells' ids searched
+                            p = np.searchsorted(ids, key)
+                            if p >= ids.shape[0] or ids[p] != key:
+                                continue
+                            q0, q1 = starts[p], starts[p + 1]
+                        for q in range(q0, q1):
                             if q == qi:
                                 continue
                             if mode == 0 and sgroup[q] != sgroup[qi]:
@@ -219,18 +239,21 @@ def _finish(d2, idx, count):
         count[i] = c
 
 
-@jit
-def _bounds(pos):
-    """Per-axis min and max of ``[N, 3]`` positions (one pass; N >= 1)."""
-    lo, hi = pos[0].copy(), pos[0].copy()
-    for i in range(1, pos.shape[0]):
-        for a in range(3):
-            v = pos[i, a]
-            if v < lo[a]:
-                lo[a] = v
-            elif v > hi[a]:
-                hi[a] = v
-    return lo, hi
+@kernel(cost=1)  # six comparisons per UAV
+def _bounds(pos, lo, hi):
+    """Per-axis min and max of ``[N, 3]`` positions into ``lo``, ``hi`` ``[3]`` (N >= 1). A
+    reduction: exact in any order, so both builds give the same bounds."""
+    x0, y0, z0 = pos[0, 0], pos[0, 1], pos[0, 2]
+    x1, y1, z1 = x0, y0, z0
+    for i in prange(pos.shape[0]):
+        x0 = min(x0, pos[i, 0])
+        y0 = min(y0, pos[i, 1])
+        z0 = min(z0, pos[i, 2])
+        x1 = max(x1, pos[i, 0])
+        y1 = max(y1, pos[i, 1])
+        z1 = max(z1, pos[i, 2])
+    lo[0], lo[1], lo[2] = x0, y0, z0
+    hi[0], hi[1], hi[2] = x1, y1, z1
 
 
 #: a counting sort over every cell of the box when it has at most this many cells per UAV (plus
@@ -238,20 +261,41 @@ def _bounds(pos):
 _DENSE_CELLS_PER_UAV = 4
 
 
-@jit
-def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
-    """Bin UAVs into cells of edge ``h`` from ``lo`` and reorder them by cell id (stable): fills
-    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and returns the number of
-    occupied cells. Same cells, order and runs as the NumPy ``argsort`` it replaces."""
-    key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
-    n = pos.shape[0]
+@kernel(cost=2)  # three floors per UAV
+def _cell_keys(pos, h, lo, ncell, key):
+    """Cell id of every UAV: cells of edge ``h`` from ``lo``, ``ncell`` ``[3]`` per axis."""
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
-    for i in range(n):
+    for i in prange(pos.shape[0]):
         cx = min(np.int64(math.floor((pos[i, 0] - lo[0]) / h)), nx - 1)
         cy = min(np.int64(math.floor((pos[i, 1] - lo[1]) / h)), ny - 1)
         cz = min(np.int64(math.floor((pos[i, 2] - lo[2]) / h)), nz - 1)
         key[i] = (cx * ny + cy) * nz + cz
-    m = nx * ny * nz
+
+
+@kernel(cost=2)  # one row copied per UAV
+def _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell):
+    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), and their cells."""
+    ny, nz = ncell[1], ncell[2]
+    for q in prange(order.shape[0]):
+        i = order[q]
+        kq = key[i]
+        spos[q, 0], spos[q, 1], spos[q, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+        sgroup[q] = group[i]
+        sr2[q] = radius[i] * radius[i]
+        srad[q] = radius[i]
+        scell[q, 2] = kq % nz
+        scell[q, 1] = (kq // nz) % ny
+        scell[q, 0] = kq // (nz * ny)
+
+
+@jit
+def _sort_keys(key, m, order, ids, starts, counts):
+    """Order of the UAVs by cell id ``key`` (stable), the occupied cells' ids and run starts;
+    returns their number. ``m`` cells in all: a counting sort when ``counts`` holds ``m + 1``
+    counters (then ``counts[c]`` is left at the end of cell c's run, read by the search), else a
+    merge sort. Same order and runs as the NumPy ``argsort`` the set-up replaced. The one serial
+    part of the set-up (about N + m steps)."""
+    n = key.shape[0]
     n_ids = 0
     if m <= counts.shape[0] - 1:  # counting sort: stable, O(N + cells)
         cnt = counts[: m + 1]
@@ -279,16 +323,19 @@ def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
                 n_ids += 1
                 prev = kq
     starts[n_ids] = n
-    for q in range(n):
-        i = order[q]
-        kq = key[i]
-        spos[q, 0], spos[q, 1], spos[q, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
-        sgroup[q] = group[i]
-        sr2[q] = radius[i] * radius[i]
-        srad[q] = radius[i]
-        scell[q, 2] = kq % nz
-        scell[q, 1] = (kq // nz) % ny
-        scell[q, 0] = kq // (nz * ny)
+    return n_ids
+
+
+def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
+    """Bin UAVs into cells of edge ``h`` from ``lo`` and reorder them by cell id (stable): fills
+    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and returns the number of
+    occupied cells. The keys and the reordered rows are per-UAV kernels (parallel for large N);
+    the sort between them is serial."""
+    key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
+    _cell_keys(pos, h, lo, ncell, key)
+    m = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
+    n_ids = _sort_keys(key, m, order, ids, starts, counts)
+    _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell)
     return n_ids
 
 
@@ -368,7 +415,8 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
     """The compiled search for N > the brute-force size: one set-up (bounds, cells, the sort by
     cell: compiled, into a reused workspace), then one grid pass per mode."""
     n = pos.shape[0]
-    lo, hi = _bounds(pos)
+    lo, hi = np.empty(3), np.empty(3)
+    _bounds(pos, lo, hi)
     h = _cell_size(n, hi - lo, float(radius.max()), k)
     span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
     while float(np.prod(span_cells.astype(float))) > 2.0**62:  # keep cell ids in int64
@@ -376,7 +424,10 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
         span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
     ws = _Workspace.get(n)
     n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
-    _, order, spos, sgroup, sr2, srad, scell, ids, starts, _ = ws
+    _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
+    m = int(np.prod(span_cells))
+    # a dense box (counting sort): its counters now hold each cell's run end, read by cell id
+    ends = counts[:m] if m <= counts.shape[0] - 1 else counts[:0]
     out = []
     for mode in modes:
         # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
@@ -384,7 +435,7 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
         count, over = np.empty(n, np.int64), np.empty(n, np.bool_)
         _grid_kernel(
             spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
-            starts[: n_ids + 1], order, span_cells, idx, d2, over, count,
+            starts[: n_ids + 1], ends, order, span_cells, idx, d2, over, count,
         )  # fmt: skip
         out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
     return out

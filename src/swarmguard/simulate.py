@@ -20,7 +20,7 @@ from . import budget as _budget
 from . import conflicts as _conflicts
 from . import metrics as _metrics
 from . import threads as _threads
-from ._jit import jit
+from ._jit import kernel, prange
 from .intruders import (
     guided_rates,
     guided_rates_reference,
@@ -85,20 +85,21 @@ _PARAMS_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _STATE_ARRAYS = ("psi", "gamma", "speed", "swarm", "waypoint", "partner")
 
 
-@jit
+@kernel(cost=2)  # a dozen comparisons per UAV
 def _any_bad(pos, psi, gamma, speed, swarm, waypoint, partner, last, n_swarms, n_wp):
     """Whether any UAV fails :func:`check_inputs_reference`'s value checks (one pass, no
     allocation; the reference then says which and where)."""
     n = pos.shape[0]
-    for i in range(n):
+    bad = 0
+    for i in prange(n):
         if not (
             math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1]) and math.isfinite(pos[i, 2])
             and math.isfinite(psi[i]) and math.isfinite(gamma[i]) and math.isfinite(speed[i])
             and speed[i] > 0.0 and 0 <= swarm[i] < n_swarms and -1 <= partner[i] < n
             and -1 <= waypoint[i] <= min(last[i] + 1, n_wp)
         ):  # fmt: skip
-            return True
-    return False
+            bad += 1
+    return bad > 0
 
 
 def check_inputs(state: SwarmState, params: FlightParams) -> None:

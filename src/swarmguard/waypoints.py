@@ -59,7 +59,15 @@ def _centroids(pos, swarm, n_swarms):
 def _targets_kernel(
     pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, hold, out
 ):  # fmt: skip
-    cen = _centroids(pos, swarm, n_swarms)
+    _target_rows(
+        pos, swarm, waypoint, waypoints, first, last, origin, lookahead, hold,
+        _centroids(pos, swarm, n_swarms), out,
+    )  # fmt: skip
+
+
+@jit
+def _target_rows(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, hold, cen, out):
+    """:func:`_targets_kernel` from the swarms' centroids ``cen`` ``[S, 3]``."""
     for i in range(pos.shape[0]):
         w = waypoint[i]
         if hold[i] and last[i] >= 0 and w == last[i] + 1:
@@ -143,7 +151,14 @@ def targets_reference(
 
 @jit
 def _capture_kernel(pos, swarm, waypoint, waypoints, radius, last, n_swarms, out):
-    cen = _centroids(pos, swarm, n_swarms)
+    _capture_rows(
+        pos, swarm, waypoint, waypoints, radius, last, _centroids(pos, swarm, n_swarms), out
+    )
+
+
+@jit
+def _capture_rows(pos, swarm, waypoint, waypoints, radius, last, cen, out):
+    """:func:`_capture_kernel` from the swarms' centroids ``cen`` ``[S, 3]``."""
     for i in range(pos.shape[0]):
         s = swarm[i]
         w = waypoint[i]
@@ -187,10 +202,9 @@ def _route_kernel(
     pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, hold,
     wp_out, tgt,
 ):  # fmt: skip
-    _capture_kernel(pos, swarm, waypoint, waypoints, radius, last, n_swarms, wp_out)
-    _targets_kernel(
-        pos, swarm, wp_out, waypoints, first, last, origin, lookahead, n_swarms, hold, tgt
-    )
+    cen = _centroids(pos, swarm, n_swarms)  # once: capture and targets use the same positions
+    _capture_rows(pos, swarm, waypoint, waypoints, radius, last, cen, wp_out)
+    _target_rows(pos, swarm, wp_out, waypoints, first, last, origin, lookahead, hold, cen, tgt)
 
 
 def route(
