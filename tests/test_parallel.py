@@ -29,6 +29,10 @@ CASES = {"rules": ("none", "off"), "member": ("member", "off"), "filter": ("none
 #: every kernel a step runs at this N: (module suffix, function name)
 KERNELS = {
     ("neighbors", "_grid_kernel"),
+    ("neighbors", "_bounds"),
+    ("neighbors", "_cell_keys"),
+    ("neighbors", "_gather"),
+    ("simulate", "_any_bad"),
     ("rules.homing", "_kernel"),
     ("rules.cohesion", "_kernel"),
     ("rules.following", "_kernel"),
