@@ -11,7 +11,7 @@ east. ORCA gets the very same start: one RVO2 agent per UAV at its (x, y), with 
 V (cos ψ, sin ψ), maximum speed V, neighbour distance the detection distance, at most k
 neighbours (the rules' ``max_neighbors``), radius ``separation / 2`` and time horizon
 ``lookahead`` (the scenario's peer defaults, as ``controllers/orca.py`` sets them), and the same
-dt. Three steps are timed, interleaved one after the other, so a change of load hits all three:
+dt. Three steps are timed, interleaved, so a change of load hits all three:
 
 - ``swarmguard``: ``swarmguard.step(state, params)``, the full rule step (k-NN, route,
   mechanisms, six rules, blend, kinematics, new state) with the package's thread settings (the
@@ -22,7 +22,9 @@ dt. Three steps are timed, interleaved one after the other, so a change of load 
   neighbour search, one ORCA linear program per agent, the move). ``do_step`` is also timed
   alone (``ORCA do_step``): the library's own work without the binding's per-agent calls.
 
-The medians are compared. Targets (issue 15; the ORCA step as a user runs it):
+The four run one after the other in each round, in an order rotated from round to round (so
+none always follows the same one, whose data it would find in or out of the caches), and the
+medians are compared. Targets (issue 15; the ORCA step as a user runs it):
 
 - swarmguard's step faster than the ORCA step at every N from 10 to 100,000;
 - at least 2x faster at N >= 10,000.
@@ -103,26 +105,27 @@ def measure(n: int, repeats: int, warmup: int, separation: float, lookahead: flo
         state = sg.step(state, params)
         orca.step()
     times: dict[str, list[float]] = {"sg": [], "sg1": [], "orca": [], "core": []}
-    for _ in range(steps_for(n, repeats)):
-        t0 = time.perf_counter()
-        state = sg.step(state, params)
-        t1 = time.perf_counter()
+    state_box = [state]
+
+    def sg_step():
+        state_box[0] = sg.step(state_box[0], params)
+
+    def sg1_step():
         sg.set_threads(1)
-        t2 = time.perf_counter()
-        state = sg.step(state, params)
-        t3 = time.perf_counter()
-        sg.set_threads(None)
-        t4 = time.perf_counter()
-        orca.step()
-        t5 = time.perf_counter()
-        orca.prefer()
-        t6 = time.perf_counter()
-        orca.sim.do_step()
-        t7 = time.perf_counter()
-        times["sg"].append(t1 - t0)
-        times["sg1"].append(t3 - t2)
-        times["orca"].append(t5 - t4)
-        times["core"].append(t7 - t6)
+        try:
+            t0 = time.perf_counter()
+            state_box[0] = sg.step(state_box[0], params)
+            return time.perf_counter() - t0
+        finally:
+            sg.set_threads(None)
+
+    methods = [("sg", sg_step), ("sg1", sg1_step), ("orca", orca.step), ("core", orca.sim.do_step)]
+    for it in range(steps_for(n, repeats)):
+        # each round in a rotated order: none is always the one right after another's caches
+        for key, fn in methods[it % 4 :] + methods[: it % 4]:
+            t0 = time.perf_counter()
+            inner = fn()
+            times[key].append(inner if inner is not None else time.perf_counter() - t0)
     med = {key: float(np.median(v)) * 1e3 for key, v in times.items()}
     return {
         "n": n,

@@ -93,3 +93,69 @@ def test_other_rule_tables_and_large_swarms_take_the_multi_call_path(monkeypatch
     monkeypatch.setattr(swarmguard.threads.STATE, "min_work", 1)  # "above the threshold"
     monkeypatch.setattr(swarmguard.threads.STATE, "tune", False)  # parallel builds allowed
     swarmguard.step(state, params)
+
+
+def _one_swarm(count: int, planar: bool):
+    """The built-in single swarm with ``count`` UAVs, two waypoints 400 m apart, flown by the
+    default path (the route captures both within :data:`SMALL_STEPS`)."""
+    raw = swarmguard.load_scenario("single-swarm").model_dump()
+    raw["simulation"]["planar"] = planar
+    raw["simulation"]["follow_redraw"] = 1.0  # partners redrawn every 20 steps
+    s = raw["swarms"][0]
+    s["count"], s["spread"] = count, 20.0 * count**0.5 + 100.0
+    s["waypoints"] = [[300.0, 0.0, 100.0], [300.0, 400.0, 100.0 if planar else 120.0]]
+    return swarmguard.build(parse_scenario(raw))
+
+
+SMALL_STEPS = 1_500
+
+
+@pytest.mark.parametrize(("count", "planar"), [(10, True), (40, False), (96, True)])
+def test_the_one_call_small_step_equals_the_general_step_and_the_reference(
+    monkeypatch, count, planar
+):
+    start, params = _one_swarm(count, planar)
+    calls = []
+    small = sim._small_step
+
+    def counted(*args):
+        calls.append(1)
+        return small(*args)
+
+    monkeypatch.setattr(sim, "_small_step", counted)
+    runs = {}
+    for key, on in (("small", True), ("general", False)):
+        monkeypatch.setattr(sim, "SMALL_STEP", on)
+        state, out = start, []
+        for _ in range(SMALL_STEPS):
+            state = swarmguard.step(state, params)
+            out.append(state)
+        runs[key] = out
+    assert len(calls) == SMALL_STEPS  # the first flight took the one-call path, the second not
+    assert runs["small"][-1].waypoint.min() == 2  # both waypoints captured on the way
+    for i, (a, b) in enumerate(zip(runs["small"], runs["general"], strict=True)):
+        for f in ("pos", "psi", "gamma", "waypoint", "partner", "mode", "knn_truncated"):
+            x, y = getattr(a, f), getattr(b, f)
+            assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), (i, f)  # bit for bit
+        assert a.t == b.t and a.step == b.step
+    ref = start
+    for i in range(0, 200):  # and the reference's values (a shorter flight: the NumPy step)
+        ref = swarmguard.step(ref, params, backend="reference")
+        a = runs["small"][i]
+        np.testing.assert_allclose(a.pos, ref.pos, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (a.psi - ref.psi))), 0.0, atol=1e-9)
+        np.testing.assert_array_equal(a.knn_truncated, ref.knn_truncated)
+    turned = np.abs(np.angle(np.exp(1j * (runs["small"][-1].psi - start.psi))))
+    assert (turned > 1e-3).all()  # every UAV steered
+
+
+def test_the_small_step_is_only_for_one_swarm_of_few_uavs_and_the_default_path(monkeypatch):
+    monkeypatch.setattr(sim, "_small_step", lambda *a: pytest.fail("one-call path taken"))
+    state, params = _crossing("member", 8)  # two swarms: threats sensed
+    swarmguard.step(state, params)
+    state, params = _one_swarm(97, True)  # above the brute-force size
+    swarmguard.step(state, params)
+    state, params = _one_swarm(10, True)
+    swarmguard.step(state, params, rules=tuple(reversed(swarmguard.RULES)))  # another table
+    swarmguard.step(state, params, backend="reference")
+    swarmguard.step(state, params, clock=[])  # the decision timed: the general path

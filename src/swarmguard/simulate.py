@@ -20,18 +20,20 @@ from . import budget as _budget
 from . import conflicts as _conflicts
 from . import metrics as _metrics
 from . import threads as _threads
-from ._jit import kernel, prange
+from ._jit import jit, kernel, prange
 from .intruders import (
     guided_rates,
     guided_rates_reference,
     scripted_rates,
     scripted_rates_reference,
 )
-from .kinematics import advance, advance_reference, unit_velocity, wrap_angle
-from .mechanisms import decide, decide_reference
+from .kinematics import _advance_kernel, advance, advance_reference, unit_velocity, wrap_angle
+from .mechanisms import decide, decide_reference, normal_decision
 from .neighbors import (
+    _BRUTE_FORCE_MAX_N,
     SAME,
     Neighbors,
+    _brute,
     knn,
     knn_reference,
     mates_and_threats,
@@ -39,12 +41,13 @@ from .neighbors import (
 )
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
+from .rules import evasion as _evasion
 from .rules.following import draw_partners
-from .rules.fused import rules_and_blend
+from .rules.fused import _fused, rules_and_blend
 from .run import Run
 from .safety.filter import filter_commands, filter_commands_reference
 from .state import TRUNCATED_MATES, TRUNCATED_THREATS, SwarmState, velocity
-from .waypoints import route, route_reference, track_heading
+from .waypoints import _holds, _route_kernel, route, route_reference, track_heading
 
 __all__ = ["Run", "check_inputs", "check_inputs_reference", "simulate", "step"]
 assert (TRUNCATED_MATES, TRUNCATED_THREATS) == (1, 2)  # step builds the mask from these bits
@@ -260,6 +263,12 @@ def _step_body(
         )
     ref = backend == "reference"
     n = state.n
+    if (
+        not ref and SMALL_STEP and n <= _BRUTE_FORCE_MAX_N and routed is None and clock is None
+        and controller is None and params.n_swarms == 1 and not params.any_scripted
+        and params.safety_tables is None and (rules is RULES or tuple(rules) == RULES)
+    ):  # fmt: skip
+        return _small(state, params)
     if params.n_swarms > 1:
         mates, threats = (mates_and_threats_reference if ref else mates_and_threats)(
             state.pos, state.swarm, params.detection, params.max_neighbors
@@ -394,6 +403,101 @@ def _step_body(
     return new
 
 
+#: a small swarm's whole step (one swarm, the default rules, no intruder, filter or controller)
+#: runs as one compiled call (:func:`_small_step`); False: always the general path (its oracle)
+SMALL_STEP = True
+
+
+@jit
+def _small_step(
+    pos, swarm, detection, k, waypoint, waypoints, first, last, origin, lookahead,
+    capture_radius, n_swarms, hold, speed, psi, gamma, partner, min_interval, collision_radius,
+    evasion_d, gamma_max, common, silent, weights, k_psi, k_gamma, psi_rate_max, gamma_rate_max,
+    dt, planar, psi_k, gamma_k, active_k, gain_k,
+):  # fmt: skip
+    """The general step's kernels for one swarm of at most ``_BRUTE_FORCE_MAX_N`` UAVs, in its
+    order, in one compiled call: the k-NN scan (mates only: no other group), the route, the
+    flight directions, the six rules and the blend (``rules.fused``), the move. The same
+    functions the general path calls one by one, so the same bits (tests/test_fused.py).
+    Returns ``(pos, psi, gamma, waypoint, truncated)``, the new state's arrays."""
+    n = pos.shape[0]
+    idx, _, _, over = _brute(pos, swarm, detection, 0, k)  # SAME
+    wp_out = np.empty_like(waypoint)
+    target = np.empty((n, 3))
+    _route_kernel(
+        pos, swarm, waypoint, waypoints, first, last, origin, lookahead, capture_radius, n_swarms,
+        hold, wp_out, target,
+    )  # fmt: skip
+    for r in range(gain_k.shape[0]):
+        for i in range(n):
+            gain_k[r, i] = 1.0
+    vel, dpsi, dgamma = np.empty((n, 3)), np.empty(n), np.empty(n)
+    worst = np.empty((n, 2 * _evasion._N_CAND + 1))
+    no_idx, no_dist = np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf)  # no threats
+    _fused(
+        True, pos, vel, speed, psi, gamma, swarm, idx, partner, target, min_interval,
+        collision_radius, no_idx, no_dist, evasion_d, gamma_max, common, silent, weights, worst,
+        psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
+    )  # fmt: skip
+    out_pos, out_psi, out_gamma = np.empty((n, 3)), np.empty(n), np.empty(n)
+    out_rp, out_rg = np.empty(n), np.empty(n)
+    none = np.full(n, np.nan)  # no override
+    _advance_serial(
+        pos, psi, gamma, speed, dpsi, dgamma, k_psi, k_gamma, psi_rate_max, gamma_rate_max,
+        gamma_max, dt, planar, none, none, out_pos, out_psi, out_gamma, out_rp, out_rg,
+    )  # fmt: skip
+    return out_pos, out_psi, out_gamma, wp_out, over
+
+
+_advance_serial = _advance_kernel.serial
+#: per params record, the arguments of :func:`_small_step` it gives (none is copied: an array
+#: changed in place is seen)
+_SMALL_ARGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _small_args(params: FlightParams) -> tuple:
+    args = _SMALL_ARGS.get(params)
+    if args is None:
+        n = params.n
+        silent = params.silent_rules if len(RULES) == len(params.rule_names) else None
+        args = _SMALL_ARGS[params] = (
+            params.waypoints.reshape(-1, 3), params.waypoint_first, params.waypoint_last,
+            params.route_origin, params.lookahead, params.capture_radius, int(params.n_swarms),
+            _holds(params.route_hold, n),
+            np.zeros(len(RULES), np.bool_) if silent is None else silent,
+            # no mechanism: the normal decision, which refers to the params' own arrays
+            None if params.any_mechanism else normal_decision(params),
+        )  # fmt: skip
+    return args
+
+
+def _small(state: SwarmState, params: FlightParams) -> SwarmState:
+    """:func:`_step_body` for a small swarm through :func:`_small_step` (see ``SMALL_STEP``)."""
+    wps, first, last, origin, lookahead, capture, n_swarms, hold, silent, decision = _small_args(
+        params
+    )
+    if decision is None:  # a mechanism, but one swarm: nothing detected (decide says so)
+        decision = decide(state.swarm, _no_threats(state.n), params)
+    rows = _rule_rows(len(RULES), state.n, fill=False)  # the call sets the gains
+    pos, psi, gamma, waypoint, over = _small_step(
+        state.pos, state.swarm, params.detection, int(params.max_neighbors), state.waypoint, wps,
+        first, last, origin, lookahead, capture, n_swarms, hold, state.speed, state.psi,
+        state.gamma, state.partner, decision.min_interval, params.collision_radius,
+        params.evasion, params.gamma_max, decision.common, silent, decision.weights,
+        params.k_psi, params.k_gamma, params.psi_rate_max, params.gamma_rate_max,
+        float(params.dt), bool(params.planar), *rows,
+    )  # fmt: skip
+    n_step = state.step + 1
+    partner = state.partner
+    if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:
+        partner = draw_partners(state.swarm, params.seed, n_step // params.follow_redraw_steps)
+    return SwarmState(
+        t=state.t + params.dt, step=n_step, pos=pos, psi=psi, gamma=gamma, speed=state.speed,
+        swarm=state.swarm, waypoint=waypoint, partner=partner, mode=decision.mode, safety=None,
+        knn_truncated=over.view(np.int8), off_table=None,
+    )  # fmt: skip
+
+
 #: the default rule table below the parallel threshold runs as one compiled call
 #: (``rules.fused``); False: always the multi-call path (the fused call's test oracle)
 FUSED_RULES = True
@@ -402,10 +506,13 @@ FUSED_RULES = True
 _ROWS = threading.local()
 
 
-def _rule_rows(r: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The ``[R, N]`` rows every rule writes (angles, active, gain = 1), kept from step to step
-    per thread: nothing the step returns refers to them, and fresh pages for 6 x 25 bytes per
-    UAV cost more than the rules at a million UAVs on a loaded machine (page faults)."""
+def _rule_rows(
+    r: int, n: int, fill: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ``[R, N]`` rows every rule writes (angles, active, gain = 1; ``fill`` False: the
+    caller sets the gains), kept from step to step per thread: nothing the step returns refers
+    to them, and fresh pages for 6 x 25 bytes per UAV cost more than the rules at a million UAVs
+    on a loaded machine (page faults)."""
     rows = getattr(_ROWS, "rows", None)
     if rows is None or rows[0].shape != (r, n):
         rows = _ROWS.rows = (
@@ -414,7 +521,8 @@ def _rule_rows(r: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
             np.empty((r, n), np.bool_),
             np.empty((r, n)),
         )
-    rows[3].fill(1.0)
+    if fill:
+        rows[3].fill(1.0)
     return rows
 
 
