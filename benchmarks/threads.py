@@ -12,7 +12,10 @@ started beside it) and in a "busy" block, with one competing process spinning
 ``set_threads(1)`` and ``set_threads(2)``, step by step, so a change of load hits both; the
 medians are compared. The 2-thread setting runs as the package runs it: the step's tuner
 (``threads.TUNER``) may pick the serial builds when they are faster (``--no-tune``: always the
-parallel builds above the work threshold). The load average is recorded before each block.
+parallel builds above the work threshold). The tuner's first trial at each size (``2 x trial``
+steps at 2 threads, half of them serial) runs in the warm-up: timed, its serial steps would sit
+among the 2-thread ones and pull their median toward the 1-thread time. The timed steps are the
+setting it chose. The load average is recorded before each block.
 
 Targets (checked for the layer the package picks by default, the first of ``--layers``):
 
@@ -65,7 +68,11 @@ def _measure(n: int, repeats: int, warmup: int) -> dict:
     state, params = _build(n)
     for th in (1, 2):
         sg.set_threads(th)
-        for _ in range(warmup):
+        # at 2 threads, also the tuner's first trial at this size (``trial`` steps per setting,
+        # half of them serial): timed, its serial steps would sit among the 2-thread ones and
+        # pull their median toward the 1-thread time; the trial's cost is its own line below
+        extra = 2 * sg.threads.TUNER.trial if th == 2 and sg.threads.STATE.tune else 0
+        for _ in range(warmup + extra):
             state = sg.step(state, params)
     times: dict[int, list[float]] = {1: [], 2: []}
     for _ in range(steps_for(n, repeats)):
