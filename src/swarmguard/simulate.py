@@ -86,6 +86,7 @@ def _bad(what: str, expected: str, got) -> ValueError:
 #: params already checked to have N rows in every per-UAV array: params -> N
 _PARAMS_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _STATE_ARRAYS = ("psi", "gamma", "speed", "swarm", "waypoint", "partner")
+_F64, _I64 = np.dtype(np.float64), np.dtype(np.int64)
 
 
 @kernel(cost=2)  # a dozen comparisons per UAV
@@ -119,15 +120,18 @@ def check_inputs(state: SwarmState, params: FlightParams) -> None:
     what failed and raises.
     """
     pos = state.pos
-    ok = isinstance(pos, np.ndarray) and pos.ndim == 2 and pos.shape[1] == 3
-    ok = ok and pos.dtype == np.float64
+    # dtype identity is the fast test (np.dtype("float64") is a singleton): any other dtype
+    # object, equal or not, goes to the reference, which decides
+    ok = type(pos) is np.ndarray and pos.ndim == 2 and pos.shape[1] == 3 and pos.dtype is _F64
     n = pos.shape[0] if ok else -1
-    for name in _STATE_ARRAYS if ok else ():
-        a = getattr(state, name)
-        want = np.float64 if name in ("psi", "gamma", "speed") else np.int64
-        if not (isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == want):
-            ok = False
-            break
+    if ok:
+        for a, want in (
+            (state.psi, _F64), (state.gamma, _F64), (state.speed, _F64), (state.swarm, _I64),
+            (state.waypoint, _I64), (state.partner, _I64),
+        ):  # fmt: skip
+            if not (type(a) is np.ndarray and a.shape == (n,) and a.dtype is want):
+                ok = False
+                break
     ok = ok and _PARAMS_ROWS.get(params) == n
     if ok and n and _any_bad(
         pos, state.psi, state.gamma, state.speed, state.swarm, state.waypoint, state.partner,
@@ -236,6 +240,14 @@ def _step(
     output). A compiled step above the parallel threshold is timed for the thread tuner
     (``threads.TUNER``), which decides whether its kernels may use their parallel builds."""
     if backend == "compiled":
+        if (
+            SMALL_STEP and state.pos.shape[0] <= _BRUTE_FORCE_MAX_N and routed is None
+            and clock is None and controller is None and params.n_swarms == 1
+            and not params.any_scripted and params.safety_tables is None
+            and (rules is RULES or tuple(rules) == RULES)
+            and params.weights.shape == (state.pos.shape[0], len(RULES))
+        ):  # fmt: skip
+            return _small(state, params)  # all serial: nothing for the tuner to time
         token = _threads.TUNER.begin(state.n * (int(params.max_neighbors) + 4))
         if token is not None:
             t0 = time.perf_counter()
@@ -263,12 +275,6 @@ def _step_body(
         )
     ref = backend == "reference"
     n = state.n
-    if (
-        not ref and SMALL_STEP and n <= _BRUTE_FORCE_MAX_N and routed is None and clock is None
-        and controller is None and params.n_swarms == 1 and not params.any_scripted
-        and params.safety_tables is None and (rules is RULES or tuple(rules) == RULES)
-    ):  # fmt: skip
-        return _small(state, params)
     if params.n_swarms > 1:
         mates, threats = (mates_and_threats_reference if ref else mates_and_threats)(
             state.pos, state.swarm, params.detection, params.max_neighbors
@@ -467,25 +473,23 @@ def _small_args(params: FlightParams) -> tuple:
             np.zeros(len(RULES), np.bool_) if silent is None else silent,
             # no mechanism: the normal decision, which refers to the params' own arrays
             None if params.any_mechanism else normal_decision(params),
+            int(params.max_neighbors), float(params.dt), bool(params.planar),
         )  # fmt: skip
     return args
 
 
 def _small(state: SwarmState, params: FlightParams) -> SwarmState:
     """:func:`_step_body` for a small swarm through :func:`_small_step` (see ``SMALL_STEP``)."""
-    wps, first, last, origin, lookahead, capture, n_swarms, hold, silent, decision = _small_args(
-        params
-    )
+    *route_args, silent, decision, k, dt, planar = _small_args(params)
     if decision is None:  # a mechanism, but one swarm: nothing detected (decide says so)
         decision = decide(state.swarm, _no_threats(state.n), params)
     rows = _rule_rows(len(RULES), state.n, fill=False)  # the call sets the gains
     pos, psi, gamma, waypoint, over = _small_step(
-        state.pos, state.swarm, params.detection, int(params.max_neighbors), state.waypoint, wps,
-        first, last, origin, lookahead, capture, n_swarms, hold, state.speed, state.psi,
-        state.gamma, state.partner, decision.min_interval, params.collision_radius,
+        state.pos, state.swarm, params.detection, k, state.waypoint, *route_args, state.speed,
+        state.psi, state.gamma, state.partner, decision.min_interval, params.collision_radius,
         params.evasion, params.gamma_max, decision.common, silent, decision.weights,
-        params.k_psi, params.k_gamma, params.psi_rate_max, params.gamma_rate_max,
-        float(params.dt), bool(params.planar), *rows,
+        params.k_psi, params.k_gamma, params.psi_rate_max, params.gamma_rate_max, dt, planar,
+        *rows,
     )  # fmt: skip
     n_step = state.step + 1
     partner = state.partner
