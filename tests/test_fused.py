@@ -159,3 +159,16 @@ def test_the_small_step_is_only_for_one_swarm_of_few_uavs_and_the_default_path(m
     swarmguard.step(state, params, rules=tuple(reversed(swarmguard.RULES)))  # another table
     swarmguard.step(state, params, backend="reference")
     swarmguard.step(state, params, clock=[])  # the decision timed: the general path
+
+
+@pytest.mark.parametrize("count", [10, 200])
+def test_the_steps_own_output_passes_the_fast_input_check(monkeypatch, count):
+    # the NumPy check is the slow path for inputs the compiled pass cannot vouch for: a state
+    # the step made (arrays allocated by the kernels) must never need it
+    state, params = _one_swarm(count, True)
+    state = swarmguard.step(state, params)  # the params' rows checked once, by the reference
+    monkeypatch.setattr(
+        sim, "check_inputs_reference", lambda *a: pytest.fail("slow input check taken")
+    )
+    for _ in range(25):  # partners redrawn at step 20
+        state = swarmguard.step(state, params)

@@ -86,7 +86,6 @@ def _bad(what: str, expected: str, got) -> ValueError:
 #: params already checked to have N rows in every per-UAV array: params -> N
 _PARAMS_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _STATE_ARRAYS = ("psi", "gamma", "speed", "swarm", "waypoint", "partner")
-_F64, _I64 = np.dtype(np.float64), np.dtype(np.int64)
 
 
 @kernel(cost=2)  # a dozen comparisons per UAV
@@ -120,18 +119,15 @@ def check_inputs(state: SwarmState, params: FlightParams) -> None:
     what failed and raises.
     """
     pos = state.pos
-    # dtype identity is the fast test (np.dtype("float64") is a singleton): any other dtype
-    # object, equal or not, goes to the reference, which decides
-    ok = type(pos) is np.ndarray and pos.ndim == 2 and pos.shape[1] == 3 and pos.dtype is _F64
+    ok = isinstance(pos, np.ndarray) and pos.ndim == 2 and pos.shape[1] == 3
+    ok = ok and pos.dtype == np.float64
     n = pos.shape[0] if ok else -1
-    if ok:
-        for a, want in (
-            (state.psi, _F64), (state.gamma, _F64), (state.speed, _F64), (state.swarm, _I64),
-            (state.waypoint, _I64), (state.partner, _I64),
-        ):  # fmt: skip
-            if not (type(a) is np.ndarray and a.shape == (n,) and a.dtype is want):
-                ok = False
-                break
+    for name in _STATE_ARRAYS if ok else ():
+        a = getattr(state, name)
+        want = np.float64 if name in ("psi", "gamma", "speed") else np.int64
+        if not (isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == want):
+            ok = False
+            break
     ok = ok and _PARAMS_ROWS.get(params) == n
     if ok and n and _any_bad(
         pos, state.psi, state.gamma, state.speed, state.swarm, state.waypoint, state.partner,
