@@ -46,7 +46,7 @@ def test_a_target_not_measured_is_visible_but_does_not_fail():
 
 
 def test_every_benchmark_with_a_target_uses_the_shared_helper():
-    for name in ("step", "hji", "runtime", "safety_step", "size_study", "threads"):
+    for name in ("step", "hji", "runtime", "safety_step", "size_study", "threads", "orca"):
         text = (BENCHMARKS / f"{name}.py").read_text()
         assert "from targets import" in text and "exit_status(" in text, name
         assert "def exit_status" not in text, name
@@ -103,6 +103,21 @@ def test_threads_benchmark_checks_busy_and_idle():
     assert [line.split(":")[0] for line in lines] == ["- PASS", "- FAIL", "- PASS"]  # idle 1.82x
     res["blocks"]["idle"]["rows"] = [row(100_000, 100.0, 70.0)]  # 1.43x < 1.6x
     assert "idle, N=100,000" in _status(bench.checks(res))[1]
+
+
+def test_orca_benchmark_checks_every_size_and_the_2x_from_10000():
+    orca = pytest.importorskip("orca")
+    row = lambda n, ratio: {"n": n, "ratio": ratio, "orca_ms": ratio, "swarmguard_ms": 1.0}  # noqa: E731
+    rows = [row(10, 1.2), row(100, 0.9), row(10_000, 1.8), row(100_000, 2.5)]
+    lines = orca.checks(rows)
+    status, err = _status(lines)
+    assert status == 1
+    assert [line.split(":")[0] for line in lines] == [
+        "- PASS", "- FAIL", "- PASS", "- FAIL", "- PASS", "- PASS",
+    ]  # fmt: skip
+    assert "N=100: swarmguard step faster" in err and "N=10,000: swarmguard step >= 2x" in err
+    status, err = _status(orca.checks([row(1_000, 3.0)]))  # 10 and 100,000 left out
+    assert status == 0 and err.count("TARGET NOT MEASURED") == 2
 
 
 def test_step_benchmark_checks_the_million():
