@@ -6,6 +6,10 @@
 With ``--threads`` the profile is taken once per thread count (``set_threads``; the tuner off, so
 2 threads run the parallel builds above the work threshold), the blocks one after the other, and
 a last table puts each function's time per step side by side (its ratio: how it scaled).
+``--cpu`` profiles the process's CPU time instead of the wall clock (``time.process_time``: both
+threads' time; on a loaded machine the wall clock mostly measures the wait for a core): a
+parallel kernel that scales shows about the same CPU time at 2 threads as at 1, and serial work
+shows as the same time in both.
 
 benchmarks/step.py's workload. Each compiled kernel shows up as one Python-level call, so the
 table's ``tottime`` of a kernel is its whole run time. No target (a study): exits 0.
@@ -33,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--top", type=int, default=14)
     ap.add_argument("--threads", help="thread counts to profile one after the other, e.g. 1,2")
+    ap.add_argument("--cpu", action="store_true", help="profile CPU time, not wall time")
     args = ap.parse_args(argv)
     counts = [None]
     if args.threads:
@@ -55,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
             times.append(time.perf_counter() - t0)
         print(f"step median {np.median(times) * 1e3:.1f} ms over {args.steps} steps; "
               f"threads {sg.threads.settings()}; tuner {sg.threads.TUNER.choices()}")  # fmt: skip
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.process_time) if args.cpu else cProfile.Profile()
         prof.enable()
         for _ in range(args.steps):
             state = sg.step(state, params)
@@ -70,9 +75,10 @@ def main(argv: list[str] | None = None) -> int:
         })  # fmt: skip
     if len(counts) > 1:
         a, b = counts[0], counts[-1]
-        print(f"| ms per step | {a} thread(s) | {b} thread(s) | ratio |")
+        unit = "CPU ms" if args.cpu else "ms"
+        print(f"| {unit} per step (functions) | {a} thread(s) | {b} thread(s) | ratio |")
         print("|---|---:|---:|---:|")
-        print(f"| step (median) | {per_call[a][0] * 1e3:.2f} | {per_call[b][0] * 1e3:.2f} "
+        print(f"| step (median, wall ms) | {per_call[a][0] * 1e3:.2f} | {per_call[b][0] * 1e3:.2f} "
               f"| {per_call[a][0] / per_call[b][0]:.2f} |")  # fmt: skip
         names = set(per_call[a][1]) | set(per_call[b][1])
         top = sorted(names, key=lambda k: -max(per_call[a][1].get(k, 0), per_call[b][1].get(k, 0)))
