@@ -151,7 +151,7 @@ def test_the_one_call_small_step_equals_the_general_step_and_the_reference(
 
 def test_the_small_step_is_only_for_one_swarm_of_few_uavs_and_the_default_path(monkeypatch):
     monkeypatch.setattr(sim, "_small_step", lambda *a: pytest.fail("one-call path taken"))
-    state, params = _crossing("member", 8)  # two swarms: threats sensed
+    state, params = swarmguard.build(swarmguard.load_scenario("crossing"))  # two swarms
     swarmguard.step(state, params)
     state, params = _one_swarm(97, True)  # above the brute-force size
     swarmguard.step(state, params)
