@@ -29,6 +29,8 @@ __all__ = [
     "lattice_side",
     "load_scenario",
     "parse_scenario",
+    "read_scenario",
+    "validate_with",
 ]
 
 
@@ -345,16 +347,15 @@ def apply_override(raw: dict[str, Any], key: str, value: Any) -> None:
         nodes = nxt
 
 
-def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path, and validate it.
-
-    Args:
-        overrides: dotted keys to set before validation, e.g. ``{"simulation.seed": 3}`` or
-            ``{"swarms[*].mechanism": "member"}`` (see :func:`apply_override`).
+def read_scenario(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
+    """The parsed TOML of a built-in scenario (by name) or of a file (by path), not validated yet,
+    and its source (the name, or the path): what :func:`load_scenario` validates. A study reads
+    its base scenario once with it and validates a copy per case, rather than reading the file
+    (and every built-in's description) again for each case.
 
     Raises:
-        ScenarioError: the file is missing, unreadable, not UTF-8 text, not TOML, nested too
-            deeply, or a value is wrong; the message names the key, the value and what was expected.
+        ScenarioError: the file is missing, unreadable, not UTF-8 text, not TOML, or nested too
+            deeply.
     """
     path = Path(name_or_path)
     name = str(name_or_path)
@@ -370,13 +371,35 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     else:
         raise ScenarioError("scenario", name, f"a TOML file or one of: {', '.join(known)}")
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text), source
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("toml", source, f"valid TOML ({exc})") from None
     except RecursionError:
         raise ScenarioError(
             "toml", source, "TOML nested less deeply (the parser overflowed)"
         ) from None
+
+
+def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path, and validate it.
+
+    Args:
+        overrides: dotted keys to set before validation, e.g. ``{"simulation.seed": 3}`` or
+            ``{"swarms[*].mechanism": "member"}`` (see :func:`apply_override`).
+
+    Raises:
+        ScenarioError: the file is missing, unreadable, not UTF-8 text, not TOML, nested too
+            deeply, or a value is wrong; the message names the key, the value and what was expected.
+    """
+    raw, source = read_scenario(name_or_path)
+    return validate_with(raw, source, overrides)
+
+
+def validate_with(
+    raw: dict[str, Any], source: str, overrides: dict[str, Any] | None = None
+) -> Scenario:
+    """Apply ``overrides`` (dotted keys, :func:`apply_override`) to ``raw`` in place and validate
+    it (:func:`parse_scenario`); ``raw`` as :func:`read_scenario` gives it."""
     if overrides is not None and not isinstance(overrides, dict):
         raise ScenarioError(
             "overrides",

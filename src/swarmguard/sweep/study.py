@@ -34,6 +34,7 @@ study (:mod:`.store`).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
@@ -43,7 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..scenario import ScenarioError, load_scenario
+from ..scenario import ScenarioError
+from ..scenario.load import read_scenario, validate_with
 
 __all__ = ["Case", "Study", "case_key", "load_study", "study_from_dict"]
 
@@ -199,6 +201,11 @@ def study_from_dict(
     if count > MAX_CASES:
         raise ScenarioError("grid", f"{count} cases", f"at most {MAX_CASES} cases", source)
 
+    # the base scenario read once; each case validates a copy of it with its overrides
+    try:
+        base_raw, base_source = read_scenario(scenario)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.key, exc.value, exc.expected, source) from None
     entries = listed or [{}]
     grid_axes = list(grid)
     cases = []
@@ -217,7 +224,7 @@ def study_from_dict(
                 over["simulation.seed"] = seed
                 where = ",".join(f"{a}={_label(v)}" for a, v in params.items())
                 try:
-                    sc = load_scenario(scenario, over)
+                    sc = validate_with(copy.deepcopy(base_raw), base_source, over)
                 except ScenarioError as exc:
                     raise ScenarioError(
                         exc.key, exc.value, f"{exc.expected} (in case {where})", source
