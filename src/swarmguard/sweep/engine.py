@@ -213,13 +213,15 @@ def run_batch(
     sink: Any = None,
     one_thread: bool = True,
     each: Callable[[str, dict], None] | None = None,
+    close: bool = True,
 ) -> dict[str, dict]:
     """Run the cases of one task in turn (on a worker): key -> :func:`call_case`'s dict, with
     ``"stored"`` (whether ``sink`` wrote it here) and ``"first"`` (the process's first case).
 
     With a ``sink`` that this process reaches (``sink.reachable()``), each case is handed to
-    ``sink.add`` the moment it finishes (durable at once) and the batch is closed with
-    ``sink.close`` at the end. A task that Dask runs again (its worker died) first takes back from
+    ``sink.add`` the moment it finishes (durable at once) and, with ``close``, the batch is closed
+    with ``sink.close`` at the end (on a cluster the client closes it when the batch's results
+    arrive, off the worker's path: see :func:`map_cases`). A task that Dask runs again (its worker died) first takes back from
     ``sink.recover`` the cases its earlier attempt finished: they are neither computed nor written
     twice. ``each(key, result)`` is called after each case (the plain loop's progress).
     """
@@ -240,7 +242,7 @@ def run_batch(
         out[key] = res
         if each is not None:
             each(key, res)
-    if stored:
+    if stored and close:
         sink.close(batch_id)
     return out
 
@@ -361,9 +363,14 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
                     part = take(state["slots"]) if state["reach"] else [pending.pop()]
                     bid = f"{token}-{state['n']}"
                     state["n"] += 1
+                    # the batch's Parquet file is written here, not on the worker (close=False):
+                    # the worker goes straight on to its next batch while this process, idle
+                    # otherwise, folds the journal (~5 ms, and the first Parquet write of a process
+                    # ~0.2-0.5 s of pyarrow's set-up)
                     future = client.submit(
-                        run_batch, fn, part, bid, sink, key=f"swarmguard-batch-{bid}", pure=False
-                    )
+                        run_batch, fn, part, bid, sink, key=f"swarmguard-batch-{bid}", pure=False,
+                        close=False,
+                    )  # fmt: skip
                     inflight[future.key] = (bid, part)
                     stream.add(future)
 
@@ -374,6 +381,8 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
                     got = out
                     if sink is not None and not all(r["stored"] for r in got.values()):
                         state["reach"] = False  # the workers do not see the store: 1 case a task
+                    if sink is not None and any(r["stored"] for r in got.values()):
+                        sink.close(bid)  # the worker journalled its cases: into one Parquet file
                 else:  # the task itself failed: its worker died too often (KilledWorker)
                     got = dict(sink.recover(bid)) if sink is not None else {}
                     if got:
