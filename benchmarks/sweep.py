@@ -88,6 +88,25 @@ def _engine(study, workers: int, folder: Path) -> tuple[float, float]:
     return elapsed, _cpu() - c0
 
 
+def plain(study_file: Path, out: Path) -> None:
+    """``--plain STUDY OUT``: the plain loop as a whole process, the other side of
+    ``swarmguard sweep STUDY --out OUT``: it pays the same interpreter start, imports and study
+    validation, loads the kernels itself (on one thread, as the engine's workers), keeps every
+    case's result, and writes them at the end as one Parquet file (where the engine writes a row
+    per case as it finishes): the same cases, the same results, no engine."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    import swarmguard
+    from swarmguard.sweep import load_study, run_case
+
+    swarmguard.set_threads(1)
+    study = load_study(study_file)
+    rows = [{"case_id": c.id, **run_case(c.payload)} for c in study.cases]
+    out.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.Table.from_pylist(rows), out / "results.parquet")
+
+
 def _half(cases: int, duration: float, half: int) -> None:
     """A ``loop-2`` process: its half of the study, timed from the line on stdin."""
     from swarmguard.sweep import run_case
@@ -234,7 +253,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3, help="rounds (medians over them)")
     p.add_argument("--json", type=Path, help="also write the numbers here")
     p.add_argument("--half", type=int, choices=(0, 1), help=argparse.SUPPRESS)  # a loop-2 process
+    p.add_argument(
+        "--plain", nargs=2, type=Path, metavar=("STUDY", "OUT"),
+        help="only run STUDY (a study file) in a plain loop, as a whole process, results into OUT "
+        "(the reference for timing `swarmguard sweep STUDY --out OUT` from outside)",
+    )  # fmt: skip
+    p.add_argument(
+        "--write-study", type=Path, metavar="FILE",
+        help="only write the benchmark's study (--cases, --duration) as a study file",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    if args.plain is not None:
+        plain(*args.plain)
+        return 0
+    if args.write_study is not None:
+        args.write_study.write_text(
+            f'name = "bench"\nscenario = "single-swarm"\nseeds = {args.cases}\n'
+            f'measure = "summary"\n\n[set]\n"simulation.duration" = {args.duration!r}\n'
+        )
+        return 0
     if args.cases < 2 or args.repeats < 1 or not args.duration > 0:
         p.error("expected --cases >= 2, --repeats >= 1, --duration > 0")
     if args.half is not None:

@@ -760,9 +760,10 @@ def _cmd_runtime(args, claim) -> int:
     )
 
 
-def _run_study(args, study) -> dict:
+def _run_study(args, study, cluster=None) -> dict:
     """Run ``study`` into the store ``args.out`` with a progress bar (cases done, failed, time
-    left); on Ctrl-C or SIGTERM say that the finished cases are kept, and exit 130."""
+    left); on Ctrl-C or SIGTERM say that the finished cases are kept, and exit 130. ``cluster``:
+    a local cluster already starting (``sweep.LocalStart``), or None."""
     from . import sweep
 
     sweep.check_scheduler(args.scheduler)
@@ -784,7 +785,7 @@ def _run_study(args, study) -> dict:
     try:
         return sweep.run_study(
             study, args.out, args.scheduler, args.workers, args.overwrite,
-            None if args.quiet else progress, notes,
+            None if args.quiet else progress, notes, cluster=cluster,
         )  # fmt: skip
     except KeyboardInterrupt:
         if bar is not None:
@@ -813,8 +814,18 @@ def _counts_line(study, counts: dict) -> str:
 def _cmd_sweep(args, claim) -> int:
     from . import sweep
 
-    study = sweep.load_study(args.study)
-    counts = _run_study(args, study)
+    raw, text = sweep.read_study(args.study)
+    cluster = None
+    if args.scheduler is None and (args.overwrite or not sweep.is_store(args.out)):
+        # a new store on a local cluster: the cluster starts (its workers spawn and import)
+        # while this process validates every case's scenario
+        cluster = sweep.LocalStart(args.workers)
+    try:
+        study = sweep.study_from_dict(raw, Path(args.study).parent, str(args.study), text)
+        counts = _run_study(args, study, cluster)
+    finally:
+        if cluster is not None:
+            cluster.close()  # a no-op after the study ran; a bad study stops it here
     if not args.quiet:
         print(_counts_line(study, counts))
         print(f"results: {args.out}/ (swarmguard.sweep.load_results / load_dataset)")

@@ -22,6 +22,7 @@ Other experiments put their own case functions on the same engine with
 from .engine import (
     SERIAL,
     CaseFailed,
+    LocalStart,
     SchedulerError,
     batch_size,
     call_case,
@@ -31,13 +32,14 @@ from .engine import (
 )
 from .measures import MEASURES, run_case
 from .store import StudyChanged, is_store, load_dataset, load_results, run_study, stored_rows
-from .study import Case, Study, case_key, load_study, study_from_dict
+from .study import Case, Study, case_key, load_study, read_study, study_from_dict
 
 __all__ = [
     "MEASURES",
     "SERIAL",
     "Case",
     "CaseFailed",
+    "LocalStart",
     "SchedulerError",
     "Study",
     "StudyChanged",
@@ -51,6 +53,7 @@ __all__ = [
     "load_study",
     "map_cases",
     "map_values",
+    "read_study",
     "run_case",
     "run_study",
     "stored_rows",

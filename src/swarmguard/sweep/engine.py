@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -46,6 +47,7 @@ from typing import Any
 __all__ = [
     "SERIAL",
     "CaseFailed",
+    "LocalStart",
     "SchedulerError",
     "batch_size",
     "call_case",
@@ -174,6 +176,42 @@ def _start_local(workers: int, LocalCluster, logging):
     )  # fmt: skip
 
 
+class LocalStart:
+    """A local cluster of ``workers`` one-thread processes, starting in a background thread from
+    the moment this is made: its start (importing Dask here, spawning the workers, which import
+    Dask and the case function's modules: about a second) overlaps what the caller does meanwhile
+    (validating the study, opening the store). :meth:`get` waits for it (and raises what the
+    start raised); :meth:`close` waits for it too and closes it (idempotent). Hand it to
+    :func:`map_cases` (``cluster=``), which uses it in place of starting one and closes it."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = max(1, int(workers or os.cpu_count() or 1))
+        self._box: dict[str, Any] = {}
+        self._thread = threading.Thread(
+            target=self._start, name="swarmguard-cluster-start", daemon=True
+        )
+        self._thread.start()
+
+    def _start(self) -> None:
+        try:
+            self._box["cluster"] = _local_cluster(self.workers)
+        except BaseException as exc:  # handed to whoever waits for the cluster
+            self._box["error"] = exc
+
+    def get(self):
+        """The started ``LocalCluster`` (waits for its start)."""
+        self._thread.join()
+        if "error" in self._box:
+            raise self._box["error"]
+        return self._box["cluster"]
+
+    def close(self) -> None:
+        self._thread.join()
+        cluster = self._box.pop("cluster", None)
+        if cluster is not None:
+            cluster.close()
+
+
 #: the work a Dask task aims at [s]: short cases go several to a task, so Dask's own cost per task
 #: (scheduling, bookkeeping, one message each way, ~1 ms) is paid once for many cases
 TASK_SECONDS = 0.5
@@ -221,9 +259,10 @@ def run_batch(
     With a ``sink`` that this process reaches (``sink.reachable()``), each case is handed to
     ``sink.add`` the moment it finishes (durable at once) and, with ``close``, the batch is closed
     with ``sink.close`` at the end (on a cluster the client closes it when the batch's results
-    arrive, off the worker's path: see :func:`map_cases`). A task that Dask runs again (its worker died) first takes back from
-    ``sink.recover`` the cases its earlier attempt finished: they are neither computed nor written
-    twice. ``each(key, result)`` is called after each case (the plain loop's progress).
+    arrive, off the worker's path: see :func:`map_cases`). A task that Dask runs again (its
+    worker died) first takes back from ``sink.recover`` the cases its earlier attempt finished:
+    they are neither computed nor written twice. ``each(key, result)`` is called after each case
+    (the plain loop's progress).
     """
     stored = sink is not None and sink.reachable()
     done = sink.recover(batch_id) if stored else {}
@@ -263,12 +302,15 @@ def map_cases(
     workers: int | None = None,
     sink: Any = None,
     batch: int | None = None,
+    cluster: LocalStart | None = None,
 ) -> dict[str, dict]:
     """Run ``fn`` on every ``(key, payload)`` of ``items`` (keys unique) and return key -> result
     (:func:`call_case`'s dict), calling ``on_result(key, result)`` for each finished case.
 
     ``scheduler`` and ``workers``: see the module doc (``workers`` counts local-cluster processes;
-    ignored with an address or ``"serial"``). ``fn`` must be importable by the workers (a
+    ignored with an address or ``"serial"``). ``cluster``: with ``scheduler`` None, a local cluster
+    already starting (:class:`LocalStart`) to run on instead of starting one; it is closed at the
+    end either way. ``fn`` must be importable by the workers (a
     module-level function, or a ``functools.partial`` of one).
 
     Cases go to the cluster in tasks of several cases (:func:`batch_size`, sized from the measured
@@ -315,6 +357,8 @@ def map_cases(
             client_part["id"], client_part["count"] = f"{token}-client-{client_part['n']}", 0
 
     if not items:
+        if cluster is not None:
+            cluster.close()
         return results
     pending = list(reversed(items))  # popped from the end: study order
 
@@ -330,20 +374,24 @@ def map_cases(
                 run_batch(fn, part, f"{token}-{n}", sink, False, done)
                 n += 1
             return results
-        _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
+        _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done, cluster)
     finally:
+        if cluster is not None:
+            cluster.close()
         if sink is not None:
             flush_client()
     return results
 
 
-def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done) -> None:
+def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done, start) -> None:
     """The Dask side of :func:`map_cases`: tasks handed out as results come back."""
     from distributed import Client, as_completed
 
     cluster = None
     if scheduler is None:
-        cluster = _local_cluster(max(1, int(workers or os.cpu_count() or 1)))
+        if start is None:
+            start = LocalStart(workers)
+        cluster = start.get()
     try:
         target = cluster if cluster is not None else scheduler
         with Client(target, timeout=CONNECT_TIMEOUT, set_as_default=False) as client:
@@ -396,8 +444,8 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
                     done(key, got[key])
                 submit()
     finally:
-        if cluster is not None:
-            cluster.close()
+        if start is not None:
+            start.close()
 
 
 def map_values(

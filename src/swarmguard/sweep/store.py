@@ -54,7 +54,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..io import MARKER, OutputError, dumps_json, reserve
-from .engine import map_cases
+from .engine import LocalStart, map_cases
 from .study import Study
 
 __all__ = [
@@ -363,6 +363,7 @@ def run_study(
     fn: Callable[[Any], dict] | None = None,
     batch: int | None = None,
     worker_writes: bool | None = None,
+    cluster: Any = None,
 ) -> dict[str, int]:
     """Run ``study`` into the store ``out`` and return ``{"cases", "skipped", "computed",
     "failed"}`` (unique cases: two ids of one meaning are computed once).
@@ -376,13 +377,34 @@ def run_study(
     workers write the cases to the store themselves (default: where they see its folder; False:
     one case per task, written here as it arrives). The folder's lock is held throughout, so a
     second sweep into the same folder fails at once.
+
+    On a local cluster (``scheduler`` None) the cluster starts in the background while the store
+    is set up (:class:`~swarmguard.sweep.engine.LocalStart`): at once for a new store (every case
+    is to run), once the finished cases are known for a restart (none may be left). ``cluster``:
+    a :class:`~swarmguard.sweep.engine.LocalStart` the caller began earlier (the CLI, before it
+    validates the study), used instead; it is closed at the end either way.
     """
-    from .. import __version__
     from .measures import run_case
 
     fn = run_case if fn is None else fn
     out = Path(out)
     resume = out.is_dir() and is_store(out) and not overwrite
+    if cluster is None and scheduler is None and not resume:
+        cluster = LocalStart(workers)  # every case is to run: start it while the store opens
+    try:
+        return _run_study(study, out, scheduler, workers, overwrite, progress, notes, fn, batch,
+                          worker_writes, cluster, resume)  # fmt: skip
+    finally:
+        if cluster is not None:
+            cluster.close()  # a no-op when the engine closed it; here for an error on the way
+
+
+def _run_study(
+    study, out, scheduler, workers, overwrite, progress, notes, fn, batch, worker_writes, cluster,
+    resume,
+) -> dict[str, int]:  # fmt: skip
+    from .. import __version__
+
     with reserve(out, overwrite or resume, notes) as full:
         _start(full, fresh=overwrite and full.exists())
         _fold(full)
@@ -420,7 +442,9 @@ def run_study(
             probe = full / ".probe"
             probe.write_text(token)
             sink = Sink(str(_cases_dir(full)), str(probe), token)
-        map_cases(functools.partial(_unwrap, fn), todo, tick, scheduler, workers, sink, batch)
+        map_cases(
+            functools.partial(_unwrap, fn), todo, tick, scheduler, workers, sink, batch, cluster
+        )
     return {
         "cases": total, "skipped": total - len(todo), "computed": len(todo),
         "failed": state["failed"],

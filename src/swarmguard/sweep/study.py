@@ -47,7 +47,7 @@ from typing import Any
 from ..scenario import ScenarioError
 from ..scenario.load import read_scenario, validate_with
 
-__all__ = ["Case", "Study", "case_key", "load_study", "study_from_dict"]
+__all__ = ["Case", "Study", "case_key", "load_study", "read_study", "study_from_dict"]
 
 #: study keys at the top level of the file
 _TOP = {"name", "scenario", "seeds", "measure", "set", "grid", "cases", "measure_options"}
@@ -235,8 +235,9 @@ def study_from_dict(
     return Study(name, tuple(cases), axes, measure, text, source)
 
 
-def load_study(path: str | Path) -> Study:
-    """Read and validate a study file (see the module doc); raises ScenarioError."""
+def read_study(path: str | Path) -> tuple[dict[str, Any], str]:
+    """A study file's parsed TOML and its text, not validated yet (:func:`load_study` validates
+    it); raises ScenarioError when the file is unreadable or not TOML."""
     path = Path(path)
     source = str(path)
     try:
@@ -245,7 +246,12 @@ def load_study(path: str | Path) -> Study:
         why = getattr(exc, "strerror", None) or str(exc)
         raise ScenarioError("study", source, f"a readable UTF-8 TOML file ({why})") from None
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("toml", source, f"valid TOML ({exc})") from None
-    return study_from_dict(raw, path.parent, source, text)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file (see the module doc); raises ScenarioError."""
+    raw, text = read_study(path)
+    return study_from_dict(raw, Path(path).parent, str(path), text)
