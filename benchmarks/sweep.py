@@ -72,9 +72,38 @@ def _loop(study) -> tuple[float, float]:
     from swarmguard.sweep import run_case
 
     c0, t0 = _cpu(), time.perf_counter()
-    for c in study.cases:
-        run_case(c.payload)
-    return time.perf_counter() - t0, _cpu() - c0
+    results = [run_case(c.payload) for c in study.cases]  # kept, as the engine keeps them
+    elapsed = time.perf_counter() - t0
+    if len(results) != len(study):
+        raise SystemExit("loop: a case is missing")
+    return elapsed, _cpu() - c0
+
+
+def _process(argv: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds of a whole process (``argv``) and every process it started and
+    reaped (the CLI's cluster workers), from its start to its exit."""
+    import subprocess
+
+    def children() -> float:
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return kids.ru_utime + kids.ru_stime
+
+    c0, t0 = children(), time.perf_counter()
+    done = subprocess.run(argv, capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise SystemExit(f"{argv[:3]}...: exit {done.returncode}: {done.stderr[-400:]}")
+    return elapsed, children() - c0
+
+
+def _plain_process(study_file: Path, folder: Path) -> tuple[float, float]:
+    return _process([sys.executable, __file__, "--plain", str(study_file), str(folder / "plain")])
+
+
+def _sweep_process(study_file: Path, folder: Path) -> tuple[float, float]:
+    cli = Path(sys.executable).with_name("swarmguard")
+    return _process([str(cli), "sweep", str(study_file), "--out", str(folder / "sweep-cli"),
+                     "--workers", "1", "--overwrite", "--quiet"])  # fmt: skip
 
 
 def _engine(study, workers: int, folder: Path) -> tuple[float, float]:
@@ -243,7 +272,24 @@ def _store_costs(study) -> dict[str, float]:
     return out
 
 
-RUNS = ("loop", "engine-1", "engine-2", "running-1", "running-2", "loop-2")
+#: every run, in the order of a round: the pairs compared (loop / engine-1 / running-1, plain-proc /
+#: sweep-proc) are next to each other, so a ratio within a round is taken at about the same load
+RUNS = ("loop", "engine-1", "running-1", "engine-2", "running-2", "loop-2", "plain-proc",
+        "sweep-proc")  # fmt: skip
+#: (numerator, denominator) of the per-round ratios reported (medians over the rounds)
+PAIRS = (("engine-1", "loop"), ("running-1", "loop"), ("sweep-proc", "plain-proc"),
+         ("engine-1", "engine-2"), ("running-1", "running-2"), ("loop", "loop-2"))  # fmt: skip
+
+
+def _ratios(times: dict[str, list[float]]) -> dict[str, float]:
+    """Median over the rounds of each pair's ratio within a round (a over b)."""
+    out = {}
+    for a, b in PAIRS:
+        if times.get(a) and times.get(b):
+            out[f"{a} / {b}"] = statistics.median(
+                x / y for x, y in zip(times[a], times[b], strict=True)
+            )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -262,7 +308,15 @@ def main(argv: list[str] | None = None) -> int:
         "--write-study", type=Path, metavar="FILE",
         help="only write the benchmark's study (--cases, --duration) as a study file",
     )  # fmt: skip
+    p.add_argument(
+        "--runs", default=",".join(RUNS),
+        help=f"comma-separated runs of a round, in this order (default: all: {','.join(RUNS)})",
+    )  # fmt: skip
+    p.add_argument("--no-startup", action="store_true", help="skip the fixed-cost breakdown")
     args = p.parse_args(argv)
+    runs = tuple(r for r in RUNS if r in args.runs.split(","))
+    if set(args.runs.split(",")) - set(RUNS) or not runs:
+        p.error(f"--runs {args.runs!r}: expected a comma-separated subset of {','.join(RUNS)}")
     if args.plain is not None:
         plain(*args.plain)
         return 0
@@ -286,8 +340,8 @@ def main(argv: list[str] | None = None) -> int:
     build = time.perf_counter() - t0
     run_case(study.cases[0].payload)  # compile (or load) the kernels once before any timing
     load_before = os.getloadavg()
-    times: dict[str, list[float]] = {k: [] for k in RUNS}
-    cpu: dict[str, list[float]] = {k: [] for k in RUNS}
+    times: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
     loads: list[list[float]] = []
     fns = {
         "loop": lambda tmp: _loop(study),
@@ -296,21 +350,24 @@ def main(argv: list[str] | None = None) -> int:
         "running-1": lambda tmp: _running(study, 1, tmp),
         "running-2": lambda tmp: _running(study, 2, tmp),
         "loop-2": lambda tmp: _loop2(args.cases, args.duration),
+        "plain-proc": lambda tmp: _plain_process(tmp / "study.toml", tmp),
+        "sweep-proc": lambda tmp: _sweep_process(tmp / "study.toml", tmp),
     }
     with tempfile.TemporaryDirectory(prefix="sweep-bench-") as tmp:
+        main([f"--cases={args.cases}", f"--duration={args.duration!r}",
+              f"--write-study={Path(tmp) / 'study.toml'}"])  # fmt: skip
         for _ in range(args.repeats):
             loads.append([round(os.getloadavg()[0], 2)])
-            for k in RUNS:
+            for k in runs:
                 wall, used = fns[k](Path(tmp))
                 times[k].append(wall)
                 cpu[k].append(used)
                 loads[-1].append(round(os.getloadavg()[0], 2))
-        startup = _startup(study)
+        startup = {} if args.no_startup else _startup(study)
     load_after = os.getloadavg()
     med = {k: statistics.median(v) for k, v in times.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
-    overhead = med["engine-1"] / med["loop"] - 1.0
-    speedup = med["engine-1"] / med["engine-2"]
+    ratios = _ratios(times)
     n = args.cases
     print(f"# sweep engine: {n} cases of {args.duration:g} s flights (single-swarm, 12 UAVs)\n")
     print(f"- machine: {platform.node()}, {os.cpu_count()} cores, {platform.processor() or '?'}, "
@@ -318,7 +375,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"- swarmguard {__version__}, git {git_revision()}")
     print(f"- load average (1, 5, 15 min): before {', '.join(f'{v:.1f}' for v in load_before)}; "
           f"after {', '.join(f'{v:.1f}' for v in load_after)}")  # fmt: skip
-    print(f"- building the study (validating {n} scenarios): {build:.1f} s (not timed below)")
+    print(
+        f"- building the study (validating {n} scenarios): {build:.2f} s (in the runs only for "
+        "plain-proc and sweep-proc, which build it themselves)"
+    )
     print(f"- rounds: {args.repeats}; medians below; every round's times in the JSON\n")
     print(
         "| run | median wall time [s] | cases/s | per case [ms] | CPU time [s] | CPU per case [ms] |"
@@ -329,38 +389,56 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"| {k} | {v:.2f} | {n / v:.1f} | {1000 * v / n:.1f} | {c:.2f} | {1000 * c / n:.1f} |"
         )
-    print(f"\n| round | 1-min load before each run ({', '.join(RUNS)}), after "
+    print(f"\n| round | 1-min load before each run ({', '.join(runs)}), after "
           "| loop's share of a core (CPU / wall) |")  # fmt: skip
     print("|---:|---|---:|")
-    for i, (lo, t, c) in enumerate(zip(loads, times["loop"], cpu["loop"], strict=True)):
-        print(f"| {i + 1} | {', '.join(f'{v:.1f}' for v in lo)} | {c / t:.0%} |")
-    print("\nFixed costs of a fresh one-worker cluster (wall time, once, after the rounds): "
-          + ", ".join(f"{k} {1000 * v:.{0 if v >= 0.01 else 2}f} ms"
-                      for k, v in startup.items()))  # fmt: skip
-    cpu_over = {k: med_cpu[k] / med_cpu["loop"] - 1 for k in RUNS[1:]}
-    print("\nCPU overhead against the loop (CPU seconds of this process and its workers; what the "
-          "engine itself costs, whatever else the machine runs): "
-          + ", ".join(f"{k} {v:+.1%}" for k, v in cpu_over.items()))  # fmt: skip
-    print(f"Wall time on a running cluster: overhead (1 worker) "
-          f"{med['running-1'] / med['loop'] - 1:+.1%}, speed-up 1 -> 2 workers "
-          f"{med['running-1'] / med['running-2']:.2f}x")  # fmt: skip
-    print(f"What two cores gave at the time (loop / loop-2, two plain loops side by side): "
-          f"{med['loop'] / med['loop-2']:.2f}x")  # fmt: skip
-    lines = [
-        check_line(f"engine (1 worker) overhead against the loop < {T_OVERHEAD:.0%}: "
-                   f"{overhead:+.1%}", overhead < T_OVERHEAD),
-        check_line(f"speed-up 1 -> 2 workers >= {T_SPEEDUP}x: {speedup:.2f}x (loop / 2 workers: "
-                   f"{med['loop'] / med['engine-2']:.2f}x)", speedup >= T_SPEEDUP),
-    ]  # fmt: skip
+    ref = "loop" if "loop" in runs else runs[0]
+    for i, (lo, t, c) in enumerate(zip(loads, times[ref], cpu[ref], strict=True)):
+        print(f"| {i + 1} | {', '.join(f'{v:.1f}' for v in lo)} | {c / t:.0%} ({ref}) |")
+    if ratios:
+        print("\nWall-time ratios within a round (median over the rounds): "
+              + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items()))  # fmt: skip
+    if startup:
+        print("\nFixed costs of a fresh one-worker cluster (wall time, once, after the rounds): "
+              + ", ".join(f"{k} {1000 * v:.{0 if v >= 0.01 else 2}f} ms"
+                          for k, v in startup.items()))  # fmt: skip
+    cpu_over = {f"{a} / {b}": med_cpu[a] / med_cpu[b] - 1 for a, b in PAIRS[:3]
+                if a in med_cpu and b in med_cpu}  # fmt: skip
+    if cpu_over:
+        print("\nCPU overhead (CPU seconds of the processes and their workers; what the engine "
+              "itself costs, whatever else the machine runs): "
+              + ", ".join(f"{k} {v:+.1%}" for k, v in cpu_over.items()))  # fmt: skip
+    # the overhead target on the fair pair: both whole processes (each pays its own interpreter,
+    # imports, study validation and kernel load); in-process, the loop's process has all that
+    # done before its timer while a fresh cluster's worker pays it inside the engine's time
+    lines = []
+    for key, what in (("sweep-proc / plain-proc", "whole processes: swarmguard sweep --workers 1 "
+                       "against a plain-loop script"),
+                      ("engine-1 / loop", "in this process, a fresh one-worker cluster against "
+                       "the warm loop")):  # fmt: skip
+        if key in ratios:
+            over = ratios[key] - 1.0
+            lines.append(check_line(f"engine overhead against the plain loop < {T_OVERHEAD:.0%} "
+                                    f"({what}): {over:+.1%}", over < T_OVERHEAD))  # fmt: skip
+            break
+    else:
+        lines.append(check_line(f"engine overhead against the plain loop < {T_OVERHEAD:.0%}",
+                                None))  # fmt: skip
+    if "engine-1 / engine-2" in ratios:
+        sp = med["engine-1"] / med["engine-2"]
+        lines.append(check_line(f"speed-up 1 -> 2 workers >= {T_SPEEDUP}x: {sp:.2f}x",
+                                sp >= T_SPEEDUP))  # fmt: skip
+    else:
+        lines.append(check_line(f"speed-up 1 -> 2 workers >= {T_SPEEDUP}x", None))
     print()
     print("\n".join(lines))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
-            "cases": n, "duration_s": args.duration, "times_s": times, "median_s": med,
-            "cpu_s": cpu, "median_cpu_s": med_cpu, "loads_1min": loads,
-            "overhead": overhead, "speedup": speedup, "load_before": load_before,
-            "load_after": load_after, "git": git_revision(), "startup_s": startup,
+            "cases": n, "duration_s": args.duration, "runs": runs, "times_s": times,
+            "median_s": med, "cpu_s": cpu, "median_cpu_s": med_cpu, "loads_1min": loads,
+            "ratios": ratios, "load_before": load_before, "load_after": load_after,
+            "git": git_revision(), "startup_s": startup,
         }, indent=2) + "\n")  # fmt: skip
     return exit_status(lines)
 
