@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
 import threading
 import time
 import traceback
@@ -286,6 +287,27 @@ def run_batch(
     return out
 
 
+def _pack(data: Any) -> bytes:
+    """A batch (or its results) as one pickle. Dask walks a task's arguments object by object,
+    looking for futures and dependencies, and measures a result's size the same way (``sizeof``,
+    sampling every dict): a batch of resolved scenarios is tens of thousands of dicts and lists,
+    and walking them cost about 1 ms per case in the client and 0.9 ms in the worker's event
+    loop. Bytes it passes as one object."""
+    try:
+        return pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError):  # e.g. a payload's local function
+        import cloudpickle
+
+        return cloudpickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def run_packed(fn: Callable[[Any], Any], blob: bytes, batch_id: str, sink: Any = None,
+               close: bool = True) -> bytes:  # fmt: skip
+    """:func:`run_batch` of a batch packed by the client, its results packed too (one pickle
+    each way: see :func:`_pack`)."""
+    return _pack(run_batch(fn, pickle.loads(blob), batch_id, sink, close=close))
+
+
 def _failed(error: str) -> dict:
     return {
         "status": "error", "error": error, "value": None, "metrics": {},
@@ -416,8 +438,8 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done,
                     # otherwise, folds the journal (~5 ms, and the first Parquet write of a process
                     # ~0.2-0.5 s of pyarrow's set-up)
                     future = client.submit(
-                        run_batch, fn, part, bid, sink, key=f"swarmguard-batch-{bid}", pure=False,
-                        close=False,
+                        run_packed, fn, _pack(part), bid, sink, key=f"swarmguard-batch-{bid}",
+                        pure=False, close=False,
                     )  # fmt: skip
                     inflight[future.key] = (bid, part)
                     stream.add(future)
@@ -426,7 +448,7 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done,
             for future, out in stream:
                 bid, part = inflight.pop(future.key)
                 if future.status == "finished":
-                    got = out
+                    got = pickle.loads(out)
                     if sink is not None and not all(r["stored"] for r in got.values()):
                         state["reach"] = False  # the workers do not see the store: 1 case a task
                     if sink is not None and any(r["stored"] for r in got.values()):

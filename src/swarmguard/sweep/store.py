@@ -200,7 +200,9 @@ def _write_part(path: Path, rows: list[dict]) -> None:
     names: dict[str, None] = {}
     for r in rows:
         names.update(dict.fromkeys(r))
-    table = pa.table({k: _column([_plain(r.get(k)) for r in rows]) for k in names})
+    # the rows come from journals (JSON) and Parquet files: plain values already (``_plain`` on
+    # every cell took 5 of the 10 ms a batch of 30 cost)
+    table = pa.table({k: _column([r.get(k) for r in rows]) for k in names})
     tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
     # plain files (uncompressed, no statistics, no dictionaries): the cheapest pyarrow writes
     pq.write_table(table, tmp, compression="none", write_statistics=False, use_dictionary=False)
