@@ -83,6 +83,18 @@ def test_a_study_crosses_its_list_grid_and_seeds_with_keys_of_meaning(tmp_path):
     assert [c.key for c in same.cases] == [c.key for c in st.cases]
     moved = sweep.study_from_dict({**raw, "set": {"simulation.duration": 6.0}})
     assert not {c.key for c in moved.cases} & {c.key for c in st.cases}
+    # the base scenario is read once and copied per case: each case is what loading the scenario
+    # with its own overrides gives, and no case's overrides leak into the next one's
+    from swarmguard.scenario import load_scenario
+
+    for c in (st.cases[0], st.cases[7], st.cases[-1]):
+        over = {"simulation.duration": 5.0, "simulation.seed": c.params["seed"],
+                "swarms[0].weights.cohesion": c.params["cohesion"],
+                "swarms[*].weights.homing": c.params["swarms[*].weights.homing"]}  # fmt: skip
+        if c.params["label"] == "slow":
+            over["swarms[0].uav.speed"] = 15.0
+        alone = load_scenario("single-swarm", over).model_dump(mode="json", exclude={"defaults"})
+        assert c.payload["scenario"] == alone
 
 
 @pytest.mark.parametrize(

@@ -816,7 +816,12 @@ def _cmd_sweep(args, claim) -> int:
 
     raw, text = sweep.read_study(args.study)
     cluster = None
-    if args.scheduler is None and (args.overwrite or not sweep.is_store(args.out)):
+    out = Path(args.out)
+    if (
+        args.scheduler is None
+        and (out.is_dir() or not out.exists())
+        and (args.overwrite or not sweep.is_store(out))
+    ):
         # a new store on a local cluster: the cluster starts (its workers spawn and import)
         # while this process validates every case's scenario
         cluster = sweep.LocalStart(args.workers)

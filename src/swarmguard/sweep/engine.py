@@ -26,8 +26,10 @@ any picklable value (what :func:`map_cases` hands back, e.g. an experiment's rec
 error and the others go on, the rest of its batch included. With a **sink** (a study's store) the
 worker itself writes each case there the moment it finishes, when it reaches the store's folder
 (always on the local cluster; on a cluster, when the workers share the filesystem), so a case is
-durable at once although its result comes back with its batch. Workers that do not reach it get
-one case per task and this process writes each case as it arrives. A worker that dies during a
+durable at once although its result comes back with its batch; this process folds the batch into
+the store's Parquet file when the batch's results arrive, off the worker's path. Workers that do
+not reach it get one case per task and this process writes each case as it arrives. A worker that
+dies during a
 batch makes Dask run the batch again elsewhere; the new attempt takes back from the sink what the
 dead one finished (neither computed nor written twice) and runs the rest. A batch that kills
 workers repeatedly ends as ``KilledWorker``: what it finished is kept, the rest is recorded as
@@ -209,8 +211,25 @@ class LocalStart:
     def close(self) -> None:
         self._thread.join()
         cluster = self._box.pop("cluster", None)
-        if cluster is not None:
-            cluster.close()
+        if cluster is None:
+            return
+        try:  # by now every result is in and stored: the workers need no graceful exit
+            cluster.sync(_stop_workers, cluster, STOP_S)
+        except Exception:  # pragma: no cover - the ordinary close below still runs
+            pass
+        cluster.close()
+
+
+#: how long a local worker gets to exit once the engine is done with it [s]; then its nanny kills
+#: it. A worker's graceful exit is mostly its interpreter tearing down numba, pyarrow and Dask
+#: (0.3-0.5 s of a 1,000-case study's 17 s); what the worker had to keep is in the store already
+STOP_S = 0.1
+
+
+async def _stop_workers(cluster, timeout: float) -> None:
+    import asyncio
+
+    await asyncio.gather(*(w.close(timeout=timeout) for w in list(cluster.workers.values())))
 
 
 #: the work a Dask task aims at [s]: short cases go several to a task, so Dask's own cost per task

@@ -15,12 +15,13 @@ The folder ``OUT`` of ``swarmguard sweep STUDY --out OUT`` holds:
 
 **The guarantee.** A case is in the store the moment it finishes: its row is appended, as one
 ``write`` of one whole JSON line, to its batch's journal ``cases/.journal-<batch>.jsonl``, by the
-worker that ran it (or by this process, for workers that do not reach the folder). When the batch
-ends, its rows are written to ``part-<batch>.parquet`` (to a hidden name, then renamed) and the
-journal is removed. A kill at any point leaves whole Parquet files and whole journal lines (a
-partial last line is not a row), which readers count as stored; the next run folds what journals
+worker that ran it (or by this process, for workers that do not reach the folder). When the
+batch's results reach this process, it writes the batch's rows to ``part-<batch>.parquet`` (to a
+hidden name, then renamed) and removes the journal; the worker is on its next batch meanwhile. A
+kill at any point leaves whole Parquet files and whole journal lines (a partial last line is not a
+row), which readers count as stored; the next run folds what journals
 remain into Parquet files before it starts. So a kill loses only the cases in flight, never a
-finished one. Closing a batch costs about 5 ms whatever its rows, a journal line about 0.2 ms
+finished one. Closing a batch costs 4-7 ms whatever its rows, a journal line about 0.05 ms
 (``benchmarks/sweep.py``): the Parquet file is paid per batch, not per 17 ms case.
 
 A case is stored once: a batch that Dask runs again after its worker died first reads back what
