@@ -6,27 +6,35 @@ Run from the repository root::
     .venv/bin/python benchmarks/sweep.py --cases 200 --repeats 1 --json results/sweep.json
 
 The study is ``single-swarm`` (12 UAVs) flown for ``--duration`` seconds under ``--cases`` seeds,
-measured with ``"summary"``. Each round times, side by side in this one process and in this order:
+measured with ``"summary"``. Each round times, in this order (``--runs`` picks some):
 
-- ``loop``: the plain loop, ``[run_case(c.payload) for c in study.cases]``, no Dask, no store;
-- ``engine-1``: :func:`swarmguard.sweep.run_study` into a fresh store on a local cluster of one
-  worker (cluster start, worker imports, Parquet writes and all);
-- ``engine-2``: the same with two workers;
-- ``running-1`` and ``running-2``: ``run_study`` on a local cluster of one (two) workers started
-  and warmed before the timer (``scheduler=`` its address, as a notebook keeps one cluster for
-  many studies): what the engine costs per case, without its fixed start-up;
+- ``loop``: the plain loop in this process, the results kept, no Dask, no store (this process
+  imported swarmguard and loaded the kernels before the timer);
+- ``engine-1``: :func:`swarmguard.sweep.run_study` into a fresh store on a fresh local cluster of
+  one worker (cluster start, the worker's imports and kernel load, Parquet writes, close);
+- ``running-1``: ``run_study`` on a local cluster of one worker started and warmed before the
+  timer (``scheduler=`` its address, as a notebook keeps one cluster for many studies): what the
+  engine costs per case, without its fixed start-up;
+- ``engine-2`` and ``running-2``: the same with two workers;
 - ``loop-2``: the reference for two workers: two plain loops in two processes (started, kernels
   loaded, then timed from a common start), each over half the cases: what two cores give any
-  engine at that moment on a machine shared with other work.
+  engine at that moment on a machine shared with other work;
+- ``plain-proc`` and ``sweep-proc``: whole processes on the same study file: this script's
+  ``--plain`` (import, validate, load the kernels on one thread, run every case keeping its
+  results, write them as one Parquet file) and ``swarmguard sweep --workers 1``. Each pays its
+  own interpreter, imports, validation, kernel load, writes and exit: the fair pair for a fresh
+  cluster (``loop`` against ``engine-1`` counts the worker's imports and kernel load for the
+  engine but not the loop's own).
 
-It prints a Markdown report (machine, load, medians over the rounds, wall and CPU time; the CPU
-seconds of this process and its workers measure what the engine itself costs even on a busy
-machine, where wall time also measures the others' work; each round's load average and the share
-of a core the loop got are in the table of rounds) and PASS/FAIL checks (on wall time, cold
-cluster) against the targets: the engine's overhead with one worker under 10 % of the loop, and a
-speed-up of at least 1.7x from one worker to two. On a machine shared with other work both can
-fail without a regression. Exit status: 0 when no check fails, 1 when a target fails
-(``TARGET FAILED: ...`` on stderr, see targets.py), 2 on bad options.
+It prints a Markdown report (machine, load, medians over the rounds, wall and CPU time, the
+median per-round ratio of each pair; the CPU seconds of the processes and their workers measure
+what the engine itself costs even on a busy machine, where wall time also measures the others'
+work; each round's load average and the share of a core the loop got) and PASS/FAIL checks
+against the targets: the engine's overhead with one worker under 10 % of the plain loop in wall
+time (on ``sweep-proc / plain-proc`` when measured, else ``engine-1 / loop``), and a speed-up of
+at least 1.7x from one worker to two (``engine-1 / engine-2``). On a machine shared with other
+work both can fail without a regression. Exit status: 0 when no check fails, 1 when a target
+fails (``TARGET FAILED: ...`` on stderr, see targets.py), 2 on bad options.
 """
 
 from __future__ import annotations
