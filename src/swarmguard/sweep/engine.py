@@ -29,9 +29,8 @@ worker itself writes each case there the moment it finishes, when it reaches the
 durable at once although its result comes back with its batch; this process folds the batch into
 the store's Parquet file when the batch's results arrive, off the worker's path. Workers that do
 not reach it get one case per task and this process writes each case as it arrives. A worker that
-dies during a
-batch makes Dask run the batch again elsewhere; the new attempt takes back from the sink what the
-dead one finished (neither computed nor written twice) and runs the rest. A batch that kills
+dies during a batch makes Dask run the batch again elsewhere; the new attempt takes back from the
+sink what the dead one finished (neither computed nor written twice) and runs the rest. A batch that kills
 workers repeatedly ends as ``KilledWorker``: what it finished is kept, the rest is recorded as
 failed.
 """
@@ -213,7 +212,10 @@ class LocalStart:
         cluster = self._box.pop("cluster", None)
         if cluster is None:
             return
-        try:  # by now every result is in and stored: the workers need no graceful exit
+        # at the end of a study every result is in and stored; after an error or Ctrl-C the
+        # finished cases are in the journals and a case still running is lost either way: the
+        # workers need no graceful exit
+        try:
             cluster.sync(_stop_workers, cluster, STOP_S)
         except Exception:  # pragma: no cover - the ordinary close below still runs
             pass
@@ -454,8 +456,8 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done,
                     state["n"] += 1
                     # the batch's Parquet file is written here, not on the worker (close=False):
                     # the worker goes straight on to its next batch while this process, idle
-                    # otherwise, folds the journal (~5 ms, and the first Parquet write of a process
-                    # ~0.2-0.5 s of pyarrow's set-up)
+                    # otherwise, folds the journal (~5 ms; the first Parquet write of a process
+                    # also pays ~0.3 s for pyarrow importing pandas)
                     future = client.submit(
                         run_packed, fn, _pack(part), bid, sink, key=f"swarmguard-batch-{bid}",
                         pure=False, close=False,
