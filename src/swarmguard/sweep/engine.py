@@ -26,10 +26,11 @@ any picklable value (what :func:`map_cases` hands back, e.g. an experiment's rec
 error and the others go on, the rest of its batch included. With a **sink** (a study's store) the
 worker itself writes each case there the moment it finishes, when it reaches the store's folder
 (always on the local cluster; on a cluster, when the workers share the filesystem), so a case is
-durable at once although its result comes back with its batch. Workers that do not reach it get
-one case per task and this process writes each case as it arrives. A worker that dies during a
-batch makes Dask run the batch again elsewhere; the new attempt takes back from the sink what the
-dead one finished (neither computed nor written twice) and runs the rest. A batch that kills
+durable at once although its result comes back with its batch; this process folds the batch into
+the store's Parquet file when the batch's results arrive, off the worker's path. Workers that do
+not reach it get one case per task and this process writes each case as it arrives. A worker that
+dies during a batch makes Dask run the batch again elsewhere; the new attempt takes back from the
+sink what the dead one finished (neither computed nor written twice) and runs the rest. A batch that kills
 workers repeatedly ends as ``KilledWorker``: what it finished is kept, the rest is recorded as
 failed.
 """
@@ -38,6 +39,8 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -46,6 +49,7 @@ from typing import Any
 __all__ = [
     "SERIAL",
     "CaseFailed",
+    "LocalStart",
     "SchedulerError",
     "batch_size",
     "call_case",
@@ -174,6 +178,62 @@ def _start_local(workers: int, LocalCluster, logging):
     )  # fmt: skip
 
 
+class LocalStart:
+    """A local cluster of ``workers`` one-thread processes, starting in a background thread from
+    the moment this is made: its start (importing Dask here, spawning the workers, which import
+    Dask and the case function's modules: about a second) overlaps what the caller does meanwhile
+    (validating the study, opening the store). :meth:`get` waits for it (and raises what the
+    start raised); :meth:`close` waits for it too and closes it (idempotent). Hand it to
+    :func:`map_cases` (``cluster=``), which uses it in place of starting one and closes it."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = max(1, int(workers or os.cpu_count() or 1))
+        self._box: dict[str, Any] = {}
+        self._thread = threading.Thread(
+            target=self._start, name="swarmguard-cluster-start", daemon=True
+        )
+        self._thread.start()
+
+    def _start(self) -> None:
+        try:
+            self._box["cluster"] = _local_cluster(self.workers)
+        except BaseException as exc:  # handed to whoever waits for the cluster
+            self._box["error"] = exc
+
+    def get(self):
+        """The started ``LocalCluster`` (waits for its start)."""
+        self._thread.join()
+        if "error" in self._box:
+            raise self._box["error"]
+        return self._box["cluster"]
+
+    def close(self) -> None:
+        self._thread.join()
+        cluster = self._box.pop("cluster", None)
+        if cluster is None:
+            return
+        # at the end of a study every result is in and stored; after an error or Ctrl-C the
+        # finished cases are in the journals and a case still running is lost either way: the
+        # workers need no graceful exit
+        try:
+            cluster.sync(_stop_workers, cluster, STOP_S)
+        except Exception:  # pragma: no cover - the ordinary close below still runs
+            pass
+        cluster.close()
+
+
+#: how long a local worker gets to exit once the engine is done with it [s]; then its nanny kills
+#: it. A worker's graceful exit is mostly its interpreter tearing down numba, pyarrow and Dask
+#: (0.3-0.5 s of a 1,000-case study's 17 s); what the worker had to keep is in the store already
+STOP_S = 0.1
+
+
+async def _stop_workers(cluster, timeout: float) -> None:
+    import asyncio
+
+    await asyncio.gather(*(w.close(timeout=timeout) for w in list(cluster.workers.values())))
+
+
 #: the work a Dask task aims at [s]: short cases go several to a task, so Dask's own cost per task
 #: (scheduling, bookkeeping, one message each way, ~1 ms) is paid once for many cases
 TASK_SECONDS = 0.5
@@ -213,15 +273,18 @@ def run_batch(
     sink: Any = None,
     one_thread: bool = True,
     each: Callable[[str, dict], None] | None = None,
+    close: bool = True,
 ) -> dict[str, dict]:
     """Run the cases of one task in turn (on a worker): key -> :func:`call_case`'s dict, with
     ``"stored"`` (whether ``sink`` wrote it here) and ``"first"`` (the process's first case).
 
     With a ``sink`` that this process reaches (``sink.reachable()``), each case is handed to
-    ``sink.add`` the moment it finishes (durable at once) and the batch is closed with
-    ``sink.close`` at the end. A task that Dask runs again (its worker died) first takes back from
-    ``sink.recover`` the cases its earlier attempt finished: they are neither computed nor written
-    twice. ``each(key, result)`` is called after each case (the plain loop's progress).
+    ``sink.add`` the moment it finishes (durable at once) and, with ``close``, the batch is closed
+    with ``sink.close`` at the end (on a cluster the client closes it when the batch's results
+    arrive, off the worker's path: see :func:`map_cases`). A task that Dask runs again (its
+    worker died) first takes back from ``sink.recover`` the cases its earlier attempt finished:
+    they are neither computed nor written twice. ``each(key, result)`` is called after each case
+    (the plain loop's progress).
     """
     stored = sink is not None and sink.reachable()
     done = sink.recover(batch_id) if stored else {}
@@ -240,9 +303,30 @@ def run_batch(
         out[key] = res
         if each is not None:
             each(key, res)
-    if stored:
+    if stored and close:
         sink.close(batch_id)
     return out
+
+
+def _pack(data: Any) -> bytes:
+    """A batch (or its results) as one pickle. Dask walks a task's arguments object by object,
+    looking for futures and dependencies, and measures a result's size the same way (``sizeof``,
+    sampling every dict): a batch of resolved scenarios is tens of thousands of dicts and lists,
+    and walking them cost about 1 ms per case in the client and 0.9 ms in the worker's event
+    loop. Bytes it passes as one object."""
+    try:
+        return pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError):  # e.g. a payload's local function
+        import cloudpickle
+
+        return cloudpickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def run_packed(fn: Callable[[Any], Any], blob: bytes, batch_id: str, sink: Any = None,
+               close: bool = True) -> bytes:  # fmt: skip
+    """:func:`run_batch` of a batch packed by the client, its results packed too (one pickle
+    each way: see :func:`_pack`)."""
+    return _pack(run_batch(fn, pickle.loads(blob), batch_id, sink, close=close))
 
 
 def _failed(error: str) -> dict:
@@ -261,12 +345,15 @@ def map_cases(
     workers: int | None = None,
     sink: Any = None,
     batch: int | None = None,
+    cluster: LocalStart | None = None,
 ) -> dict[str, dict]:
     """Run ``fn`` on every ``(key, payload)`` of ``items`` (keys unique) and return key -> result
     (:func:`call_case`'s dict), calling ``on_result(key, result)`` for each finished case.
 
     ``scheduler`` and ``workers``: see the module doc (``workers`` counts local-cluster processes;
-    ignored with an address or ``"serial"``). ``fn`` must be importable by the workers (a
+    ignored with an address or ``"serial"``). ``cluster``: with ``scheduler`` None, a local cluster
+    already starting (:class:`LocalStart`) to run on instead of starting one; it is closed at the
+    end either way. ``fn`` must be importable by the workers (a
     module-level function, or a ``functools.partial`` of one).
 
     Cases go to the cluster in tasks of several cases (:func:`batch_size`, sized from the measured
@@ -313,6 +400,8 @@ def map_cases(
             client_part["id"], client_part["count"] = f"{token}-client-{client_part['n']}", 0
 
     if not items:
+        if cluster is not None:
+            cluster.close()
         return results
     pending = list(reversed(items))  # popped from the end: study order
 
@@ -328,20 +417,24 @@ def map_cases(
                 run_batch(fn, part, f"{token}-{n}", sink, False, done)
                 n += 1
             return results
-        _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
+        _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done, cluster)
     finally:
+        if cluster is not None:
+            cluster.close()
         if sink is not None:
             flush_client()
     return results
 
 
-def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done) -> None:
+def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done, start) -> None:
     """The Dask side of :func:`map_cases`: tasks handed out as results come back."""
     from distributed import Client, as_completed
 
     cluster = None
     if scheduler is None:
-        cluster = _local_cluster(max(1, int(workers or os.cpu_count() or 1)))
+        if start is None:
+            start = LocalStart(workers)
+        cluster = start.get()
     try:
         target = cluster if cluster is not None else scheduler
         with Client(target, timeout=CONNECT_TIMEOUT, set_as_default=False) as client:
@@ -361,9 +454,14 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
                     part = take(state["slots"]) if state["reach"] else [pending.pop()]
                     bid = f"{token}-{state['n']}"
                     state["n"] += 1
+                    # the batch's Parquet file is written here, not on the worker (close=False):
+                    # the worker goes straight on to its next batch while this process, idle
+                    # otherwise, folds the journal (~5 ms; the first Parquet write of a process
+                    # also pays ~0.3 s for pyarrow importing pandas)
                     future = client.submit(
-                        run_batch, fn, part, bid, sink, key=f"swarmguard-batch-{bid}", pure=False
-                    )
+                        run_packed, fn, _pack(part), bid, sink, key=f"swarmguard-batch-{bid}",
+                        pure=False, close=False,
+                    )  # fmt: skip
                     inflight[future.key] = (bid, part)
                     stream.add(future)
 
@@ -371,9 +469,11 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
             for future, out in stream:
                 bid, part = inflight.pop(future.key)
                 if future.status == "finished":
-                    got = out
+                    got = pickle.loads(out)
                     if sink is not None and not all(r["stored"] for r in got.values()):
                         state["reach"] = False  # the workers do not see the store: 1 case a task
+                    if sink is not None and any(r["stored"] for r in got.values()):
+                        sink.close(bid)  # the worker journalled its cases: into one Parquet file
                 else:  # the task itself failed: its worker died too often (KilledWorker)
                     got = dict(sink.recover(bid)) if sink is not None else {}
                     if got:
@@ -387,8 +487,8 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done)
                     done(key, got[key])
                 submit()
     finally:
-        if cluster is not None:
-            cluster.close()
+        if start is not None:
+            start.close()
 
 
 def map_values(

@@ -15,12 +15,13 @@ The folder ``OUT`` of ``swarmguard sweep STUDY --out OUT`` holds:
 
 **The guarantee.** A case is in the store the moment it finishes: its row is appended, as one
 ``write`` of one whole JSON line, to its batch's journal ``cases/.journal-<batch>.jsonl``, by the
-worker that ran it (or by this process, for workers that do not reach the folder). When the batch
-ends, its rows are written to ``part-<batch>.parquet`` (to a hidden name, then renamed) and the
-journal is removed. A kill at any point leaves whole Parquet files and whole journal lines (a
-partial last line is not a row), which readers count as stored; the next run folds what journals
+worker that ran it (or by this process, for workers that do not reach the folder). When the
+batch's results reach this process, it writes the batch's rows to ``part-<batch>.parquet`` (to a
+hidden name, then renamed) and removes the journal; the worker is on its next batch meanwhile. A
+kill at any point leaves whole Parquet files and whole journal lines (a partial last line is not a
+row), which readers count as stored; the next run folds what journals
 remain into Parquet files before it starts. So a kill loses only the cases in flight, never a
-finished one. Closing a batch costs about 5 ms whatever its rows, a journal line about 0.2 ms
+finished one. Closing a batch costs 4-7 ms whatever its rows, a journal line about 0.05 ms
 (``benchmarks/sweep.py``): the Parquet file is paid per batch, not per 17 ms case.
 
 A case is stored once: a batch that Dask runs again after its worker died first reads back what
@@ -54,7 +55,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..io import MARKER, OutputError, dumps_json, reserve
-from .engine import map_cases
+from .engine import LocalStart, map_cases
 from .study import Study
 
 __all__ = [
@@ -200,7 +201,9 @@ def _write_part(path: Path, rows: list[dict]) -> None:
     names: dict[str, None] = {}
     for r in rows:
         names.update(dict.fromkeys(r))
-    table = pa.table({k: _column([_plain(r.get(k)) for r in rows]) for k in names})
+    # the rows come from journals (JSON) and Parquet files: plain values already (``_plain`` on
+    # every cell took 5 of the 10 ms a batch of 30 cost)
+    table = pa.table({k: _column([r.get(k) for r in rows]) for k in names})
     tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
     # plain files (uncompressed, no statistics, no dictionaries): the cheapest pyarrow writes
     pq.write_table(table, tmp, compression="none", write_statistics=False, use_dictionary=False)
@@ -363,6 +366,7 @@ def run_study(
     fn: Callable[[Any], dict] | None = None,
     batch: int | None = None,
     worker_writes: bool | None = None,
+    cluster: Any = None,
 ) -> dict[str, int]:
     """Run ``study`` into the store ``out`` and return ``{"cases", "skipped", "computed",
     "failed"}`` (unique cases: two ids of one meaning are computed once).
@@ -376,13 +380,34 @@ def run_study(
     workers write the cases to the store themselves (default: where they see its folder; False:
     one case per task, written here as it arrives). The folder's lock is held throughout, so a
     second sweep into the same folder fails at once.
+
+    On a local cluster (``scheduler`` None) the cluster starts in the background while the store
+    is set up (:class:`~swarmguard.sweep.engine.LocalStart`): at once for a new store (every case
+    is to run), once the finished cases are known for a restart (none may be left). ``cluster``:
+    a :class:`~swarmguard.sweep.engine.LocalStart` the caller began earlier (the CLI, before it
+    validates the study), used instead; it is closed at the end either way.
     """
-    from .. import __version__
     from .measures import run_case
 
     fn = run_case if fn is None else fn
     out = Path(out)
     resume = out.is_dir() and is_store(out) and not overwrite
+    if cluster is None and scheduler is None and not resume:
+        cluster = LocalStart(workers)  # every case is to run: start it while the store opens
+    try:
+        return _run_study(study, out, scheduler, workers, overwrite, progress, notes, fn, batch,
+                          worker_writes, cluster, resume)  # fmt: skip
+    finally:
+        if cluster is not None:
+            cluster.close()  # a no-op when the engine closed it; here for an error on the way
+
+
+def _run_study(
+    study, out, scheduler, workers, overwrite, progress, notes, fn, batch, worker_writes, cluster,
+    resume,
+) -> dict[str, int]:  # fmt: skip
+    from .. import __version__
+
     with reserve(out, overwrite or resume, notes) as full:
         _start(full, fresh=overwrite and full.exists())
         _fold(full)
@@ -420,7 +445,9 @@ def run_study(
             probe = full / ".probe"
             probe.write_text(token)
             sink = Sink(str(_cases_dir(full)), str(probe), token)
-        map_cases(functools.partial(_unwrap, fn), todo, tick, scheduler, workers, sink, batch)
+        map_cases(
+            functools.partial(_unwrap, fn), todo, tick, scheduler, workers, sink, batch, cluster
+        )
     return {
         "cases": total, "skipped": total - len(todo), "computed": len(todo),
         "failed": state["failed"],

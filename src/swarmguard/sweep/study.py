@@ -34,6 +34,7 @@ study (:mod:`.store`).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
@@ -43,9 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..scenario import ScenarioError, load_scenario
+from ..scenario import ScenarioError
+from ..scenario.load import read_scenario, validate_with
 
-__all__ = ["Case", "Study", "case_key", "load_study", "study_from_dict"]
+__all__ = ["Case", "Study", "case_key", "load_study", "read_study", "study_from_dict"]
 
 #: study keys at the top level of the file
 _TOP = {"name", "scenario", "seeds", "measure", "set", "grid", "cases", "measure_options"}
@@ -199,6 +201,11 @@ def study_from_dict(
     if count > MAX_CASES:
         raise ScenarioError("grid", f"{count} cases", f"at most {MAX_CASES} cases", source)
 
+    # the base scenario read once; each case validates a copy of it with its overrides
+    try:
+        base_raw, base_source = read_scenario(scenario)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.key, exc.value, exc.expected, source) from None
     entries = listed or [{}]
     grid_axes = list(grid)
     cases = []
@@ -217,7 +224,7 @@ def study_from_dict(
                 over["simulation.seed"] = seed
                 where = ",".join(f"{a}={_label(v)}" for a, v in params.items())
                 try:
-                    sc = load_scenario(scenario, over)
+                    sc = validate_with(copy.deepcopy(base_raw), base_source, over)
                 except ScenarioError as exc:
                     raise ScenarioError(
                         exc.key, exc.value, f"{exc.expected} (in case {where})", source
@@ -228,8 +235,9 @@ def study_from_dict(
     return Study(name, tuple(cases), axes, measure, text, source)
 
 
-def load_study(path: str | Path) -> Study:
-    """Read and validate a study file (see the module doc); raises ScenarioError."""
+def read_study(path: str | Path) -> tuple[dict[str, Any], str]:
+    """A study file's parsed TOML and its text, not validated yet (:func:`load_study` validates
+    it); raises ScenarioError when the file is unreadable or not TOML."""
     path = Path(path)
     source = str(path)
     try:
@@ -238,7 +246,12 @@ def load_study(path: str | Path) -> Study:
         why = getattr(exc, "strerror", None) or str(exc)
         raise ScenarioError("study", source, f"a readable UTF-8 TOML file ({why})") from None
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("toml", source, f"valid TOML ({exc})") from None
-    return study_from_dict(raw, path.parent, source, text)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file (see the module doc); raises ScenarioError."""
+    raw, text = read_study(path)
+    return study_from_dict(raw, Path(path).parent, str(path), text)
