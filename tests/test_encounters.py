@@ -219,9 +219,11 @@ def test_unequal_speeds_stay_live_with_the_right_of_way(tmp_path, monkeypatch):
 def test_swarms_start_apart(family):
     # issue 11: a `turns` draw could start one swarm inside the other (26 of 300 at seed 5,
     # centres 50 m apart): members inside the collision radius at t = 0, counted as collisions
-    from swarmguard.encounters import START_GAP, _start_gap
+    # and an intruder could start on top of a member (`intruders`, seed 11, encounter 653)
+    from swarmguard.encounters import START_GAP, _intruder_gap, _start_gap
 
     for seed in (5, 21):
         for e in generate(family, 150, seed=seed):
             if len(e.swarms) > 1:
                 assert _start_gap(e.swarms) >= START_GAP, (family, seed, e.index)
+            assert _intruder_gap(e.swarms, e.intruders) >= START_GAP, (family, seed, e.index)

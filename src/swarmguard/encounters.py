@@ -213,6 +213,17 @@ def _start_gap(swarms) -> float:
     return gap
 
 
+def _intruder_gap(swarms, intruders) -> float:
+    """The smallest gap [m] between an intruder's start and a swarm's starting disc (centre
+    distance less spread; 3-D distance: an intruder may start above or below). Traced at
+    `intruders`, seed 11, n = 1,000: encounter 653 started an intruder 3.3 m from a member."""
+    gap = math.inf
+    for s in swarms:
+        for i in intruders:
+            gap = min(gap, math.dist(s["center"], i["start"]) - s["spread"])
+    return gap
+
+
 def _pre_roll(swarms: list[dict], intruders: list[dict]) -> float | None:
     """Start every UAV earlier by the same time Δ [s] until no two swarms' starting discs lie
     within :data:`START_GAP` of each other; returns Δ (0 for almost every draw), or None if no Δ
@@ -360,6 +371,8 @@ def _draw_once(family: str, rng: np.random.Generator, index: int) -> GeneratedEn
         raise ValueError(f"expected a family in {FAMILIES}, got {family!r}")
     if _pre_roll(swarms, intruders) is None:
         return None  # the routes run side by side from the start: not an encounter, draw again
+    if _intruder_gap(swarms, intruders) < START_GAP:
+        return None  # an intruder starts inside or against a swarm: not an encounter
     longest = max(_route_time(s) for s in swarms)
     duration = float(math.ceil(1.5 * longest + 10.0))
     return GeneratedEncounter(family, index, swarms, intruders, planar, duration, drawn)
