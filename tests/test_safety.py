@@ -172,22 +172,15 @@ def test_simulator_filter_prevents_pair_collisions(angle, offset, tmp_path_facto
     assert results["off"].summary()["off_table_pair_samples"] == 0
 
 
-def test_emergency_pairs_are_held_on_the_nominal_game(fast_tables):
-    # issue 11: inside the worst case's unavoidable set V is flat (no escape direction) and the
-    # max-min rate on it is arbitrary; the pair is held on V0 (the other holds its course)
-    from swarmguard.safety import filter_rates_air3d
+def _table_nodes(tab):
+    """The tables' grid nodes ``[M, 3]`` with V and V0 there."""
+    x = tab.victory.grid.states.reshape(-1, 3)
+    return x, tab.victory.values.reshape(-1), tab.nominal.values.reshape(-1)
 
-    tab = fast_tables
-    g = tab.victory.grid
-    x = g.states.reshape(-1, 3)
-    v = tab.victory.values.reshape(-1)
-    v0 = tab.nominal.values.reshape(-1)
-    near = (v0 > 0.0) & (v0 < 3.0)  # lost in the worst case, and near the nominal boundary
-    pick = np.flatnonzero((v < -5.0) & near & (np.hypot(x[:, 0], x[:, 1]) > 40.0))
-    assert pick.size > 60  # states lost in the worst case but not against a straight other
-    rng = np.random.default_rng(4)
-    states = x[rng.choice(pick, 40, replace=False)]
-    # one UAV at the origin heading east, the other at the relative state
+
+def _pairs_at(states):
+    """One pair per relative state ``[m, 3]``: UAV 2q at the origin heading east, UAV 2q + 1 at
+    the state; returns ``(pos, psi, nbr)``, each UAV 2q listing its other."""
     n = states.shape[0]
     pos = np.zeros((2 * n, 3))
     pos[1::2, :2] = states[:, :2]
@@ -195,6 +188,22 @@ def test_emergency_pairs_are_held_on_the_nominal_game(fast_tables):
     psi[1::2] = states[:, 2]
     nbr = np.full((2 * n, 1), -1, np.int64)
     nbr[0::2, 0] = np.arange(1, 2 * n, 2)
+    return pos, psi, nbr
+
+
+def test_emergency_pairs_are_held_on_the_nominal_game(fast_tables):
+    # issue 11: inside the worst case's unavoidable set V is flat (no escape direction) and the
+    # max-min rate on it is arbitrary; the pair is held on V0 (the other holds its course)
+    from swarmguard.safety import filter_rates_air3d
+
+    tab = fast_tables
+    x, v, v0 = _table_nodes(tab)
+    near = (v0 > 0.0) & (v0 < 3.0)  # lost in the worst case, and near the nominal boundary
+    pick = np.flatnonzero((v < -5.0) & near & (np.hypot(x[:, 0], x[:, 1]) > 40.0))
+    assert pick.size > 60  # states lost in the worst case but not against a straight other
+    rng = np.random.default_rng(4)
+    pos, psi, nbr = _pairs_at(x[rng.choice(pick, 40, replace=False)])
+    n = pos.shape[0] // 2
     cmd = rng.uniform(-0.6, 0.6, 2 * n)
     _, _, (_, _, na, nb) = _pair_terms(tab.as_set, pos, psi, nbr, np.zeros(2 * n, np.int64), 0.05)
     na, nb = na[0::2], nb[0::2]  # each UAV's one pair: its V0 line after one step
@@ -221,20 +230,11 @@ def test_a_lost_worst_case_against_a_faster_other_is_not_chased(fast_tables):
     from swarmguard.safety.filter import FLAT
 
     tab = fast_tables
-    g = tab.victory.grid
-    x = g.states.reshape(-1, 3)
-    v = tab.victory.values.reshape(-1)
-    v0 = tab.nominal.values.reshape(-1)
+    x, v, v0 = _table_nodes(tab)
     pick = np.flatnonzero((v < -10.0) & (v0 > 15.0) & (np.hypot(x[:, 0], x[:, 1]) > 60.0))
     rng = np.random.default_rng(11)
-    states = x[rng.choice(pick, min(60, pick.size), replace=False)]
-    n = states.shape[0]
-    pos = np.zeros((2 * n, 3))
-    pos[1::2, :2] = states[:, :2]
-    psi = np.zeros(2 * n)
-    psi[1::2] = states[:, 2]
-    nbr = np.full((2 * n, 1), -1, np.int64)
-    nbr[0::2, 0] = np.arange(1, 2 * n, 2)
+    pos, psi, nbr = _pairs_at(x[rng.choice(pick, min(60, pick.size), replace=False)])
+    n = pos.shape[0] // 2
     cmd = rng.uniform(-0.6, 0.6, 2 * n)
     _, val, (la, lb, na, nb) = _pair_terms(
         tab.as_set, pos, psi, nbr, np.zeros(2 * n, np.int64), 0.05
