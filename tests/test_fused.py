@@ -47,6 +47,18 @@ def test_the_fused_call_computes_the_default_table():
     assert ORDER == RULE_NAMES
 
 
+def _count_calls(monkeypatch, name: str) -> list:
+    """Wrap ``simulate.<name>`` so that each call appends to the returned list."""
+    calls, fn = [], getattr(sim, name)
+
+    def counted(*args):
+        calls.append(1)
+        return fn(*args)
+
+    monkeypatch.setattr(sim, name, counted)
+    return calls
+
+
 @pytest.mark.parametrize(
     ("mechanism", "count", "silent"),
     [("member", 8, None), ("overall", 8, None), ("member", 60, "following"), ("none", 8, None)],
@@ -55,14 +67,7 @@ def test_fused_step_equals_the_multi_call_step_and_the_reference(
     monkeypatch, mechanism, count, silent
 ):
     state, params = _crossing(mechanism, count, silent)
-    calls = []
-    fused = sim.rules_and_blend
-
-    def counted(*args):
-        calls.append(1)
-        return fused(*args)
-
-    monkeypatch.setattr(sim, "rules_and_blend", counted)
+    calls = _count_calls(monkeypatch, "rules_and_blend")
     one = _fly(state, params)
     assert len(calls) == STEPS  # every step took the fused path
     monkeypatch.setattr(sim, "FUSED_RULES", False)
@@ -115,14 +120,7 @@ def test_the_one_call_small_step_equals_the_general_step_and_the_reference(
     monkeypatch, count, planar
 ):
     start, params = _one_swarm(count, planar)
-    calls = []
-    small = sim._small_step
-
-    def counted(*args):
-        calls.append(1)
-        return small(*args)
-
-    monkeypatch.setattr(sim, "_small_step", counted)
+    calls = _count_calls(monkeypatch, "_small_step")
     runs = {}
     for key, on in (("small", True), ("general", False)):
         monkeypatch.setattr(sim, "SMALL_STEP", on)
