@@ -291,6 +291,7 @@ def _step_body(
             params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
             params.n_swarms, params.route_hold,
         )  # fmt: skip
+    held = _held(params, waypoint)
     override = override_gamma = None
     if params.any_scripted:  # intruders fly their script, not a decision
         override = (scripted_rates_reference if ref else scripted_rates)(
@@ -319,7 +320,7 @@ def _step_body(
                 state.pos, None, state.speed, state.psi, state.gamma, state.swarm, mates,
                 state.partner, target, decision.min_interval, params.collision_radius, threats,
                 params.evasion, params.gamma_max, decision.common, silent, decision.weights,
-                _rule_rows(len(rules), n),
+                _rule_rows(len(rules), n), held,
             )[1]  # fmt: skip
         else:
             vel = velocity if ref else unit_velocity
@@ -340,7 +341,7 @@ def _step_body(
                 evasion_distance=params.evasion,
                 gamma_max=params.gamma_max,
             )
-            return _rules_and_blend(sense, rules, silent, ref, decision.weights)
+            return _rules_and_blend(sense, rules, silent, ref, decision.weights, held)
 
     # a controller that flies every UAV in both rates (an environment whose every UAV learns)
     # leaves the rules' command unread: it is not computed (the step is bit for bit the same;
@@ -467,13 +468,16 @@ def _small_step(
     for r in range(gain_k.shape[0]):
         for i in range(n):
             gain_k[r, i] = 1.0
+    held = np.empty(n, np.bool_)
+    for i in range(n):  # as _held
+        held[i] = hold[i] and last[i] >= 0 and wp_out[i] == last[i] + 1
     vel, dpsi, dgamma = np.empty((n, 3)), np.empty(n), np.empty(n)
     worst = np.empty((n, 2 * _evasion._N_CAND + 1))
     no_idx, no_dist = np.full((n, 1), -1, np.int64), np.full((n, 1), np.inf)  # no threats
     _fused(
         True, pos, vel, speed, psi, gamma, swarm, idx, partner, target, min_interval,
-        collision_radius, no_idx, no_dist, evasion_d, gamma_max, common, silent, weights, worst,
-        psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
+        collision_radius, no_idx, no_dist, evasion_d, gamma_max, common, silent, weights, held,
+        worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
     )  # fmt: skip
     out_pos, out_psi, out_gamma = np.empty((n, 3)), np.empty(n), np.empty(n)
     out_rp, out_rg = np.empty(n), np.empty(n)
@@ -560,8 +564,20 @@ def _rule_rows(
     return rows
 
 
-def _rules_and_blend(sense: Sense, rules: Sequence[Rule], silent, ref: bool, weights):
-    """Each rule of ``rules`` in turn, then the blend: the multi-call path (and the reference)."""
+def _held(params: FlightParams, waypoint: np.ndarray) -> np.ndarray | None:
+    """``[N]`` bool, the UAVs loitering on their last waypoint (``waypoint`` the route's new
+    one; as ``waypoints.route`` targets them), or None where no swarm holds."""
+    if params.route_hold is None:
+        return None
+    last = params.waypoint_last
+    return params.route_hold & (last >= 0) & (waypoint == last + 1)
+
+
+def _rules_and_blend(
+    sense: Sense, rules: Sequence[Rule], silent, ref: bool, weights, held=None
+):  # fmt: skip
+    """Each rule of ``rules`` in turn, then the blend: the multi-call path (and the reference).
+    ``held``: ``[N]`` bool, the UAVs that hold (the blend's hold case), or None."""
     state = sense  # its psi and gamma are the state's
     n = sense.psi.shape[0]
     # every rule writes its row of these [R, N] arrays
@@ -578,8 +594,10 @@ def _rules_and_blend(sense: Sense, rules: Sequence[Rule], silent, ref: bool, wei
                 gain_k[r] = o.gain
         else:
             rule.fn(sense, RuleOutput(psi_k[r], gamma_k[r], active_k[r], gain_k[r]))
+    names = [rule.name for rule in rules]
+    evading = names.index("evasion") if "evasion" in names else -1
     return (blend_reference if ref else blend)(
-        psi_k, gamma_k, active_k, gain_k, weights, state.psi, state.gamma
+        psi_k, gamma_k, active_k, gain_k, weights, state.psi, state.gamma, held, evading
     )
 
 

@@ -18,11 +18,14 @@ from .._jit import jit
 from ..kinematics import _unit_velocity_kernel
 from . import alliance, cohesion, dispersion, evasion, following, homing
 from .blend import _kernel as _blend_kernel
+from .blend import holding
 
 __all__ = ["ORDER", "rules_and_blend"]
 
 #: the rule table the fused call computes, in its row order (must be ``rules.RULES``' names)
 ORDER = ("cohesion", "following", "homing", "dispersion", "alliance", "evasion")
+#: the evasion rule's row (the blend's hold case leaves a UAV it acts for to eq. (8))
+_EVADING = ORDER.index("evasion")
 
 _cohesion = cohesion._kernel.serial
 _following = following._kernel.serial
@@ -47,7 +50,7 @@ def _silence(r, psi, gamma, psi_k, gamma_k, active_k):
 @jit
 def _fused(
     unit, pos, vel, speed, psi, gamma, swarm, mates, partner, target, dmin, rc, tidx, tdist, d_e,
-    gmax, common, silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
+    gmax, common, silent, weights, held, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
 ):  # fmt: skip
     if unit:  # the flight directions, as kinematics.unit_velocity computes them
         _unit_velocity(psi, gamma, vel)
@@ -88,12 +91,12 @@ def _fused(
             n_swarms = max(n_swarms, swarm[i] + 1)
         if any_common:
             _share(swarm, psi, common, psi_k[5], active_k[5], gain_k[5], n_swarms)
-    _blend(psi, gamma, psi_k, gamma_k, active_k, gain_k, weights, dpsi, dgamma)
+    _blend(psi, gamma, psi_k, gamma_k, active_k, gain_k, weights, held, _EVADING, dpsi, dgamma)
 
 
 def rules_and_blend(
     pos, vel, speed, psi, gamma, swarm, mates, partner, target, min_interval, collision_radius,
-    threats, evasion_distance, gamma_max, common, silent, weights, rows=None,
+    threats, evasion_distance, gamma_max, common, silent, weights, rows=None, held=None,
 ):  # fmt: skip
     """The rule rows ``(psi_k, gamma_k, active_k, gain_k)`` (``[6, N]`` each, rows in
     :data:`ORDER`) and the blend's ``(dpsi, dgamma)`` (``[N]`` [rad]) in one compiled call.
@@ -102,6 +105,8 @@ def rules_and_blend(
     the ``[6]`` bool rules to skip (or None), ``weights`` the ``[N, 6]`` rule weights in force,
     ``rows`` the four ``[6, N]`` row arrays to write (gain filled with 1), or None (new ones).
     ``vel`` None: the unit flight directions are computed inside the call (eqs 1–3, V = 1).
+    ``held``: ``[N]`` bool, the UAVs that hold on their last waypoint (the blend's hold case), or
+    None (none does).
     """
     n = psi.shape[0]
     unit = vel is None
@@ -118,6 +123,6 @@ def rules_and_blend(
     _fused(
         unit, pos, vel, speed, psi, gamma, swarm, mates.idx, partner, target, min_interval,
         collision_radius, threats.idx, threats.dist, evasion_distance, gamma_max, common,
-        silent, weights, worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
+        silent, weights, holding(held, n), worst, psi_k, gamma_k, active_k, gain_k, dpsi, dgamma,
     )  # fmt: skip
     return (psi_k, gamma_k, active_k, gain_k), (dpsi, dgamma)
