@@ -31,10 +31,13 @@ import numpy as np
 from .._jit import kernel, prange
 from ..kinematics import _wrap, wrap_angle
 
-__all__ = ["HALF_PI", "blend", "blend_reference"]
+__all__ = ["AGAINST", "HALF_PI", "blend", "blend_reference"]
 
-#: the largest angle [rad] between a holding UAV's mean and the rules' resultant (the module doc)
+#: a rule deviation beyond this [rad] can straddle the seed's cut
 HALF_PI = 0.5 * math.pi
+#: the blend's mean is "against the rules" where their agreement with it,
+#: sum_k w_k cos(d_k - mean) / sum_k w_k (1: all ask for the mean's heading), is below -AGAINST
+AGAINST = 0.25
 
 
 @kernel(cost=8)  # one pass over the R rules per UAV (two more at a hold, rules far apart)
@@ -66,7 +69,8 @@ def _kernel(
                         sc += w * math.cos(d)
                         ss += w * math.sin(d)
                 m = math.atan2(ss, sc)
-                if (sc != 0.0 or ss != 0.0) and abs(_wrap(sp / sw - m)) > HALF_PI:
+                # the rules' agreement with the mean's heading, sum w cos(d_k - mean) / sum w
+                if (sc * math.cos(sp / sw) + ss * math.sin(sp / sw)) < -AGAINST * sw:
                     sp = 0.0
                     for r in range(n_rules):
                         if active_k[r, i]:
@@ -124,7 +128,7 @@ def blend_reference(
         far &= ~active_k[evading]
     sc, ss = (w * np.cos(d)).sum(axis=0), (w * np.sin(d)).sum(axis=0)
     m = np.arctan2(ss, sc)
-    moved = far & ((sc != 0.0) | (ss != 0.0)) & (np.abs(wrap_angle(mean - m)) > HALF_PI)
+    moved = far & (sc * np.cos(mean) + ss * np.sin(mean) < -AGAINST * sw)
     about = (w * (m[None, :] + wrap_angle(d - m[None, :]))).sum(axis=0) / safe
     dpsi = np.where(moved, np.clip(about, -math.pi, math.pi), mean)
     return np.where(ok, dpsi, 0.0), np.where(ok, sg / safe, 0.0)
