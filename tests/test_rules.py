@@ -421,8 +421,8 @@ def test_compiled_matches_reference(name, seed, n, k, n_swarms, planar, scale):
 # blend
 
 
-def blend_one(psi_k, gamma_k, active_k, weights, psi, gamma, gain_k=None):
-    """Blend for one UAV with R rules given as 1-D lists."""
+def blend_one(psi_k, gamma_k, active_k, weights, psi, gamma, gain_k=None, held=None, evading=-1):
+    """Blend for one UAV with R rules given as 1-D lists (``held``: the UAV holds)."""
     r = len(psi_k)
     args = (
         np.asarray(psi_k, dtype=float).reshape(r, 1),
@@ -434,8 +434,9 @@ def blend_one(psi_k, gamma_k, active_k, weights, psi, gamma, gain_k=None):
         np.array([gamma], dtype=float),
     )
     out = []
+    hold = None if held is None else np.array([held])
     for fn in (blend, blend_reference):
-        dpsi, dgamma = fn(*args)
+        dpsi, dgamma = fn(*args, hold, evading)
         out.append((float(dpsi[0]), float(dgamma[0])))
     return out
 
@@ -486,6 +487,63 @@ def test_blend_single_rule_gives_its_full_deviation():
         assert dgamma == pytest.approx(0.4, abs=1e-12)
 
 
+def test_blend_at_a_hold_does_not_average_an_about_turn_against_a_side_push():
+    # homing at +170 deg (the hold point behind), dispersion at -100 deg (weight 1.75): eq. (8)
+    # averages them to about 0 (straight on, away from both); a UAV that holds turns the way
+    # the two lean together (their resultant is at -129.8 deg), homing read as -190 deg
+    d = [math.radians(170.0), math.radians(-100.0)]
+    seed = (170.0 - 1.75 * 100.0) / 2.75
+    moved = (-190.0 - 1.75 * 100.0) / 2.75
+    for held, want in ((None, seed), (False, seed), (True, moved)):
+        for dpsi, _ in blend_one(d, [0, 0], [True, True], [1.0, 1.75], 0.0, 0.0, held=held):
+            assert math.degrees(dpsi) == pytest.approx(want, abs=1e-9)
+    # ... but not with a threat to evade (row 1 the evasion rule: its turn way is its own)
+    for dpsi, _ in blend_one(d, [0, 0], [True, True], [1.0, 1.75], 0.0, 0.0, held=True, evading=1):
+        assert math.degrees(dpsi) == pytest.approx(seed, abs=1e-9)
+    # ... nor where the rules nearly cancel (a weak resultant: the seed's cut decides)
+    d3 = [math.radians(178.0), 0.0, math.radians(90.0), math.radians(-90.0)]
+    w3 = [1.0, 1.0, 0.5, 0.5]
+    for (a, _), (b, _) in zip(
+        blend_one(d3, [0] * 4, [True] * 4, w3, 0.0, 0.0, held=True),
+        blend_one(d3, [0] * 4, [True] * 4, w3, 0.0, 0.0),
+        strict=True,
+    ):
+        assert a == b == pytest.approx(math.radians(178.0 / 3.0), abs=1e-12)
+    # every deviation within 90 deg: eq. (8) whether held or not
+    d4 = [math.radians(80.0), math.radians(-85.0)]
+    for (a, _), (b, _) in zip(
+        blend_one(d4, [0, 0], [True, True], [1.0, 3.0], 0.0, 0.0, held=True),
+        blend_one(d4, [0, 0], [True, True], [1.0, 3.0], 0.0, 0.0),
+        strict=True,
+    ):
+        assert a == b
+
+
+def test_a_holding_pair_abreast_comes_back_to_its_hold_point():
+    # two members flying abreast away from their hold point, which lies behind and between
+    # them: each has homing behind on the side of its mate and dispersion pushing it the other
+    # way; under eq. (8) alone they flew straight out together (2.1 km in 120 s, issue 11)
+    import dataclasses
+
+    from swarmguard import build
+    from swarmguard.scenario import parse_scenario
+    from swarmguard.simulate import step
+
+    swarm = {"count": 2, "center": [0.0, 0.0, 100.0], "waypoints": [[0.0, 0.0, 100.0]],
+             "hold": True, "weights": {"alliance": 0.0, "cohesion": 0.1}}  # fmt: skip
+    state, params = build(parse_scenario({"simulation": {"duration": 120.0}, "swarms": [swarm]}))
+    state = dataclasses.replace(
+        state, pos=np.array([[150.0, 5.0, 100.0], [150.0, -5.0, 100.0]]), psi=np.zeros(2),
+        gamma=np.zeros(2), waypoint=params.waypoint_last + 1,
+    )  # fmt: skip
+    far = []
+    for _ in range(2400):
+        state = step(state, params)
+        far.append(float(np.linalg.norm(state.pos[:, :2], axis=1).max()))
+    assert max(far) < 1000.0  # it loiters out to about 700 m ...
+    assert min(far[600:]) < 200.0  # ... and comes back over the hold point
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
@@ -502,7 +560,9 @@ def test_blend_matches_reference(seed, n, r, p_active):
     weights = np.where(rng.random((n, r)) < 0.2, 0.0, rng.uniform(0.0, 10.0, (n, r)))
     psi = rng.uniform(-np.pi, np.pi, n)
     gamma = rng.uniform(-1.2, 1.2, n)
-    args = (psi_k, gamma_k, active_k, gain_k, weights, psi, gamma)
+    held = rng.random(n) < 0.5
+    evading = int(rng.integers(-1, r))
+    args = (psi_k, gamma_k, active_k, gain_k, weights, psi, gamma, held, evading)
     dpsi, dgamma = blend(*args)
     rpsi, rgamma = blend_reference(*args)
     np.testing.assert_allclose(dpsi, rpsi, atol=1e-9)
