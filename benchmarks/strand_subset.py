@@ -1,0 +1,71 @@
+"""Stranded members on the encounters of one draw whose destinations lie close together.
+
+Issue 11, fifth session (docs/results.md, "Stranded members (fifth session)"). Draws ``n``
+generated encounters of a family and keeps those whose swarms' destinations are closer than
+``--gap`` m plus the two swarms' half-spreads (the encounters where swarms hold within detection
+of each other, where the `turns` family's stranded members were), or the first ``--first``
+encounters. It flies them in one world under the member mechanism, plus every swarm alone for the
+undisturbed times, with the run as long as the whole draw's longest encounter (as
+``swarmguard experiment encounters`` flies them). It prints collisions, routes within 1.5x,
+stranded members (the experiment's own measure) and the late swarms. Not part of `make test`.
+
+    python benchmarks/strand_subset.py --family turns --n 200 --seed 5 --gap 700
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from swarmguard.encounters import generate
+from swarmguard.experiments.encounters import COMPLETION_FACTOR, fly, pack, rows, stranded_against
+
+
+def _gap(e) -> float:
+    """Smallest distance between two swarms' destinations less their half-spreads [m]."""
+    ends = [np.asarray(s["waypoints"][-1][:2], float) for s in e.swarms]
+    sp = [s["spread"] for s in e.swarms]
+    pairs = [(a, b) for a in range(len(ends)) for b in range(a + 1, len(ends))]
+    return min((np.linalg.norm(ends[a] - ends[b]) - (sp[a] + sp[b]) / 2 for a, b in pairs),
+               default=np.inf)  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--family", default="turns")
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--gap", type=float, default=700.0)
+    ap.add_argument("--first", type=int, default=0, help="the first N encounters instead")
+    ap.add_argument("--safety", default="off")
+    a = ap.parse_args()
+    units = generate(a.family, a.n, a.seed)
+    duration = max(e.duration for e in units)
+    keep = list(range(a.first)) if a.first else [i for i, e in enumerate(units) if _gap(e) < a.gap]
+    sub = [units[i] for i in keep]
+    t0 = time.perf_counter()
+    sc, groups, _ = pack(sub, "none", "off", alone=True, duration=duration)
+    alone = fly(sc, groups, groups.size)
+    sc, groups, offsets = pack(sub, "member", a.safety, duration=duration)
+    f = fly(sc, groups, len(sub), offsets)
+    f.family, f.undisturbed_t = a.family, alone.done_t
+    f.stranded = stranded_against(f, alone)
+    f.stranded_arrival = stranded_against(f, alone, arrival=True)
+    r = rows([f])[0]
+    print(f"{len(sub)} encounters: collided {r['collided']}, min sep {r['min_sep_m']:.2f} m, "
+          f"in time {r['completed_in_time']:.4f}, completed {r['completed']:.4f}, stranded "
+          f"{r['stranded_members']} in {r['encounters_stranding']}, at arrival "
+          f"{r['stranded_at_arrival']}, re-formed {r['reformed']:.3f} "
+          f"[{time.perf_counter() - t0:.0f} s]")  # fmt: skip
+    per = np.bincount(f.swarm_slot, f.stranded, len(sub))
+    print("stranding (encounter, members):", [(keep[m], int(per[m])) for m in np.flatnonzero(per)])
+    ratio = f.time_ratio()
+    late = np.flatnonzero(ratio > COMPLETION_FACTOR)
+    print("late (encounter, ratio):", [(keep[int(f.swarm_slot[s])], round(float(ratio[s]), 2))
+                                       for s in late])  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
