@@ -130,7 +130,21 @@ def _brute_both(pos, group, radius, k):
     return idx_s, d2_s, count_s, seen_s > k, idx_o, d2_o, count_o, seen_o > k
 
 
-@kernel(cost=4, width=13)  # the cells around a UAV, each candidate in them
+@jit(inline="always")
+def _side(far, lo, p, c, r, h, n):
+    """``min(far, ...)`` of the gaps, along one axis, from ``p`` (in cell ``c`` of ``n``) to the
+    cells just outside shell ``r`` on either side that lie in the grid, floored at 0 (the
+    cell gaps of :func:`_grid_kernel`, written the same way)."""
+    a = c + r + 1
+    if a <= n - 1:
+        far = min(far, lo + a * h - p)
+    a = c - r - 1
+    if a >= 0:
+        far = min(far, p - (lo + (a + 1) * h))
+    return max(far, 0.0)
+
+
+@kernel(cost=4, width=15)  # the cells around a UAV, each candidate in them
 def _grid_kernel(
     spos,
     sgroup,
@@ -143,6 +157,8 @@ def _grid_kernel(
     ids,
     starts,
     ends,
+    table,
+    bits,
     order,
     ncell,
     idx,
@@ -156,6 +172,7 @@ def _grid_kernel(
     # the search goes on over every cell within the radius (to tell "exactly k" from "more").
     n = spos.shape[0]
     k = idx.shape[1]
+    shift, mask = np.uint64(64 - bits), (np.int64(1) << bits) - 1
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     lox, loy, loz = lo[0], lo[1], lo[2]
     for qi in prange(n):
@@ -189,10 +206,14 @@ def _grid_kernel(
                         key = (a * ny + b) * nz + c
                         if ends.shape[0] > 0:  # a dense box: the cell's run read directly
                             q0, q1 = (ends[key - 1] if key > 0 else 0), ends[key]
-                        else:  # sparse: the occupied cells' ids searched
-                            p = np.searchsorted(ids, key)
-                            if p >= ids.shape[0] or ids[p] != key:
-                                continue
+                        else:  # sparse: the occupied cells' ids looked up in the hash table
+                            s = _slot(key, shift)
+                            p = table[s]
+                            while p >= 0 and ids[p] != key:
+                                s = (s + 1) & mask
+                                p = table[s]
+                            if p < 0:
+                                continue  # an empty cell
                             q0, q1 = starts[p], starts[p + 1]
                         for q in range(q0, q1):
                             if q == qi:
@@ -217,6 +238,15 @@ def _grid_kernel(
                 break
             if x0 == 0 and y0 == 0 and z0 == 0 and x1 == nx - 1 and y1 == ny - 1 and z1 == nz - 1:
                 break  # the shell already covers the whole grid
+            # where the UAV sits in its cell bounds the cells left better than r*h: each cell of
+            # shell r+1 or beyond is, along one axis, at least as far as that side of the block
+            # visited so far. The bound is computed as the cells' gaps are, so when it exceeds
+            # the radius (or the k-th distance, more than k seen) the test above would skip
+            # every cell left: stopping here changes nothing but the time
+            far = _side(_side(_side(np.inf, lox, px, cx, r, h, nx), loy, py, cy, r, h, ny),
+                        loz, pz, cz, r, h, nz)  # fmt: skip
+            if far * far > r2[qi] or (seen > k and far * far > d2out[i, k - 1]):
+                break
             r += 1
         over[i] = seen > k
         c = 0
@@ -225,6 +255,39 @@ def _grid_kernel(
             if idx[i, m] >= 0:
                 c += 1
         count[i] = c
+
+
+#: Fibonacci hashing (2^64 / the golden ratio) of the occupied cells' ids: the ids of neighbouring
+#: cells differ by 1, nz or ny * nz and land in slots far apart
+_HASH_MUL = np.uint64(0x9E3779B97F4A7C15)
+
+
+@jit(inline="always")
+def _slot(key, shift):
+    """Home slot of cell id ``key`` in a table of ``2 ** (64 - shift)`` slots."""
+    return np.int64((np.uint64(key) * _HASH_MUL) >> shift)
+
+
+def _table_bits(n_ids: int) -> int:
+    """log2 of the hash table's size: at least twice the occupied cells (load <= 1/2)."""
+    return max(1, (2 * n_ids - 1).bit_length())
+
+
+@jit
+def _hash_cells(ids, bits, table):
+    """Open-addressing table (linear probing) of the occupied cells: ``table[s]`` is -1 or the
+    index p of a cell id ``ids[p]``; ``2 ** bits`` slots of ``table`` are used. It replaces a
+    binary search of ``ids`` per visited cell (a sparse box: swarms far apart), about 10
+    dependent, unpredictable steps, by one or two probes. O(occupied cells), serial."""
+    size = np.int64(1) << bits
+    mask = size - 1
+    shift = np.uint64(64 - bits)
+    table[:size] = -1
+    for p in range(ids.shape[0]):
+        s = _slot(ids[p], shift)
+        while table[s] >= 0:
+            s = (s + 1) & mask
+        table[s] = p
 
 
 @jit
@@ -426,8 +489,14 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
     n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
     _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     m = int(np.prod(span_cells))
-    # a dense box (counting sort): its counters now hold each cell's run end, read by cell id
-    ends = counts[:m] if m <= counts.shape[0] - 1 else counts[:0]
+    # a dense box (counting sort): its counters now hold each cell's run end, read by cell id;
+    # a sparse box: the counters, unused, hold the occupied cells' hash table (<= 4 N slots)
+    if m <= counts.shape[0] - 1:
+        ends, table, bits = counts[:m], counts[:0], 1
+    else:
+        bits = _table_bits(n_ids)
+        ends, table = counts[:0], counts[: 1 << bits]
+        _hash_cells(ids[:n_ids], bits, table)
     out = []
     for mode in modes:
         # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
@@ -435,7 +504,7 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
         count, over = np.empty(n, np.int64), np.empty(n, np.bool_)
         _grid_kernel(
             spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
-            starts[: n_ids + 1], ends, order, span_cells, idx, d2, over, count,
+            starts[: n_ids + 1], ends, table, bits, order, span_cells, idx, d2, over, count,
         )  # fmt: skip
         out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
     return out
