@@ -227,3 +227,34 @@ def test_swarms_start_apart(family):
             if len(e.swarms) > 1:
                 assert _start_gap(e.swarms) >= START_GAP, (family, seed, e.index)
             assert _intruder_gap(e.swarms, e.intruders) >= START_GAP, (family, seed, e.index)
+
+
+def _same(x, y) -> bool:
+    """Equal bit for bit (arrays: dtype, shape and bytes; containers: item by item)."""
+    if isinstance(x, np.ndarray):
+        return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+    if isinstance(x, dict):
+        return x.keys() == y.keys() and all(_same(x[k], y[k]) for k in x)
+    if isinstance(x, list | tuple):
+        return len(x) == len(y) and all(_same(a, b) for a, b in zip(x, y, strict=True))
+    return x == y or (x != x and y != y)
+
+
+def test_measures_narrowed_from_the_steps_pictures_are_the_searched_ones(monkeypatch):
+    """Issue 15: ``fly`` reads its measures' neighbours from the step's own pictures
+    (``neighbors.narrowed``) and hands them to the next step, instead of searching four times a
+    step: every field of the flight (the worst trajectories too) and the table are bit for bit
+    the ones of each search run on its own (``NARROW`` off, as before). Two encounters each of
+    two families, no mechanism (close passes and collisions), the first 50 s."""
+    units = generate("intruders", 2, seed=3) + generate("turns", 2, seed=1)
+    sc, groups, offsets = ge.pack(units, "none", "off", duration=50.0)
+    flights = []
+    for narrow in (True, False):
+        monkeypatch.setattr(ge, "NARROW", narrow)
+        flights.append(ge.fly(sc, groups, len(units), offsets))
+    a, b = flights
+    differ = [k for k in vars(a) if not _same(vars(a)[k], vars(b)[k])]
+    assert not differ, differ
+    assert _same(ge.rows([a]), ge.rows([b]))
+    # the case measures something: close pairs within CLOSE_RADIUS, collisions, separations
+    assert a.collided.any() and np.isfinite(a.min_across).any() and np.isfinite(a.min_within).all()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -418,3 +420,138 @@ def test_both_cell_sorts_of_the_set_up_match_the_reference(layout):
         both = mates_and_threats(pos, group, radius, k)  # one set-up for the two pictures
         assert_same_neighbors(both[0], knn(pos, group, radius, k, SAME))
         assert_same_neighbors(both[1], knn(pos, group, radius, k, OTHER))
+
+
+def packed_positions(rng, n, n_clusters, planar, spacing, gap, lattice):
+    """Tight clusters far apart (the packed worlds of ``experiment encounters``): ``n`` UAVs in
+    ``n_clusters`` swarms of ``spacing`` [m] spacing, ``gap`` [m] apart, on a jittered lattice
+    or (``lattice``) on distinct sites of it, for many exact ties. Groups: one per cluster, and a
+    few strays of other groups inside each (the encounters' intruders)."""
+    dim = 2 if planar else 3
+    home = rng.integers(0, n_clusters, n)
+    centres = np.zeros((n_clusters, 3))
+    centres[:, 0] = gap * (np.arange(n_clusters) % 4)
+    centres[:, 1] = gap * (np.arange(n_clusters) // 4)
+    side = math.ceil((2 * n) ** (1 / dim))  # room for every UAV of one cluster on its own site
+    sites = rng.permutation(side**dim)
+    cell = np.zeros((n, 3))
+    for c in range(n_clusters):  # distinct sites within a cluster: no coincident UAVs
+        own = np.flatnonzero(home == c)
+        s = sites[: own.size]
+        cell[own, 0], cell[own, 1] = s % side, (s // side) % side
+        if dim == 3:
+            cell[own, 2] = s // (side * side)
+    off = cell * spacing if lattice else (cell + rng.normal(0.0, 0.25, (n, 3))) * spacing
+    pos = centres[home] + off
+    if planar:
+        pos[:, 2] = 300.0
+    group = home.copy()
+    stray = rng.random(n) < 0.1
+    group[stray] = rng.integers(0, n_clusters + 2, int(stray.sum()))
+    return pos, group
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(_BRUTE_FORCE_MAX_N + 1, 700),
+    n_clusters=st.integers(1, 9),
+    k=st.sampled_from([1, 2, 5, 12]),
+    mode=st.sampled_from([SAME, OTHER, ANY]),
+    planar=st.booleans(),
+    lattice=st.booleans(),
+    spacing=st.sampled_from([5.0, 20.0, 60.0]),
+    per_uav=st.booleans(),
+)
+def test_knn_on_clusters_far_apart_matches_the_oracle(
+    seed, n, n_clusters, k, mode, planar, lattice, spacing, per_uav
+):
+    """Issue 15: swarms tens of km apart make a box of far more cells than UAVs (the sparse
+    set-up: occupied cells found by hashing), each swarm a few cells; the results are the
+    oracle's, ties and truncation flags included, at radii across the cell sizes."""
+    rng = np.random.default_rng(seed)
+    pos, group = packed_positions(rng, n, n_clusters, planar, spacing, 3e4, lattice)
+    for r in (spacing, 4.0 * spacing, 500.0):
+        radius = rng.choice([0.5 * r, r, 2.0 * r], n) if per_uav else r
+        got = knn(pos, group, radius, k, mode)
+        assert_same_neighbors(got, knn_reference(pos, group, radius, k, mode))
+        idx, _ = brute_oracle(pos, group, radius, k, mode)
+        np.testing.assert_array_equal(got.idx, idx)
+        np.testing.assert_array_equal(got.truncated, truncation_oracle(pos, group, radius, k, mode))
+
+
+def test_packed_worlds_take_the_hashed_sparse_path():
+    """The clusters' test above is about the sparse set-up: its box has more cells than the
+    counting sort's capacity."""
+    rng = np.random.default_rng(1)
+    pos, _ = packed_positions(rng, 300, 4, True, 20.0, 3e4, False)
+    cells, capacity = _box_cells(pos, 20.0, 12)
+    assert cells > capacity
+
+
+@pytest.fixture
+def parallel_grid(monkeypatch):
+    """Every kernel on its parallel build, whatever the size (two threads)."""
+    import numba
+
+    from swarmguard import threads
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 Numba threads")
+    before = (threads.get_threads(), threads.STATE.tune)
+    threads.set_threads(2, tune=False)
+    monkeypatch.setattr(threads.STATE, "min_work", 1)
+    yield
+    threads.set_threads(before[0], tune=before[1])
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_knn_on_clusters_far_apart_parallel_build(parallel_grid, planar):
+    """The same on the grid kernel's parallel build (and the set-up's), clusters far apart."""
+    from swarmguard import threads
+
+    assert threads.STATE.parallel and threads.STATE.min_work == 1  # every dispatch: parallel
+    rng = np.random.default_rng([7, planar])
+    for seed in range(3):
+        pos, group = packed_positions(rng, 900, 6, planar, 20.0, 3e4, seed == 0)
+        radius = rng.choice([20.0, 150.0, 500.0], pos.shape[0])
+        for mode in MODES.values():
+            for k in (2, 12):
+                got = knn(pos, group, radius, k, mode)
+                assert_same_neighbors(got, knn_reference(pos, group, radius, k, mode))
+
+
+@pytest.mark.parametrize("n", [40, 600])  # brute force and grid pictures
+@pytest.mark.parametrize("planar", [True, False])
+def test_narrowed_pictures_are_the_narrower_searches(n, planar):
+    """From ``mates_and_threats`` at R and K: the ANY search at radius <= R and k <= K, and each
+    picture alone its own mode's search, identical (idx, dist, count), ties included; and the
+    NumPy reference agrees."""
+    from swarmguard.neighbors import narrowed, narrowed_reference
+
+    rng = np.random.default_rng([n, planar])
+    for lattice in (False, True):
+        pos, group = packed_positions(rng, n, 3, planar, 20.0, 2e3, lattice)
+        wide = rng.uniform(200.0, 600.0, n)
+        pics = mates_and_threats(pos, group, wide, 12)
+        for r, k in [(20.0, 2), (200.0, 1), (wide, 12), (0.5 * wide, 5)]:
+            for sub, mode in [(pics, ANY), (pics[:1], SAME), (pics[1:], OTHER)]:
+                got = narrowed(pos, sub, r, k)
+                want = knn(pos, group, r, k, mode)
+                np.testing.assert_array_equal(got.idx, want.idx)
+                np.testing.assert_array_equal(got.dist, want.dist)
+                np.testing.assert_array_equal(got.count, want.count)
+                ref = narrowed_reference(pos, sub, r, k)
+                np.testing.assert_array_equal(ref.idx, want.idx)
+                np.testing.assert_array_equal(ref.dist, want.dist)
+                if r is wide:
+                    assert want.count.sum() > 0  # not trivially empty
+
+
+def test_narrowed_needs_one_or_two_pictures():
+    from swarmguard.neighbors import narrowed
+
+    pos = np.zeros((3, 3))
+    pic = knn(pos, 0, 1.0, 2, ANY)
+    with pytest.raises(ValueError, match="one or two"):
+        narrowed(pos, (pic, pic, pic), 1.0, 1)

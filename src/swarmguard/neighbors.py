@@ -32,6 +32,8 @@ __all__ = [
     "knn_reference",
     "mates_and_threats",
     "mates_and_threats_reference",
+    "narrowed",
+    "narrowed_reference",
 ]
 
 #: which UAVs count as neighbours of UAV i: same group, other groups only, or any.
@@ -556,9 +558,12 @@ def knn_reference(
         d, j = d.reshape(members.size, kk), j.reshape(members.size, kk)
         if kk > 1:
             # the tree cuts a tie at the last slot arbitrarily: widen those rows to the whole tie
+            # (the ball a hair wider than the tie: at exactly its distance, the ball's own
+            # rounding of r^2 could leave the tied UAVs out, and the row then held oneself only)
             for row in np.flatnonzero(np.isfinite(d[:, -1]) & (d[:, -1] == d[:, -2])):
                 cand = np.asarray(
-                    tree.query_ball_point(pos[members[row]], d[row, -1]), dtype=np.int64
+                    tree.query_ball_point(pos[members[row]], d[row, -1] * (1 + 1e-12)),
+                    dtype=np.int64,
                 )
                 dc = np.linalg.norm(pos[pool[cand]] - pos[members[row]], axis=1)
                 best = np.lexsort((pool[cand], dc))[:kk]
@@ -578,3 +583,90 @@ def knn_reference(
         idx[members[rows], rank[rows, cols]] = jj[rows, cols]
         dist[members[rows], rank[rows, cols]] = d[rows, cols]
     return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1), truncated=over)
+
+
+@jit(inline="always")
+def _merge_row(pos, pic, i, r2, idx, d2out):
+    """Row i of the sorted picture ``pic`` into the top-k ``idx`` / ``d2out``, within ``r2``."""
+    k = idx.shape[1]
+    for m in range(min(pic.shape[1], k)):  # entries past the k-th lose to the first k
+        j = pic[i, m]
+        if j < 0:
+            break
+        # the grid kernel's and the scan's squared distance, term for term
+        dx = pos[j, 0] - pos[i, 0]
+        dy = pos[j, 1] - pos[i, 1]
+        dz = pos[j, 2] - pos[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > r2:
+            break  # the row is sorted: the rest are farther
+        _insert(idx, d2out, i, k, j, d2)
+
+
+@kernel(cost=2)  # the first few entries of two rows
+def _narrow(pos, idx_a, idx_b, r2, idx, d2out, count):
+    """:func:`narrowed`'s search: the rows of ``idx_a`` then ``idx_b`` (``[N, ka]``, ``[N, kb]``,
+    sorted by distance, -1 padding) merged into ``idx`` / ``d2out`` ``[N, k]`` within ``r2``."""
+    n, k = pos.shape[0], idx.shape[1]
+    for i in prange(n):
+        for m in range(k):  # the row is this iteration's alone: set it here, in parallel
+            idx[i, m] = -1
+            d2out[i, m] = np.inf
+        _merge_row(pos, idx_a, i, r2[i], idx, d2out)
+        _merge_row(pos, idx_b, i, r2[i], idx, d2out)
+        c = 0
+        for m in range(k):
+            d2out[i, m] = math.sqrt(d2out[i, m])
+            if idx[i, m] >= 0:
+                c += 1
+        count[i] = c
+
+
+def narrowed(
+    pos: Positions, pictures: tuple[Neighbors, ...], radius: Distances | float, k: int
+) -> Neighbors:
+    """The k nearest within ``radius`` of the UAVs held in one or two wider pictures: from
+    ``mates_and_threats(pos, group, R, K)``'s pair it is ``knn(pos, group, radius, k, ANY)``, and
+    from one picture of a mode that mode's ``knn(pos, group, radius, k, mode)``, identical in
+    ``idx``, ``dist`` and ``count`` (the same squared distances, the same tie rule) wherever
+    ``radius <= R`` and ``k <= K``: the rows are sorted, so the candidates within the smaller
+    radius are a prefix of each row. A caller that already has the wide pictures (the step's)
+    then skips a search. ``truncated`` is None: the pictures cannot tell it.
+
+    Args:
+        pos: ``[N, 3]`` positions [m], the ones the pictures were searched at.
+        pictures: one or two :class:`Neighbors` of the same N (disjoint candidates: a UAV in
+            both would be counted twice).
+        radius: ``[N]`` or scalar [m]; k: neighbours per UAV.
+    """
+    pos, _, radius = _validate(pos, 0, radius, k)
+    if not 1 <= len(pictures) <= 2:
+        raise ValueError(f"expected one or two pictures, got {len(pictures)}")
+    n = pos.shape[0]
+    a = pictures[0].idx
+    b = pictures[1].idx if len(pictures) == 2 else np.empty((n, 0), np.int64)
+    idx, d2 = np.empty((n, k), np.int64), np.empty((n, k))
+    count = np.empty(n, np.int64)
+    _narrow(pos, a, b, radius * radius, idx, d2, count)
+    return Neighbors(idx=idx, dist=d2, count=count)
+
+
+def narrowed_reference(pos, pictures, radius, k: int) -> Neighbors:
+    """NumPy oracle of :func:`narrowed`: every entry of the pictures, kept within the radius and
+    ordered by (squared distance, index)."""
+    pos, _, radius = _validate(pos, 0, radius, k)
+    cand = np.concatenate([p.idx for p in pictures], axis=1)
+    ok = cand >= 0
+    j = np.where(ok, cand, 0)
+    diff = pos[j] - pos[:, None, :]
+    d2 = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+    ok &= d2 <= (radius * radius)[:, None]
+    d2 = np.where(ok, d2, np.inf)
+    key = np.where(ok, cand, np.iinfo(np.int64).max)
+    order = np.lexsort((key, d2), axis=1)[:, :k]
+    d2, key, ok = (np.take_along_axis(x, order, axis=1) for x in (d2, key, ok))
+    idx = np.where(ok, key, -1)
+    pad = max(0, k - idx.shape[1])
+    idx = np.pad(idx, ((0, 0), (0, pad)), constant_values=-1)
+    dist = np.pad(np.sqrt(d2), ((0, 0), (0, pad)), constant_values=np.inf)
+    return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1))

@@ -197,6 +197,7 @@ def step(
     controller=None,
     clock: list | None = None,
     routed: tuple[np.ndarray, np.ndarray] | None = None,
+    sensed: tuple[Neighbors, Neighbors] | None = None,
 ) -> SwarmState:
     """Advance every UAV by one ``params.dt``.
 
@@ -222,9 +223,14 @@ def step(
             this ``state`` and ``params``, when the caller already computed them (the learning
             environments do, for their observations after the previous step): the step uses them
             instead of computing them again. Trusted, not checked; None: computed here.
+        sensed: ``(mates, threats)`` exactly as the step would sense them, when the caller
+            already searched them: ``neighbors.mates_and_threats(state.pos, state.swarm,
+            params.detection, params.max_neighbors)`` (``params.n_swarms > 1``; with one swarm
+            ``knn(..., SAME)`` and an empty threat picture), e.g. for its own measurements
+            (``experiments.encounters.fly``). Trusted, not checked; None: searched here.
     """
     check_inputs(state, params)  # every call: a caller may have changed the arrays in place
-    return _step(state, params, rules, backend, controller, clock, routed)
+    return _step(state, params, rules, backend, controller, clock, routed, sensed)
 
 
 def _step(
@@ -235,6 +241,7 @@ def _step(
     controller=None,
     clock: list | None = None,
     routed=None,
+    sensed=None,
 ) -> SwarmState:
     """:func:`step` without the input check (``simulate`` checks once, then feeds back step's own
     output). A compiled step above the parallel threshold is timed for the thread tuner
@@ -242,7 +249,7 @@ def _step(
     if backend == "compiled":
         if (
             SMALL_STEP and state.pos.shape[0] <= _BRUTE_FORCE_MAX_N and routed is None
-            and clock is None and controller is None and params.n_swarms == 1
+            and sensed is None and clock is None and controller is None and params.n_swarms == 1
             and not params.any_scripted and params.safety_tables is None
             and (rules is RULES or tuple(rules) == RULES)
             and params.weights.shape == (state.pos.shape[0], len(RULES))
@@ -251,10 +258,10 @@ def _step(
         token = _threads.TUNER.begin(state.n * (int(params.max_neighbors) + 4))
         if token is not None:
             t0 = time.perf_counter()
-            new = _step_body(state, params, rules, backend, controller, clock, routed)
+            new = _step_body(state, params, rules, backend, controller, clock, routed, sensed)
             _threads.TUNER.end(token, time.perf_counter() - t0)
             return new
-    return _step_body(state, params, rules, backend, controller, clock, routed)
+    return _step_body(state, params, rules, backend, controller, clock, routed, sensed)
 
 
 def _step_body(
@@ -265,6 +272,7 @@ def _step_body(
     controller=None,
     clock: list | None = None,
     routed=None,
+    sensed=None,
 ) -> SwarmState:
     """The step itself (see :func:`_step`)."""
     if backend not in BACKENDS:
@@ -275,7 +283,9 @@ def _step_body(
         )
     ref = backend == "reference"
     n = state.n
-    if params.n_swarms > 1:
+    if sensed is not None:  # the caller's (see step)
+        mates, threats = sensed
+    elif params.n_swarms > 1:
         mates, threats = (mates_and_threats_reference if ref else mates_and_threats)(
             state.pos, state.swarm, params.detection, params.max_neighbors
         )

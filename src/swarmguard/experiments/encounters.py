@@ -34,7 +34,7 @@ import numpy as np
 
 from ..encounters import DETECTION, GeneratedEncounter, generate
 from ..metrics import centroid_distances, close_pairs, swarm_scale, wilson_interval
-from ..neighbors import ANY, OTHER, knn, mates_and_threats
+from ..neighbors import ANY, OTHER, knn, mates_and_threats, narrowed
 from ..scenario import Scenario, build, parse_scenario
 from ..simulate import step
 from .encounter import REFORM_FACTOR
@@ -74,6 +74,9 @@ FRAME_EVERY = 20
 SPEED_CLASSES = 0.1
 #: the worst encounters kept as trajectories per flight
 KEEP_WORST = 3
+#: the measures' searches narrowed from the step's pictures (:func:`fly`); False: each searched on
+#: its own, as before (the tests' oracle: the same tables bit for bit)
+NARROW = True
 
 
 def _reach(e: GeneratedEncounter) -> float:
@@ -220,11 +223,25 @@ def fly(
     end_swarm = swarm_ids[member]
     arrive_dist = np.full(end_swarm.size, np.nan)  # each member's distance when its swarm arrived
     scales, present, frames, frame_t = [], [], [], []
+    # The measures' searches are narrowed from the step's own pictures (the k nearest mates and
+    # threats within detection, searched once per step at the positions measured, then handed
+    # to the next step): the same neighbours as searching again (neighbors.narrowed) wherever
+    # the pictures reach as far and hold as many. Else (one swarm: no threat picture) searched.
+    reach = float(np.min(params.detection)) if NARROW and params.n_swarms > 1 else -1.0
+    kmax = int(params.max_neighbors)
 
-    def observe(k):
+    def sense():
+        if reach < 0:
+            return None
+        return mates_and_threats(state.pos, state.swarm, params.detection, kmax)
+
+    def observe(k, pics):
         if k % SCALE_EVERY == 0 or k == steps:
             scales.append(swarm_scale(state.pos, state.swarm, params.n_swarms)[:n_sw])
-            near = knn(state.pos, state.swarm, DETECTION, 1, OTHER).count > 0
+            if reach >= DETECTION:
+                near = narrowed(state.pos, pics[1:], DETECTION, 1).count > 0
+            else:
+                near = knn(state.pos, state.swarm, DETECTION, 1, OTHER).count > 0
             present.append(
                 np.bincount(state.swarm[near & member], minlength=params.n_swarms)[:n_sw] > 0
             )
@@ -232,11 +249,16 @@ def fly(
             frames.append(state.pos.astype(np.float32))
             frame_t.append(state.t)
 
-    observe(0)
+    pics = sense()
+    observe(0, pics)
     for k in range(1, steps + 1):
-        state = step(state, params)
+        state = step(state, params, sensed=pics)
+        pics = sense()  # this step's measures, and the next step's picture
         # every step: the close pairs (exact separations below CLOSE_RADIUS, and collisions)
-        near = knn(state.pos, state.swarm, CLOSE_RADIUS, 2, ANY)
+        if reach >= CLOSE_RADIUS and kmax >= 2:
+            near = narrowed(state.pos, pics, CLOSE_RADIUS, 2)
+        else:
+            near = knn(state.pos, state.swarm, CLOSE_RADIUS, 2, ANY)
         if (near.count[member] > 0).any():
             j = np.where(near.idx >= 0, near.idx, 0)
             same = (state.swarm[j] == state.swarm[:, None]) & (near.idx >= 0)
@@ -248,7 +270,11 @@ def fly(
             if hit.size:
                 codes.append(hit)
         if k % SEP_EVERY == 0:  # and the separations out to MEASURE_RADIUS
-            mates, threats = mates_and_threats(state.pos, state.swarm, MEASURE_RADIUS, 1)
+            if reach >= MEASURE_RADIUS:
+                mates = narrowed(state.pos, pics[:1], MEASURE_RADIUS, 1)
+                threats = narrowed(state.pos, pics[1:], MEASURE_RADIUS, 1)
+            else:
+                mates, threats = mates_and_threats(state.pos, state.swarm, MEASURE_RADIUS, 1)
             np.minimum.at(min_within, slot[member], mates.dist[member, 0])
             np.minimum.at(min_across, slot[member], threats.dist[member, 0])
         newly = (state.waypoint[rep] > last) & ~np.isfinite(done_t)
@@ -256,7 +282,7 @@ def fly(
             done_t[newly] = state.t
             now = newly[end_swarm]
             arrive_dist[now] = centroid_distances(state.pos[member], end_swarm, n_sw)[now]
-        observe(k)
+        observe(k, pics)
         if progress is not None and (k % 20 == 0 or k == steps):
             progress(k, steps)
     pairs = np.unique(np.concatenate(codes)) if codes else np.zeros(0, np.int64)
