@@ -407,7 +407,8 @@ def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
 class _Workspace:
     """Scratch arrays of the compiled set-up, kept from one step to the next (per thread, per N):
     the sort key, the order, the positions, groups, squared radii, radii and cells in cell order,
-    the occupied cells' ids and run starts, and the counting sort's counters.
+    the occupied cells' ids and run starts, and the counting sort's counters (in a sparse box,
+    where no counting sort runs, the occupied cells' hash table: :func:`_hash_cells`).
 
     Memory: 8 (key) + 8 (order) + 24 (positions) + 8 (group) + 16 (radii) + 24 (cells) + 8 (ids)
     + 8 (starts) + 8 x 4 (counters) = 136 bytes per UAV, 136 MB at N = 1,000,000, held while the
