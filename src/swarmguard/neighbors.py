@@ -32,6 +32,8 @@ __all__ = [
     "knn_reference",
     "mates_and_threats",
     "mates_and_threats_reference",
+    "narrowed",
+    "narrowed_reference",
 ]
 
 #: which UAVs count as neighbours of UAV i: same group, other groups only, or any.
@@ -130,7 +132,21 @@ def _brute_both(pos, group, radius, k):
     return idx_s, d2_s, count_s, seen_s > k, idx_o, d2_o, count_o, seen_o > k
 
 
-@kernel(cost=4, width=13)  # the cells around a UAV, each candidate in them
+@jit(inline="always")
+def _side(far, lo, p, c, r, h, n):
+    """``min(far, ...)`` of the gaps, along one axis, from ``p`` (in cell ``c`` of ``n``) to the
+    cells just outside shell ``r`` on either side that lie in the grid, floored at 0 (the
+    cell gaps of :func:`_grid_kernel`, written the same way)."""
+    a = c + r + 1
+    if a <= n - 1:
+        far = min(far, lo + a * h - p)
+    a = c - r - 1
+    if a >= 0:
+        far = min(far, p - (lo + (a + 1) * h))
+    return max(far, 0.0)
+
+
+@kernel(cost=4, width=15)  # the cells around a UAV, each candidate in them
 def _grid_kernel(
     spos,
     sgroup,
@@ -143,6 +159,8 @@ def _grid_kernel(
     ids,
     starts,
     ends,
+    table,
+    bits,
     order,
     ncell,
     idx,
@@ -156,6 +174,7 @@ def _grid_kernel(
     # the search goes on over every cell within the radius (to tell "exactly k" from "more").
     n = spos.shape[0]
     k = idx.shape[1]
+    shift, mask = np.uint64(64 - bits), (np.int64(1) << bits) - 1
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     lox, loy, loz = lo[0], lo[1], lo[2]
     for qi in prange(n):
@@ -189,10 +208,14 @@ def _grid_kernel(
                         key = (a * ny + b) * nz + c
                         if ends.shape[0] > 0:  # a dense box: the cell's run read directly
                             q0, q1 = (ends[key - 1] if key > 0 else 0), ends[key]
-                        else:  # sparse: the occupied cells' ids searched
-                            p = np.searchsorted(ids, key)
-                            if p >= ids.shape[0] or ids[p] != key:
-                                continue
+                        else:  # sparse: the occupied cells' ids looked up in the hash table
+                            s = _slot(key, shift)
+                            p = table[s]
+                            while p >= 0 and ids[p] != key:
+                                s = (s + 1) & mask
+                                p = table[s]
+                            if p < 0:
+                                continue  # an empty cell
                             q0, q1 = starts[p], starts[p + 1]
                         for q in range(q0, q1):
                             if q == qi:
@@ -217,6 +240,15 @@ def _grid_kernel(
                 break
             if x0 == 0 and y0 == 0 and z0 == 0 and x1 == nx - 1 and y1 == ny - 1 and z1 == nz - 1:
                 break  # the shell already covers the whole grid
+            # where the UAV sits in its cell bounds the cells left better than r*h: each cell of
+            # shell r+1 or beyond is, along one axis, at least as far as that side of the block
+            # visited so far. The bound is computed as the cells' gaps are, so when it exceeds
+            # the radius (or the k-th distance, more than k seen) the test above would skip
+            # every cell left: stopping here changes nothing but the time
+            far = _side(_side(_side(np.inf, lox, px, cx, r, h, nx), loy, py, cy, r, h, ny),
+                        loz, pz, cz, r, h, nz)  # fmt: skip
+            if far * far > r2[qi] or (seen > k and far * far > d2out[i, k - 1]):
+                break
             r += 1
         over[i] = seen > k
         c = 0
@@ -225,6 +257,39 @@ def _grid_kernel(
             if idx[i, m] >= 0:
                 c += 1
         count[i] = c
+
+
+#: Fibonacci hashing (2^64 / the golden ratio) of the occupied cells' ids: the ids of neighbouring
+#: cells differ by 1, nz or ny * nz and land in slots far apart
+_HASH_MUL = np.uint64(0x9E3779B97F4A7C15)
+
+
+@jit(inline="always")
+def _slot(key, shift):
+    """Home slot of cell id ``key`` in a table of ``2 ** (64 - shift)`` slots."""
+    return np.int64((np.uint64(key) * _HASH_MUL) >> shift)
+
+
+def _table_bits(n_ids: int) -> int:
+    """log2 of the hash table's size: at least twice the occupied cells (load <= 1/2)."""
+    return max(1, (2 * n_ids - 1).bit_length())
+
+
+@jit
+def _hash_cells(ids, bits, table):
+    """Open-addressing table (linear probing) of the occupied cells: ``table[s]`` is -1 or the
+    index p of a cell id ``ids[p]``; ``2 ** bits`` slots of ``table`` are used. It replaces a
+    binary search of ``ids`` per visited cell (a sparse box: swarms far apart), about 10
+    dependent, unpredictable steps, by one or two probes. O(occupied cells), serial."""
+    size = np.int64(1) << bits
+    mask = size - 1
+    shift = np.uint64(64 - bits)
+    table[:size] = -1
+    for p in range(ids.shape[0]):
+        s = _slot(ids[p], shift)
+        while table[s] >= 0:
+            s = (s + 1) & mask
+        table[s] = p
 
 
 @jit
@@ -342,7 +407,8 @@ def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
 class _Workspace:
     """Scratch arrays of the compiled set-up, kept from one step to the next (per thread, per N):
     the sort key, the order, the positions, groups, squared radii, radii and cells in cell order,
-    the occupied cells' ids and run starts, and the counting sort's counters.
+    the occupied cells' ids and run starts, and the counting sort's counters (in a sparse box,
+    where no counting sort runs, the occupied cells' hash table: :func:`_hash_cells`).
 
     Memory: 8 (key) + 8 (order) + 24 (positions) + 8 (group) + 16 (radii) + 24 (cells) + 8 (ids)
     + 8 (starts) + 8 x 4 (counters) = 136 bytes per UAV, 136 MB at N = 1,000,000, held while the
@@ -426,8 +492,14 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
     n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
     _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     m = int(np.prod(span_cells))
-    # a dense box (counting sort): its counters now hold each cell's run end, read by cell id
-    ends = counts[:m] if m <= counts.shape[0] - 1 else counts[:0]
+    # a dense box (counting sort): its counters now hold each cell's run end, read by cell id;
+    # a sparse box: the counters, unused, hold the occupied cells' hash table (<= 4 N slots)
+    if m <= counts.shape[0] - 1:
+        ends, table, bits = counts[:m], counts[:0], 1
+    else:
+        bits = _table_bits(n_ids)
+        ends, table = counts[:0], counts[: 1 << bits]
+        _hash_cells(ids[:n_ids], bits, table)
     out = []
     for mode in modes:
         # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
@@ -435,7 +507,7 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
         count, over = np.empty(n, np.int64), np.empty(n, np.bool_)
         _grid_kernel(
             spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
-            starts[: n_ids + 1], ends, order, span_cells, idx, d2, over, count,
+            starts[: n_ids + 1], ends, table, bits, order, span_cells, idx, d2, over, count,
         )  # fmt: skip
         out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
     return out
@@ -487,9 +559,12 @@ def knn_reference(
         d, j = d.reshape(members.size, kk), j.reshape(members.size, kk)
         if kk > 1:
             # the tree cuts a tie at the last slot arbitrarily: widen those rows to the whole tie
+            # (the ball a hair wider than the tie: at exactly its distance, the ball's own
+            # rounding of r^2 could leave the tied UAVs out, and the row then held oneself only)
             for row in np.flatnonzero(np.isfinite(d[:, -1]) & (d[:, -1] == d[:, -2])):
                 cand = np.asarray(
-                    tree.query_ball_point(pos[members[row]], d[row, -1]), dtype=np.int64
+                    tree.query_ball_point(pos[members[row]], d[row, -1] * (1 + 1e-12)),
+                    dtype=np.int64,
                 )
                 dc = np.linalg.norm(pos[pool[cand]] - pos[members[row]], axis=1)
                 best = np.lexsort((pool[cand], dc))[:kk]
@@ -509,3 +584,90 @@ def knn_reference(
         idx[members[rows], rank[rows, cols]] = jj[rows, cols]
         dist[members[rows], rank[rows, cols]] = d[rows, cols]
     return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1), truncated=over)
+
+
+@jit(inline="always")
+def _merge_row(pos, pic, i, r2, idx, d2out):
+    """Row i of the sorted picture ``pic`` into the top-k ``idx`` / ``d2out``, within ``r2``."""
+    k = idx.shape[1]
+    for m in range(min(pic.shape[1], k)):  # entries past the k-th lose to the first k
+        j = pic[i, m]
+        if j < 0:
+            break
+        # the grid kernel's and the scan's squared distance, term for term
+        dx = pos[j, 0] - pos[i, 0]
+        dy = pos[j, 1] - pos[i, 1]
+        dz = pos[j, 2] - pos[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > r2:
+            break  # the row is sorted: the rest are farther
+        _insert(idx, d2out, i, k, j, d2)
+
+
+@kernel(cost=2)  # the first few entries of two rows
+def _narrow(pos, idx_a, idx_b, r2, idx, d2out, count):
+    """:func:`narrowed`'s search: the rows of ``idx_a`` then ``idx_b`` (``[N, ka]``, ``[N, kb]``,
+    sorted by distance, -1 padding) merged into ``idx`` / ``d2out`` ``[N, k]`` within ``r2``."""
+    n, k = pos.shape[0], idx.shape[1]
+    for i in prange(n):
+        for m in range(k):  # the row is this iteration's alone: set it here, in parallel
+            idx[i, m] = -1
+            d2out[i, m] = np.inf
+        _merge_row(pos, idx_a, i, r2[i], idx, d2out)
+        _merge_row(pos, idx_b, i, r2[i], idx, d2out)
+        c = 0
+        for m in range(k):
+            d2out[i, m] = math.sqrt(d2out[i, m])
+            if idx[i, m] >= 0:
+                c += 1
+        count[i] = c
+
+
+def narrowed(
+    pos: Positions, pictures: tuple[Neighbors, ...], radius: Distances | float, k: int
+) -> Neighbors:
+    """The k nearest within ``radius`` of the UAVs held in one or two wider pictures: from
+    ``mates_and_threats(pos, group, R, K)``'s pair it is ``knn(pos, group, radius, k, ANY)``, and
+    from one picture of a mode that mode's ``knn(pos, group, radius, k, mode)``, identical in
+    ``idx``, ``dist`` and ``count`` (the same squared distances, the same tie rule) wherever
+    ``radius <= R`` and ``k <= K``: the rows are sorted, so the candidates within the smaller
+    radius are a prefix of each row. A caller that already has the wide pictures (the step's)
+    then skips a search. ``truncated`` is None: the pictures cannot tell it.
+
+    Args:
+        pos: ``[N, 3]`` positions [m], the ones the pictures were searched at.
+        pictures: one or two :class:`Neighbors` of the same N (disjoint candidates: a UAV in
+            both would be counted twice).
+        radius: ``[N]`` or scalar [m]; k: neighbours per UAV.
+    """
+    pos, _, radius = _validate(pos, 0, radius, k)
+    if not 1 <= len(pictures) <= 2:
+        raise ValueError(f"expected one or two pictures, got {len(pictures)}")
+    n = pos.shape[0]
+    a = pictures[0].idx
+    b = pictures[1].idx if len(pictures) == 2 else np.empty((n, 0), np.int64)
+    idx, d2 = np.empty((n, k), np.int64), np.empty((n, k))
+    count = np.empty(n, np.int64)
+    _narrow(pos, a, b, radius * radius, idx, d2, count)
+    return Neighbors(idx=idx, dist=d2, count=count)
+
+
+def narrowed_reference(pos, pictures, radius, k: int) -> Neighbors:
+    """NumPy oracle of :func:`narrowed`: every entry of the pictures, kept within the radius and
+    ordered by (squared distance, index)."""
+    pos, _, radius = _validate(pos, 0, radius, k)
+    cand = np.concatenate([p.idx for p in pictures], axis=1)
+    ok = cand >= 0
+    j = np.where(ok, cand, 0)
+    diff = pos[j] - pos[:, None, :]
+    d2 = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+    ok &= d2 <= (radius * radius)[:, None]
+    d2 = np.where(ok, d2, np.inf)
+    key = np.where(ok, cand, np.iinfo(np.int64).max)
+    order = np.lexsort((key, d2), axis=1)[:, :k]
+    d2, key, ok = (np.take_along_axis(x, order, axis=1) for x in (d2, key, ok))
+    idx = np.where(ok, key, -1)
+    pad = max(0, k - idx.shape[1])
+    idx = np.pad(idx, ((0, 0), (0, pad)), constant_values=-1)
+    dist = np.pad(np.sqrt(d2), ((0, 0), (0, pad)), constant_values=np.inf)
+    return Neighbors(idx=idx, dist=dist, count=(idx >= 0).sum(axis=1))
