@@ -11,11 +11,12 @@ measured with ``"summary"``. Each round times, in this order (``--runs`` picks s
 - ``loop``: the plain loop in this process, the results kept, no Dask, no store (this process
   imported swarmguard and loaded the kernels before the timer);
 - ``engine-1``: :func:`swarmguard.sweep.run_study` into a fresh store on a fresh local cluster of
-  one worker (cluster start, the worker's imports and kernel load, Parquet writes, close);
+  one worker (cluster start, Parquet writes, close; the one worker is a thread of this process,
+  whose kernels are loaded already; before that, a worker process importing and loading them);
 - ``running-1``: ``run_study`` on a local cluster of one worker started and warmed before the
   timer (``scheduler=`` its address, as a notebook keeps one cluster for many studies): what the
   engine costs per case, without its fixed start-up;
-- ``engine-2`` and ``running-2``: the same with two workers;
+- ``engine-2`` and ``running-2``: the same with two workers (two processes);
 - ``loop-2``: the reference for two workers: two plain loops in two processes (started, kernels
   loaded, then timed from a common start), each over half the cases: what two cores give any
   engine at that moment on a machine shared with other work;
@@ -198,7 +199,9 @@ def _running(study, workers: int, folder: Path) -> tuple[float, float]:
     try:
         with Client(cluster, set_as_default=False) as client:
             client.run(run_case, study.cases[0].payload)  # imports and kernels, on every worker
-            procs = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
+            # one worker is a thread of this process (already in _cpu): only worker processes
+            pids = set(client.run(os.getpid).values()) - {os.getpid()}
+            procs = [psutil.Process(pid) for pid in pids]
 
         def used() -> float:
             return _cpu() + sum(sum(p.cpu_times()[:2]) for p in procs)
@@ -221,10 +224,9 @@ def _nothing(x):
 
 
 def _startup(study) -> dict[str, float]:
-    """The fixed costs of a fresh one-worker local cluster, in wall time [s]: its start (spawn,
-    the worker's Dask imports), the first case (the worker imports swarmguard and loads the
-    kernels), a second case, Dask's cost per task (1,000 empty tasks handed out at once), and
-    closing the cluster."""
+    """The fixed costs of a fresh one-worker local cluster, in wall time [s]: its start (its
+    worker is a thread of this process: no spawn, no second import), the first case and a second
+    one, Dask's cost per task (1,000 empty tasks handed out at once), and closing the cluster."""
     from distributed import Client
 
     from swarmguard.sweep import run_case

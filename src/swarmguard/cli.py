@@ -234,7 +234,8 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     sw.add_argument(
         "--workers", type=_positive(int),
-        help="local-cluster worker processes, one thread each (default: one per core)",
+        help="local-cluster workers, one thread each (default: one per usable core); one worker "
+        "runs in this process, two or more are processes",
     )  # fmt: skip
     sw.add_argument(
         "--overwrite", action="store_true",

@@ -2,16 +2,33 @@
 
 Where the cases run (``scheduler``):
 
-- ``None``: an in-process Dask ``LocalCluster`` of ``workers`` processes (default: one per core),
-  each with one thread;
+- ``None``: a Dask ``LocalCluster`` started here, of ``workers`` (default: one per usable core,
+  :func:`swarmguard.threads.usable_cpus`) one-thread workers: worker processes for two or more,
+  and for one worker a worker thread of this process (see "One local worker" below);
 - ``"tcp://HOST:PORT"``: an existing Dask distributed cluster (``dask scheduler`` and
   ``dask worker`` started by the user), reached by its scheduler's address;
 - ``"serial"``: a plain loop in this process (no Dask at all): the oracle the tests compare the
   clusters against, and the cheapest choice for a handful of cases.
 
-Every worker runs the compiled kernels on one thread (``numba.set_num_threads(1)`` before each
-case, and ``NUMBA_NUM_THREADS=1`` in the local cluster's worker environment): several workers each
-spawning a thread per core would oversubscribe the machine.
+Every worker runs the compiled kernels on one thread (``numba.set_num_threads(1)`` and
+``swarmguard.set_threads(1)`` before each case, and ``NUMBA_NUM_THREADS=1`` in the local cluster's
+worker processes' environment): several workers each spawning a thread per core would
+oversubscribe the machine.
+
+**One local worker** (``workers=1``, or a machine with one usable core) runs in this process:
+``LocalCluster(processes=False)``, Dask's in-process transport, the worker's one thread beside the
+client's. A second interpreter would spawn, import Dask and swarmguard and load the kernels again
+(about 1.2 s of a 1,000-case study of 19 s, all of it on the critical path), and its batches and
+results would be pickled between the processes. Nothing is lost by it: a worker process gave no
+isolation between cases that a worker thread lacks (one process ran every case of its worker in
+turn, with the same per-process caches), and a worker that dies takes this process with it
+either way, which the journals survive (a restart skips what they hold). What the worker process
+had from its environment, the thread gets per case: Numba's count for its thread, and
+swarmguard's count (whether a kernel takes its parallel build), which is this process's; closing
+the cluster gives this process back the count it had (:meth:`LocalStart.close`). And since
+closing a cluster cannot stop a thread, a batch still running when its client stops (Ctrl-C, an
+error) runs no further case (:data:`_STOPPED`): nothing is written into a store whose lock is
+released. Two workers or more are processes, as before.
 
 Cases travel in **batches**: one Dask task runs several cases in turn (:func:`run_batch`), as many
 as make about :data:`TASK_SECONDS` of work at the median cost per case measured so far, fewer as
@@ -97,7 +114,13 @@ def check_scheduler(scheduler: str | None, timeout: float = CONNECT_TIMEOUT) -> 
 
 
 def _one_thread() -> None:
-    """Compiled kernels on one thread in this worker (no-op where numba's pool is already 1)."""
+    """Compiled kernels on one thread in this worker: Numba's count for the calling thread, and
+    swarmguard's (which decides whether a kernel takes its parallel build, and whether the step's
+    tuner times anything). A no-op where both are 1 already (a local worker process, whose pool
+    is 1); in a worker inside the client's process (:func:`_start_local`) it changes the
+    process's count, which :meth:`LocalStart.close` gives back."""
+    from .. import threads
+
     try:
         import numba
 
@@ -105,6 +128,8 @@ def _one_thread() -> None:
             numba.set_num_threads(1)
     except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
         pass
+    if threads.get_threads() != 1:
+        threads.set_threads(1)
 
 
 def _threads() -> int:
@@ -167,27 +192,42 @@ def _local_cluster(workers: int):
 
 
 def _start_local(workers: int, LocalCluster, logging):
+    # no dashboard; the scheduler's HTTP routes on a free port, not on 8787 (which another
+    # cluster on the machine may hold: that would be a warning and a port taken at random)
+    common = {
+        "n_workers": workers, "threads_per_worker": 1, "dashboard_address": None,
+        "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"},
+        "silence_logs": logging.CRITICAL,  # a worker closing with its cluster logs noise
+    }  # fmt: skip
+    if workers == 1:
+        # one worker: a thread of this process (Dask's in-process transport), not a second
+        # interpreter that spawns, imports Dask and swarmguard and loads the kernels again
+        # (about 1.2 s of a 1,000-case study's 19 s, on its critical path); see the module doc
+        return LocalCluster(processes=False, **common)
     return LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-        # no dashboard; the scheduler's HTTP routes on a free port, not on 8787 (which another
-        # cluster on the machine may hold: that would be a warning and a port taken at random)
-        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, host="127.0.0.1",
-        silence_logs=logging.CRITICAL,  # a worker closing with its cluster logs noise
+        processes=True, host="127.0.0.1", **common,
         env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
              "MKL_NUM_THREADS": "1"},
     )  # fmt: skip
 
 
 class LocalStart:
-    """A local cluster of ``workers`` one-thread processes, starting in a background thread from
-    the moment this is made: its start (importing Dask here, spawning the workers, which import
-    Dask and the case function's modules: about a second) overlaps what the caller does meanwhile
-    (validating the study, opening the store). :meth:`get` waits for it (and raises what the
+    """A local cluster of ``workers`` one-thread workers (processes; one worker: a thread of this
+    process, see the module doc), starting in a background thread from the moment this is made:
+    its start (importing Dask here, spawning the worker processes, which import Dask and the case
+    function's modules: about a second) overlaps what the caller does meanwhile (validating the
+    study, opening the store). :meth:`get` waits for it (and raises what the
     start raised); :meth:`close` waits for it too and closes it (idempotent). Hand it to
     :func:`map_cases` (``cluster=``), which uses it in place of starting one and closes it."""
 
     def __init__(self, workers: int | None = None) -> None:
-        self.workers = max(1, int(workers or os.cpu_count() or 1))
+        from ..threads import get_threads, usable_cpus
+
+        self.workers = max(1, int(workers or usable_cpus()))
+        #: the one worker runs in this process (see the module doc)
+        self.in_process = self.workers == 1
+        # what this process's kernels ran on before its in-process worker set one thread
+        self._threads = get_threads()
         self._box: dict[str, Any] = {}
         self._thread = threading.Thread(
             target=self._start, name="swarmguard-cluster-start", daemon=True
@@ -220,6 +260,16 @@ class LocalStart:
         except Exception:  # pragma: no cover - the ordinary close below still runs
             pass
         cluster.close()
+        if self.in_process:
+            self._give_back_threads()
+
+    def _give_back_threads(self) -> None:
+        """This process's kernel thread count as before its in-process worker set one thread
+        (Numba's count is per thread: the worker's thread alone had it set)."""
+        from ..threads import STATE, set_threads
+
+        if STATE.threads != self._threads:
+            set_threads(self._threads)
 
 
 #: how long a local worker gets to exit once the engine is done with it [s]; then its nanny kills
@@ -250,6 +300,10 @@ RECOUNT_S = 5.0
 
 #: whether this process has run a case yet (its first case pays for loading the kernels)
 _WARM = {"done": False}
+#: the runs (:func:`map_cases` tokens) whose client has stopped: a batch of theirs still running
+#: in this process (an in-process worker's thread, which closing the cluster cannot stop) runs
+#: no further case, so that nothing is written to the store after its lock is released
+_STOPPED: set[str] = set()
 
 
 def batch_size(costs: list[float], remaining: int, slots: int, target: float = TASK_SECONDS) -> int:
@@ -289,7 +343,10 @@ def run_batch(
     stored = sink is not None and sink.reachable()
     done = sink.recover(batch_id) if stored else {}
     out: dict[str, dict] = {}
+    run = batch_id.rsplit("-", 1)[0]
     for key, payload in batch:
+        if run in _STOPPED:
+            return out  # nobody waits for the rest (see _STOPPED)
         if key in done:
             res = done[key]
         else:
@@ -350,7 +407,7 @@ def map_cases(
     """Run ``fn`` on every ``(key, payload)`` of ``items`` (keys unique) and return key -> result
     (:func:`call_case`'s dict), calling ``on_result(key, result)`` for each finished case.
 
-    ``scheduler`` and ``workers``: see the module doc (``workers`` counts local-cluster processes;
+    ``scheduler`` and ``workers``: see the module doc (``workers`` counts local-cluster workers;
     ignored with an address or ``"serial"``). ``cluster``: with ``scheduler`` None, a local cluster
     already starting (:class:`LocalStart`) to run on instead of starting one; it is closed at the
     end either way. ``fn`` must be importable by the workers (a
@@ -487,6 +544,7 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done,
                     done(key, got[key])
                 submit()
     finally:
+        _STOPPED.add(token)  # an interrupted run's batch in this process stops between cases
         if start is not None:
             start.close()
 
