@@ -260,6 +260,58 @@ def test_same_results_in_a_loop_on_a_local_cluster_and_on_a_real_cluster(tmp_pat
     )
 
 
+def test_one_local_worker_runs_in_this_process_with_the_loops_results(tmp_path):
+    import swarmguard
+    from swarmguard import threads
+
+    study = sweep.load_study(write_study(tmp_path, duration=3.0))
+    before = threads.STATE.threads
+    if threads._POOL >= 2:  # this process's kernels on two threads: the worker must give it back
+        swarmguard.set_threads(2)
+    try:
+        mine = threads.STATE.threads
+        sweep.run_study(study, tmp_path / "serial", scheduler="serial")
+        sweep.run_study(study, tmp_path / "one", workers=1)
+        assert threads.STATE.threads == mine  # the worker's one thread was not kept
+        sweep.run_study(study, tmp_path / "two", workers=2)
+    finally:
+        swarmguard.set_threads(before)
+    loop = results(tmp_path / "serial")
+    assert (loop["status"] == "ok").all() and len(loop) == 4
+    for other in ("one", "two"):
+        pd.testing.assert_frame_equal(results(tmp_path / other), loop)  # bit for bit
+    one, two = sweep.load_results(tmp_path / "one"), sweep.load_results(tmp_path / "two")
+    here = f"{os.uname().nodename}:{os.getpid()}"
+    assert (one["worker"] == here).all() and (one["numba_threads"] == 1).all()
+    assert here not in set(two["worker"]) and (two["numba_threads"] == 1).all()
+
+
+#: cases begun by _slow, in this process (the in-process worker's thread is this process's)
+_BEGUN: list[str] = []
+
+
+def _slow(payload):
+    _BEGUN.append(payload)
+    time.sleep(0.1)
+    return {"value": 1.0}
+
+
+def test_an_in_process_batch_stops_between_cases_once_its_client_has_stopped():
+    class Stop(Exception):
+        pass
+
+    def stop(key, res):
+        raise Stop  # the client stops when the first batch's results arrive (as on Ctrl-C)
+
+    _BEGUN.clear()
+    items = [(str(i), str(i)) for i in range(60)]  # tasks of 20 cases of 0.1 s, two handed out
+    with pytest.raises(Stop):
+        sweep.map_cases(_slow, items, stop, scheduler=None, workers=1, batch=20)
+    begun = len(_BEGUN)
+    time.sleep(0.5)  # a batch that ran on would begin about 5 more cases meanwhile
+    assert 20 <= len(_BEGUN) == begun <= 22  # the second task began at most a case or two
+
+
 def _by_key(out: Path) -> dict[str, list[dict]]:
     """case key -> every row the store holds for it (two would be a duplicate)."""
     found: dict[str, list[dict]] = {}
@@ -358,17 +410,29 @@ def _files(out: Path) -> dict[str, tuple]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "cases").glob("*")}
 
 
-def test_a_sweep_killed_midway_restarts_without_recomputing(tmp_path):
+@pytest.mark.parametrize(
+    ("where", "sig"),
+    [
+        (["--scheduler", "serial"], signal.SIGKILL),  # a real kill: no handler runs
+        (["--workers", "1"], signal.SIGKILL),  # the one local worker, a thread of the sweep
+        (["--workers", "1"], signal.SIGINT),  # Ctrl-C: the engine stops, the worker's batch too
+    ],
+    ids=["serial-kill", "in-process-kill", "in-process-ctrl-c"],
+)
+def test_a_sweep_killed_midway_restarts_without_recomputing(tmp_path, where, sig):
     path = write_study(tmp_path, duration=20.0)
     path.write_text(path.read_text().replace("seeds = 2", "seeds = 4"))  # 8 cases of ~0.2 s
     out = tmp_path / "store"
-    argv = [BIN / "swarmguard", "sweep", path, "--out", out, "--scheduler", "serial", "--quiet"]
+    argv = [BIN / "swarmguard", "sweep", path, "--out", out, *where, "--quiet"]
     proc = subprocess.Popen(argv, start_new_session=True, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while len(sweep.stored_rows(out)) < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)  # a real kill: no handler runs
-    proc.wait()
+    os.killpg(proc.pid, sig)
+    t0 = time.monotonic()
+    rc = proc.wait(60)
+    if sig == signal.SIGINT:  # said, and exited at once: no worker left running a batch
+        assert rc == 130 and time.monotonic() - t0 < 10
     before = {r["case_key"]: r for r in sweep.stored_rows(out)}
     assert 2 <= len(before) < 8, "the kill came too late to test a restart"
     done = subprocess.run(argv[:-1], capture_output=True, text=True, timeout=300)
