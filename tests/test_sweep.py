@@ -410,6 +410,12 @@ def _files(out: Path) -> dict[str, tuple]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "cases").glob("*")}
 
 
+def _default_sigint() -> None:
+    # a job started in the background by a shell inherits SIGINT ignored, and Python then leaves it
+    # ignored: the child's Ctrl-C must be the default one whatever ran the tests
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(
     ("where", "sig"),
     [
@@ -424,7 +430,9 @@ def test_a_sweep_killed_midway_restarts_without_recomputing(tmp_path, where, sig
     path.write_text(path.read_text().replace("seeds = 2", "seeds = 4"))  # 8 cases of ~0.2 s
     out = tmp_path / "store"
     argv = [BIN / "swarmguard", "sweep", path, "--out", out, *where, "--quiet"]
-    proc = subprocess.Popen(argv, start_new_session=True, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        argv, start_new_session=True, stderr=subprocess.DEVNULL, preexec_fn=_default_sigint
+    )
     deadline = time.monotonic() + 120
     while len(sweep.stored_rows(out)) < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
