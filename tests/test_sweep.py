@@ -23,6 +23,7 @@ from swarmguard import sweep
 from swarmguard.cli import main
 from swarmguard.metrics import stable_scale
 from swarmguard.scenario import ScenarioError
+from test_io import _default_sigint
 
 BIN = Path(sys.executable).parent
 #: columns that differ between two runs of the same case (when and where it ran)
@@ -410,12 +411,6 @@ def _files(out: Path) -> dict[str, tuple]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "cases").glob("*")}
 
 
-def _default_sigint() -> None:
-    # a job started in the background by a shell inherits SIGINT ignored, and Python then leaves it
-    # ignored: the child's Ctrl-C must be the default one whatever ran the tests
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.parametrize(
     ("where", "sig"),
     [
@@ -432,7 +427,7 @@ def test_a_sweep_killed_midway_restarts_without_recomputing(tmp_path, where, sig
     argv = [BIN / "swarmguard", "sweep", path, "--out", out, *where, "--quiet"]
     proc = subprocess.Popen(
         argv, start_new_session=True, stderr=subprocess.DEVNULL, preexec_fn=_default_sigint
-    )
+    )  # a background shell job inherits SIGINT ignored: the child's Ctrl-C is the default one
     deadline = time.monotonic() + 120
     while len(sweep.stored_rows(out)) < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
