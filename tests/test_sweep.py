@@ -373,6 +373,17 @@ def test_batch_sizes_follow_the_cost_of_a_case_and_shrink_at_the_end():
     assert batch_size([0.01, 0.01, 5.0], 1000, 1) == 50  # the median: one slow case is not the rule
 
 
+def test_the_in_process_worker_gets_longer_tasks_than_worker_processes():
+    from types import SimpleNamespace
+
+    from swarmguard.sweep.engine import IN_PROCESS_TASK_SECONDS, TASK_SECONDS, task_seconds
+
+    assert IN_PROCESS_TASK_SECONDS > TASK_SECONDS
+    assert task_seconds(SimpleNamespace(in_process=True)) == IN_PROCESS_TASK_SECONDS
+    assert task_seconds(SimpleNamespace(in_process=False)) == TASK_SECONDS
+    assert task_seconds(None) == TASK_SECONDS  # a cluster at an address: its workers can die
+
+
 def _fails_on_seed_1(payload):
     if payload["scenario"]["simulation"]["seed"] == 1:
         raise RuntimeError("this case cannot be flown")

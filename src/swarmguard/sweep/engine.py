@@ -31,8 +31,8 @@ error) runs no further case (:data:`_STOPPED`): nothing is written into a store 
 released. Two workers or more are processes, as before.
 
 Cases travel in **batches**: one Dask task runs several cases in turn (:func:`run_batch`), as many
-as make about :data:`TASK_SECONDS` of work at the median cost per case measured so far, fewer as
-the study ends, one per task for long cases (:func:`batch_size`). Dask's own cost per task
+as make about :data:`TASK_SECONDS` of work (:data:`IN_PROCESS_TASK_SECONDS` for the one
+in-process worker) at the median cost per case measured so far, fewer as the study ends, one per task for long cases (:func:`batch_size`). Dask's own cost per task
 (scheduling, the worker's bookkeeping, a message each way: 1.4-2 ms) is then paid once per
 batch, not once per 17 ms case. Tasks are handed out as results come back, :data:`AHEAD` per
 worker thread, so each worker always has its next task queued.
@@ -287,6 +287,12 @@ async def _stop_workers(cluster, timeout: float) -> None:
 #: the work a Dask task aims at [s]: short cases go several to a task, so Dask's own cost per task
 #: (scheduling, bookkeeping, one message each way, ~1 ms) is paid once for many cases
 TASK_SECONDS = 0.5
+#: the same for the one worker that runs in this process (``workers=1``): every task boundary
+#: there costs the case thread a Dask round trip and this process a batch's Parquet file, both
+#: on the one interpreter lock the cases hold; and the reason tasks stay short elsewhere (a worker
+#: process killed mid-task takes its batch's unfinished cases with it) cannot arise, since the
+#: worker cannot die without the sweep (a restart resumes from the journals)
+IN_PROCESS_TASK_SECONDS = 2.0
 #: the most cases in one task
 MAX_BATCH = 256
 #: tasks handed to the cluster ahead of the results, per worker thread: one running, one queued
@@ -304,6 +310,13 @@ _WARM = {"done": False}
 #: in this process (an in-process worker's thread, which closing the cluster cannot stop) runs
 #: no further case, so that nothing is written to the store after its lock is released
 _STOPPED: set[str] = set()
+
+
+def task_seconds(start: LocalStart | None) -> float:
+    """The work a task aims at on ``start``'s cluster [s]: :data:`IN_PROCESS_TASK_SECONDS` for
+    the one worker in this process, else (worker processes, a cluster elsewhere)
+    :data:`TASK_SECONDS`."""
+    return IN_PROCESS_TASK_SECONDS if start is not None and start.in_process else TASK_SECONDS
 
 
 def batch_size(costs: list[float], remaining: int, slots: int, target: float = TASK_SECONDS) -> int:
@@ -462,8 +475,8 @@ def map_cases(
         return results
     pending = list(reversed(items))  # popped from the end: study order
 
-    def take(slots: int) -> list[tuple[str, Any]]:
-        size = batch or batch_size(costs, len(pending), slots)
+    def take(slots: int, target: float = TASK_SECONDS) -> list[tuple[str, Any]]:
+        size = batch or batch_size(costs, len(pending), slots, target)
         return [pending.pop() for _ in range(min(size, len(pending)))]
 
     try:
@@ -492,6 +505,7 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done,
         if start is None:
             start = LocalStart(workers)
         cluster = start.get()
+    target_s = task_seconds(start)
     try:
         target = cluster if cluster is not None else scheduler
         with Client(target, timeout=CONNECT_TIMEOUT, set_as_default=False) as client:
@@ -508,7 +522,7 @@ def _on_cluster(fn, scheduler, workers, sink, batch, token, take, pending, done,
                     state["slots"] = max(1, sum(client.nthreads().values()))
                     state["counted"] = now
                 while pending and len(inflight) < AHEAD * state["slots"]:
-                    part = take(state["slots"]) if state["reach"] else [pending.pop()]
+                    part = take(state["slots"], target_s) if state["reach"] else [pending.pop()]
                     bid = f"{token}-{state['n']}"
                     state["n"] += 1
                     # the batch's Parquet file is written here, not on the worker (close=False):
