@@ -32,10 +32,11 @@ released. Two workers or more are processes, as before.
 
 Cases travel in **batches**: one Dask task runs several cases in turn (:func:`run_batch`), as many
 as make about :data:`TASK_SECONDS` of work (:data:`IN_PROCESS_TASK_SECONDS` for the one
-in-process worker) at the median cost per case measured so far, fewer as the study ends, one per task for long cases (:func:`batch_size`). Dask's own cost per task
-(scheduling, the worker's bookkeeping, a message each way: 1.4-2 ms) is then paid once per
-batch, not once per 17 ms case. Tasks are handed out as results come back, :data:`AHEAD` per
-worker thread, so each worker always has its next task queued.
+in-process worker) at the median cost per case measured so far, fewer as the study ends, one
+per task for long cases (:func:`batch_size`). Dask's own cost per task (scheduling, the worker's
+bookkeeping, a message each way: 1.4-2 ms) is then paid once per batch, not once per 17 ms case.
+Tasks are handed out as results come back, :data:`AHEAD` per worker thread, so each worker always
+has its next task queued.
 
 A case function takes the case's payload and returns a dict of scalars (what a store writes) or
 any picklable value (what :func:`map_cases` hands back, e.g. an experiment's record). It runs inside
