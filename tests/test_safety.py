@@ -684,3 +684,94 @@ def interpolate_value(tab, x):
     from swarmguard.reach.interpolate import interpolate
 
     return interpolate(tab.victory.grid, tab.victory.values, x[None], outside="raise")[0]
+
+
+@pytest.fixture(scope="module")
+def mate_and_fast(tmp_path_factory, fast_tables):
+    # a TableSet of two airframes: 20 m/s UAVs (airframe 0) among themselves, and against a
+    # 45 m/s intruder (airframe 1, never filtered)
+    from swarmguard.safety import TableSet
+    from swarmguard.safety.tables import TableSpec, pair_tables
+
+    spec = TableSpec(va=20.0, ua=0.667, vb=20.0, ub=0.667, radius=5.0, n=31, preset="medium")
+    mate = pair_tables(spec, tmp_path_factory.mktemp("mate-tables"))
+    return TableSet((mate, fast_tables), np.array([[0, 1], [0, 1]]))
+
+
+def _three_bodies(tset, backend, draws, seed=1, only=None):
+    # two filtered 20 m/s mates and one 45 m/s intruder holding its course, drawn at random: the
+    # intruder and the mate each timed (2-4.5 s) to cross UAV 0's straight track from any
+    # bearing; every rule command 0 (straight on), the filter acts; exact arcs. Returns per
+    # encounter UAV 0's closest approach to its mate and to the intruder [m] (``only``: of the
+    # encounters drawn, fly these alone)
+    from swarmguard.safety.filter import filter_commands, filter_commands_reference
+
+    fn = filter_commands if backend == "compiled" else filter_commands_reference
+    rng = np.random.default_rng(seed)
+    dt, v, af = 0.05, np.array([20.0, 20.0, 45.0]), np.array([0, 0, 1])
+    nbr, none = np.array([[1, 2], [0, 2], [-1, -1]]), np.full((3, 0), -1, np.int64)
+    on, out, k = np.array([True, True, False]), [], -1
+    for _ in range(draws):
+        (tm, ti), (bm, bi) = rng.uniform(2.0, 4.5, 2), rng.uniform(-np.pi, np.pi, 2)
+        pos = np.zeros((3, 3))
+        pos[1, :2] = [20 * tm - 20 * tm * math.cos(bm), -20 * tm * math.sin(bm)]
+        pos[2, :2] = [20 * ti - 45 * ti * math.cos(bi), -45 * ti * math.sin(bi)]
+        pos[1:, :2] += rng.normal(0.0, 5.0, (2, 2))
+        if (
+            min(np.hypot(*(pos[1:, :2] - pos[0, :2]).T)) < 30
+            or np.hypot(*(pos[1, :2] - pos[2, :2])) < 30
+        ):
+            continue  # the draw starts too close to be an encounter
+        k += 1
+        if only is not None and k not in only:
+            continue
+        psi, closest = np.array([0.0, bm, bi]), [math.inf, math.inf]
+        for _ in range(200):
+            r, _, _ = fn(tset, pos, psi, nbr, none, on, np.ones(3), np.zeros(3),
+                         np.full(3, 0.667), dt, af, speed=v)  # fmt: skip
+            u = np.where(on, r, 0.0)
+            turn = np.abs(u) > 1e-12
+            w = np.where(turn, u, 1.0)
+            pos[:, 0] += np.where(turn, v / w * (np.sin(psi + u * dt) - np.sin(psi)),
+                                  v * np.cos(psi) * dt)  # fmt: skip
+            pos[:, 1] += np.where(turn, -v / w * (np.cos(psi + u * dt) - np.cos(psi)),
+                                  v * np.sin(psi) * dt)  # fmt: skip
+            psi = psi + u * dt
+            d = np.hypot(*(pos[1:, :2] - pos[0, :2]).T)
+            closest = [min(closest[0], float(d[0])), min(closest[1], float(d[1]))]
+        out.append(closest)
+    return np.array(out)
+
+
+def test_one_emergency_against_a_faster_other_looks_ahead_past_its_mates(
+    mate_and_fast, monkeypatch
+):
+    # issue 11, traced in `intruders` (seed 11, encounter 685): two mates, each an emergency
+    # against one faster intruder; the one-pair max-min u0* = u_max sign(b0) is blind to the
+    # mate, flipped sign every step, and the mates closed head-on. The escape now looks ahead
+    # over every acting pair there too
+    from swarmguard.safety import filter as filt
+
+    radius = 5.0
+    # 80 draws: 68 encounters; measured on 501 of this draw, the new rule lost 1 mate pair (0.21 m,
+    # encounter 163), the old one 6 of the first 209 (docs/results.md)
+    new = _three_bodies(mate_and_fast, "compiled", 80)
+    assert len(new) > 60
+    assert new.min() > radius  # neither the mate nor the intruder within R
+    ref = _three_bodies(mate_and_fast, "numpy", 80, only=range(6))
+    np.testing.assert_allclose(new[:6], ref, atol=1e-6)
+    # the rule before (the escape only with two emergency pairs) on two encounters it lost
+    lost = [74, 77]
+    real = filt._escape
+
+    def two_emergencies_only(geo, m, va, umax, horizon, fallback):
+        if (geo[:m, 5] < 0).sum() >= 2:
+            return real(geo, m, va, umax, horizon, fallback)
+        return fallback
+
+    draws = 100
+    kept = _three_bodies(mate_and_fast, "compiled", draws, only=lost)
+    monkeypatch.setattr(filt, "_escape", two_emergencies_only)
+    old = _three_bodies(mate_and_fast, "numpy", draws, only=lost)
+    assert len(old) == len(kept) == 2
+    assert (old[:, 0] < radius).all() and (kept.min() > radius)

@@ -345,9 +345,10 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     recovers the emergency pairs' worst case the most; the maximin over the held lines if the
     interval is empty, if the worst case is flat on it (varies by less than :data:`FLAT`), or if
     an emergency pair's other is faster than the UAV and no rate in it raises the worst V by
-    :data:`FLAT` (``geo[:, 5]``: the pairs' V now; ``geo[:, 3]`` the others' speeds). With two
-    emergency pairs or more, one of them against a faster other (where the tables' horizon makes
-    no lasting promise), that maximin is only the fallback of :func:`_escape` (``geo``,
+    :data:`FLAT` (``geo[:, 5]``: the pairs' V now; ``geo[:, 3]`` the others' speeds). With an
+    emergency pair against a faster other (where the tables' horizon makes no lasting promise)
+    and any other acting pair (a second emergency, or a conflict pair), that maximin is only the
+    fallback of :func:`_escape` (``geo``,
     ``va``, ``horizon``: the pairs' geometry, the UAV's speed, the tables' horizon).
     """
     if cls == CONFLICT:
@@ -373,7 +374,11 @@ def _choose(la, lb, na, nb, em, m, cls, rate, umax, geo, va, horizon):
     # lines; against several emergency pairs that one-step max–min can hold a UAV straight
     # between two others closing from both sides, so the escape looks ahead over the horizon
     u = _maximin(na, nb, em, m, False, -umax, umax)[0]
-    if n_em >= 2 and faster:
+    # one emergency pair against a faster other beside other acting pairs looks ahead too: its
+    # max-min is u0* = u_max sign(b0), blind to the others; traced in `intruders` (seed 11,
+    # encounter 685), two mates each an emergency against one 42 m/s intruder, its b0 near 0:
+    # one flipped +-u_max every step for 0.6 s while the pair of mates closed head-on, lost
+    if faster and (n_em >= 2 or m >= 2):
         return _escape(geo, m, va, umax, horizon, u)
     return u
 
