@@ -70,10 +70,11 @@ def test_cell_keys_and_gather_parallel_builds_match_numpy():
     np.testing.assert_array_equal(key, want)
     order = np.argsort(key, kind="stable")
     spos, sgroup, sr2, srad = np.empty((N, 3)), np.empty(N, np.int64), np.empty(N), np.empty(N)
-    scell = np.empty((N, 3), np.int64)
+    scell, rank = np.empty((N, 3), np.int64), np.empty(N, np.int64)
     neighbors._gather.parallel(
-        order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell
+        order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell, rank
     )
+    np.testing.assert_array_equal(rank[order], np.arange(N))
     np.testing.assert_array_equal(spos, pos[order])
     np.testing.assert_array_equal(sgroup, group[order])
     np.testing.assert_array_equal(srad, radius[order])

@@ -27,6 +27,7 @@ __all__ = [
     "ANY",
     "OTHER",
     "SAME",
+    "CellOrder",
     "Neighbors",
     "knn",
     "knn_reference",
@@ -34,11 +35,34 @@ __all__ = [
     "mates_and_threats_reference",
     "narrowed",
     "narrowed_reference",
+    "search_in_cells",
 ]
 
 #: which UAVs count as neighbours of UAV i: same group, other groups only, or any.
 SAME, OTHER, ANY = 0, 1, 2
 _BRUTE_FORCE_MAX_N = 96
+
+
+@dataclass(frozen=True, eq=False)
+class CellOrder:
+    """The pictures of one grid search relabelled into its cell order (UAVs sorted by their
+    grid cell, so that the UAVs of one cell, and mostly the members of one neighbourhood, are
+    next to each other): the step reorders its per-UAV arrays by ``order`` and runs the rules on
+    them, whose neighbour reads then fall on nearby rows (issue 15: at N = 1,000,000 a read by
+    UAV index misses every cache). From :func:`search_in_cells`; its arrays are the thread's
+    search workspace, valid until the thread's next search (nothing outside the step keeps them).
+
+    Attributes:
+        order: ``[N]`` int64, cell-order slot -> UAV index.
+        rank: ``[N]`` int64, UAV index -> slot (``rank[order] = arange(N)``).
+        idx: per picture searched, ``[N, k]`` int64: row q is the picture's row of UAV
+            ``order[q]`` with each neighbour j given as its slot ``rank[j]`` (same entries, same
+            order; -1 padding).
+    """
+
+    order: Ids
+    rank: Ids
+    idx: tuple[Ids, ...]
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +88,13 @@ class Neighbors:
 @jit(inline="always")
 def _insert(idx, d2out, i, k, j, d2):
     """Insert candidate (j, d2) into row i of the sorted top-k (ties broken by smaller index)."""
+    _insert_with(idx, d2out, i, k, j, d2, idx[:0], 0, 0)
+
+
+@jit(inline="always")
+def _insert_with(idx, d2out, i, k, j, d2, slots, qi, q):
+    """:func:`_insert`, and row ``qi`` of ``slots`` (when it has rows) kept in step with row i:
+    the candidate's entry there is ``q`` (the grid search's cell-order labels)."""
     last = k - 1
     if idx[i, last] >= 0 and (d2 > d2out[i, last] or (d2 == d2out[i, last] and j > idx[i, last])):
         return
@@ -73,9 +104,13 @@ def _insert(idx, d2out, i, k, j, d2):
     ):
         idx[i, m] = idx[i, m - 1]
         d2out[i, m] = d2out[i, m - 1]
+        if slots.shape[0] > 0:
+            slots[qi, m] = slots[qi, m - 1]
         m -= 1
     idx[i, m] = j
     d2out[i, m] = d2
+    if slots.shape[0] > 0:
+        slots[qi, m] = q
 
 
 @jit
@@ -167,12 +202,16 @@ def _grid_kernel(
     d2out,
     over,
     count,
+    slots,
 ):
     # UAVs are visited, and candidates read, in cell order (``spos``, ``sgroup`` are sorted by cell):
     # the candidates of neighbouring UAVs then share cache lines, which is most of the speed.
     # ``over[i]``: more than k candidates within the radius. Until one beyond the k kept is seen,
     # the search goes on over every cell within the radius (to tell "exactly k" from "more").
+    # ``slots`` ``[N, k]`` (or no rows: not wanted): row qi, the row of UAV i = order[qi] with
+    # the neighbours' cell-order slots q in place of their indices j (CellOrder.idx).
     n = spos.shape[0]
+    cells = slots.shape[0] > 0
     k = idx.shape[1]
     shift, mask = np.uint64(64 - bits), (np.int64(1) << bits) - 1
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
@@ -182,6 +221,8 @@ def _grid_kernel(
         for m in range(k):  # the row is this iteration's alone: set it here, in parallel
             idx[i, m] = -1
             d2out[i, m] = np.inf
+            if cells:
+                slots[qi, m] = -1
         cx, cy, cz = cell[qi, 0], cell[qi, 1], cell[qi, 2]
         px, py, pz = spos[qi, 0], spos[qi, 1], spos[qi, 2]
         rmax = math.ceil(radius[qi] / h) + 1
@@ -231,7 +272,7 @@ def _grid_kernel(
                             d2 = dx * dx + dy * dy + dz * dz
                             if d2 <= r2[qi]:
                                 seen += 1
-                                _insert(idx, d2out, i, k, j, d2)
+                                _insert_with(idx, d2out, i, k, j, d2, slots, qi, q)
             # anything in shell r+1 or beyond is at least r*h away
             reach = r * h
             if seen > k and d2out[i, k - 1] <= reach * reach:
@@ -338,9 +379,11 @@ def _cell_keys(pos, h, lo, ncell, key):
 
 
 @kernel(cost=2)  # one row copied per UAV
-def _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell):
-    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), and their cells."""
+def _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell, rank):
+    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), and their cells;
+    ``rank`` (when it has rows) the inverse of ``order`` (UAV -> slot)."""
     ny, nz = ncell[1], ncell[2]
+    ranks = rank.shape[0] > 0
     for q in prange(order.shape[0]):
         i = order[q]
         kq = key[i]
@@ -351,6 +394,8 @@ def _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scel
         scell[q, 2] = kq % nz
         scell[q, 1] = (kq // nz) % ny
         scell[q, 0] = kq // (nz * ny)
+        if ranks:
+            rank[i] = q
 
 
 @jit
@@ -391,16 +436,17 @@ def _sort_keys(key, m, order, ids, starts, counts):
     return n_ids
 
 
-def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
+def _sort_by_cell(pos, group, radius, h, lo, ncell, ws, rank):
     """Bin UAVs into cells of edge ``h`` from ``lo`` and reorder them by cell id (stable): fills
-    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and returns the number of
-    occupied cells. The keys and the reordered rows are per-UAV kernels (parallel for large N);
-    the sort between them is serial."""
+    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and, when it has rows, ``rank``
+    (the inverse of the order), and returns the number of occupied cells. The keys and the
+    reordered rows are per-UAV kernels (parallel for large N); the sort between them is
+    serial."""
     key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     _cell_keys(pos, h, lo, ncell, key)
     m = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
     n_ids = _sort_keys(key, m, order, ids, starts, counts)
-    _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell)
+    _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell, rank)
     return n_ids
 
 
@@ -412,7 +458,9 @@ class _Workspace:
 
     Memory: 8 (key) + 8 (order) + 24 (positions) + 8 (group) + 16 (radii) + 24 (cells) + 8 (ids)
     + 8 (starts) + 8 x 4 (counters) = 136 bytes per UAV, 136 MB at N = 1,000,000, held while the
-    thread lives (one N at a time: a new N replaces it)."""
+    thread lives (one N at a time: a new N replaces it). A search in cell order
+    (:func:`search_in_cells`) adds the rank and a ``[N, k]`` table per picture (:meth:`cells`):
+    8 + k x 8 bytes per UAV per picture (104 at k = 12, one picture)."""
 
     _local = threading.local()
 
@@ -428,6 +476,16 @@ class _Workspace:
             )  # fmt: skip
             cls._local.ws = ws
         return ws
+
+    @classmethod
+    def cells(cls, n: int, k: int, pictures: int) -> tuple:
+        """``(rank [N], (slots [N, k], ...) one per picture)``, kept like :meth:`get`'s arrays
+        (fresh pages for them every step would cost page faults at a million UAVs)."""
+        c = getattr(cls._local, "cells", None)
+        if c is None or c[0].shape[0] != n or len(c[1]) < pictures or c[1][0].shape[1] != k:
+            c = np.empty(n, np.int64), tuple(np.empty((n, k), np.int64) for _ in range(pictures))
+            cls._local.cells = c
+        return c
 
 
 def _cell_size(n: int, span: np.ndarray, rmax: float, k: int) -> float:
@@ -474,12 +532,30 @@ def knn(
     if n <= _BRUTE_FORCE_MAX_N:
         idx, d, count, over = _brute(pos, group, radius, mode, k)
         return Neighbors(idx=idx, dist=d, count=count, truncated=over)
-    return _grid(pos, group, radius, k, (mode,))[0]
+    return _grid(pos, group, radius, k, (mode,))[0][0]
 
 
-def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]:
+def search_in_cells(
+    pos: Positions, group: Ids, radius: Distances, k: int, modes: tuple[int, ...]
+) -> tuple[list[Neighbors], CellOrder]:
+    """The grid search's pictures, one per mode (``knn(pos, group, radius, k, mode)`` each, the
+    same records), and the same pictures in its cell order (:class:`CellOrder`, in the thread's
+    workspace: k x 8 bytes per UAV and picture more, plus 8 for the rank). For the step's rules
+    at large N (``rules.cells``); N must exceed the brute-force size (96), where the grid
+    search runs."""
+    pos, group, radius = _validate(pos, group, radius, k)
+    if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
+        raise ValueError(f"expected more than {_BRUTE_FORCE_MAX_N} UAVs, got {pos.shape[0]}")
+    pictures, cells = _grid(pos, group, radius, k, modes, cells=True)
+    return pictures, cells
+
+
+def _grid(
+    pos, group, radius, k: int, modes: tuple[int, ...], cells: bool = False
+) -> tuple[list[Neighbors], CellOrder | None]:
     """The compiled search for N > the brute-force size: one set-up (bounds, cells, the sort by
-    cell: compiled, into a reused workspace), then one grid pass per mode."""
+    cell: compiled, into a reused workspace), then one grid pass per mode; ``cells``: the
+    pictures in cell order too (else None)."""
     n = pos.shape[0]
     lo, hi = np.empty(3), np.empty(3)
     _bounds(pos, lo, hi)
@@ -489,7 +565,8 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
         h *= 2.0
         span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
     ws = _Workspace.get(n)
-    n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
+    rank, slots = _Workspace.cells(n, k, len(modes)) if cells else (ws[1][:0], ())
+    n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws, rank)
     _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     m = int(np.prod(span_cells))
     # a dense box (counting sort): its counters now hold each cell's run end, read by cell id;
@@ -501,16 +578,21 @@ def _grid(pos, group, radius, k: int, modes: tuple[int, ...]) -> list[Neighbors]
         ends, table = counts[:0], counts[: 1 << bits]
         _hash_cells(ids[:n_ids], bits, table)
     out = []
-    for mode in modes:
+    for p, mode in enumerate(modes):
         # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
         idx, d2 = np.empty((n, k), np.int64), np.empty((n, k))
         count, over = np.empty(n, np.int64), np.empty(n, np.bool_)
         _grid_kernel(
             spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
             starts[: n_ids + 1], ends, table, bits, order, span_cells, idx, d2, over, count,
+            slots[p] if cells else _NO_SLOTS,
         )  # fmt: skip
         out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
-    return out
+    return out, (CellOrder(order, rank, slots[: len(modes)]) if cells else None)
+
+
+#: the grid kernel's ``slots`` when no cell-order picture is wanted
+_NO_SLOTS = np.empty((0, 1), np.int64)
 
 
 def mates_and_threats(
@@ -522,7 +604,7 @@ def mates_and_threats(
     if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
         i_s, d_s, c_s, t_s, i_o, d_o, c_o, t_o = _brute_both(pos, group, radius, k)
         return Neighbors(i_s, d_s, c_s, t_s), Neighbors(i_o, d_o, c_o, t_o)
-    same, other = _grid(pos, group, radius, k, (SAME, OTHER))  # one set-up for both
+    same, other = _grid(pos, group, radius, k, (SAME, OTHER))[0]  # one set-up for both
     return same, other
 
 

@@ -31,6 +31,7 @@ from .kinematics import _advance_kernel, advance, advance_reference, unit_veloci
 from .mechanisms import decide, decide_reference, normal_decision
 from .neighbors import (
     _BRUTE_FORCE_MAX_N,
+    OTHER,
     SAME,
     Neighbors,
     _brute,
@@ -38,10 +39,12 @@ from .neighbors import (
     knn_reference,
     mates_and_threats,
     mates_and_threats_reference,
+    search_in_cells,
 )
 from .params import FlightParams
 from .rules import RULES, Rule, RuleOutput, Sense, blend, blend_reference
 from .rules import evasion as _evasion
+from .rules.cells import rules_and_blend_cells
 from .rules.following import draw_partners
 from .rules.fused import _fused, rules_and_blend
 from .run import Run
@@ -283,15 +286,39 @@ def _step_body(
         )
     ref = backend == "reference"
     n = state.n
+    default_table = rules is RULES or tuple(rules) == RULES
+    # a large swarm's rules run in the search's cell order (rules.cells): ask it for that order.
+    # Not with a controller: its command may search again before the rules run, and the order
+    # lives in this thread's search workspace
+    in_cells = (
+        not ref and CELL_RULES and n >= CELL_RULES_MIN_N and default_table and controller is None
+    )
+    cells = None  # the search in cell order (neighbors.CellOrder), where the step asked for it
     if sensed is not None:  # the caller's (see step)
         mates, threats = sensed
+    elif ref:
+        if params.n_swarms > 1:
+            mates, threats = mates_and_threats_reference(
+                state.pos, state.swarm, params.detection, params.max_neighbors
+            )
+        else:  # one swarm and no intruder: nothing to evade
+            mates = knn_reference(
+                state.pos, state.swarm, params.detection, params.max_neighbors, SAME
+            )
+            threats = _no_threats(n)
+    elif in_cells:  # the same pictures, and in cell order (valid until this thread's next search)
+        two = params.n_swarms > 1
+        pictures, cells = search_in_cells(
+            state.pos, state.swarm, params.detection, params.max_neighbors,
+            (SAME, OTHER) if two else (SAME,),
+        )  # fmt: skip
+        mates, threats = pictures if two else (pictures[0], _no_threats(n))
     elif params.n_swarms > 1:
-        mates, threats = (mates_and_threats_reference if ref else mates_and_threats)(
+        mates, threats = mates_and_threats(
             state.pos, state.swarm, params.detection, params.max_neighbors
         )
     else:  # one swarm and no intruder: nothing to evade
-        find = knn_reference if ref else knn
-        mates = find(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
+        mates = knn(state.pos, state.swarm, params.detection, params.max_neighbors, SAME)
         threats = _no_threats(n)
     if routed is not None:  # the caller's (see step)
         waypoint, target = routed
@@ -319,8 +346,16 @@ def _step_body(
 
     def rule_command():
         """The rules' blended deviations ``(dpsi, dgamma)`` ``[N]``."""
+        if cells is not None:
+            # a large swarm: the same kernels on the UAVs in cell order, neighbours nearby
+            return rules_and_blend_cells(
+                cells, threats, state.pos, state.speed, state.psi, state.gamma,
+                state.swarm, state.partner, target, decision.min_interval,
+                params.collision_radius, params.evasion, params.gamma_max, decision.common,
+                silent, decision.weights, _rule_rows(len(rules), n), held,
+            )  # fmt: skip
         if (
-            not ref and FUSED_RULES and (rules is RULES or tuple(rules) == RULES)
+            not ref and FUSED_RULES and default_table
             and (not _threads.STATE.parallel
                  or n * (int(params.max_neighbors) + 4) < _threads.STATE.min_work)
         ):  # fmt: skip
@@ -545,6 +580,12 @@ def _small(state: SwarmState, params: FlightParams) -> SwarmState:
         knn_truncated=over.view(np.int8), off_table=None,
     )  # fmt: skip
 
+
+#: the default rule table runs in the k-NN search's cell order (``rules.cells``) from this many
+#: UAVs on, where a swarm's arrays outgrow a core's cache (chosen in benchmarks/README.md, "Issue
+#: 15: the rules in cell order"); False: never (the test oracle of that path)
+CELL_RULES = True
+CELL_RULES_MIN_N = 20_000
 
 #: the default rule table below the parallel threshold runs as one compiled call
 #: (``rules.fused``); False: always the multi-call path (the fused call's test oracle)

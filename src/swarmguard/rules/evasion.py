@@ -238,12 +238,20 @@ def _nearest_conflict(pos, pc, gam, speed, vel, tidx, tdist, d_e, rs, i):
     return math.inf, 0.0, -1
 
 
+#: :func:`_share`'s ``visit`` for arrays in UAV order
+_IN_ORDER = np.empty(0, np.int64)
+
+
 @jit
-def _share(swarm, psi, common, out_psi, out_active, out_gain, n_swarms):
-    """Overall mechanism: the swarm's largest evasive heading change, flown by every member."""
+def _share(swarm, psi, common, out_psi, out_active, out_gain, n_swarms, visit):
+    """Overall mechanism: the swarm's largest evasive heading change, flown by every member.
+    Of equally large changes the first member's counts: members in row order, or, where
+    ``visit`` has rows, rows ``visit[0], visit[1], ...`` (arrays in another order, e.g. the
+    search's cell order, with ``visit`` the UAVs' rows: the same member is first)."""
     best = np.zeros(n_swarms)
     has = np.zeros(n_swarms, dtype=np.bool_)
-    for i in range(swarm.shape[0]):
+    for u in range(swarm.shape[0]):
+        i = visit[u] if visit.shape[0] > 0 else u
         if common[i] and out_active[i]:
             dev = _wrap(out_psi[i] - psi[i])
             if not has[swarm[i]] or abs(dev) > abs(best[swarm[i]]):
@@ -268,7 +276,7 @@ def evasion(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
     )  # fmt: skip
     if s.common.any():
         n_swarms = int(s.swarm.max()) + 1
-        _share(s.swarm, s.psi, s.common, out.psi, out.active, out.gain, n_swarms)
+        _share(s.swarm, s.psi, s.common, out.psi, out.active, out.gain, n_swarms, _IN_ORDER)
     return out
 
 

@@ -34,6 +34,7 @@ _dispersion = dispersion._kernel.serial
 _alliance = alliance._kernel.serial
 _evasion = evasion._kernel.serial
 _share = evasion._share
+_IN_ORDER = evasion._IN_ORDER
 _blend = _blend_kernel.serial
 _unit_velocity = _unit_velocity_kernel.serial
 
@@ -90,7 +91,7 @@ def _fused(
             any_common = any_common or common[i]
             n_swarms = max(n_swarms, swarm[i] + 1)
         if any_common:
-            _share(swarm, psi, common, psi_k[5], active_k[5], gain_k[5], n_swarms)
+            _share(swarm, psi, common, psi_k[5], active_k[5], gain_k[5], n_swarms, _IN_ORDER)
     _blend(psi, gamma, psi_k, gamma_k, active_k, gain_k, weights, held, _EVADING, dpsi, dgamma)
 
 

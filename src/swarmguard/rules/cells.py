@@ -1,0 +1,199 @@
+"""The six rules of :data:`RULES` and the blend on the UAVs in the search's cell order, for large
+swarms (issue 15).
+
+A rule kernel reads each neighbour's position, flight direction and speed by the neighbour's
+index. The indices of a swarm's members say nothing of where they fly, so at N = 100,000 the
+neighbours of one UAV lie tens of thousands of rows apart (median |j − i| = 29,000 in
+benchmarks/step.py's workload), and from a few hundred thousand UAVs on nearly every such read
+misses the caches. The grid search sorts the UAVs by cell anyway (``neighbors.CellOrder``): in
+that order the members of one neighbourhood sit in a few runs of nearby rows. So the step
+gathers every array the rules and the blend read into cell order (:func:`_to_cells`, one pass),
+runs the very rule and blend kernels of the multi-call path on them, with the neighbour tables
+the search wrote in cell-order slots, and scatters the two deviations back to UAV order
+(:func:`_from_cells`). Each UAV's computation is the same arithmetic on the same values, in the
+same neighbour order, so the deviations are the multi-call path's bit for bit; the one place
+where the order of the UAVs matters, the overall mechanism's choice among equally large heading
+changes (``evasion._share``), visits the rows in UAV order (tests/test_cells.py).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from .._jit import kernel, prange
+from ..kinematics import _unit_velocity_kernel
+from ..neighbors import CellOrder, Neighbors
+from . import alliance, cohesion, dispersion, evasion, following, homing
+from .blend import _kernel as _blend_kernel
+from .blend import holding
+from .fused import _EVADING, ORDER
+
+__all__ = ["rules_and_blend_cells"]
+
+
+@kernel(cost=6)  # a dozen rows gathered from scattered places per UAV
+def _to_cells(
+    order, rank, pos, psi, gamma, speed, partner, target, dmin, rc, weights, held, c_pos, c_psi,
+    c_gamma, c_speed, c_partner, c_target, c_dmin, c_rc, c_weights, c_held,
+):  # fmt: skip
+    """The rules' per-UAV inputs in cell order: row q of each ``c_*`` is row ``order[q]`` of its
+    input; the partner, a UAV index, becomes its slot (``rank``; -1 stays -1)."""
+    n_rules = weights.shape[1]
+    for q in prange(order.shape[0]):
+        i = order[q]
+        for a in range(3):
+            c_pos[q, a] = pos[i, a]
+            c_target[q, a] = target[i, a]
+        c_psi[q] = psi[i]
+        c_gamma[q] = gamma[i]
+        c_speed[q] = speed[i]
+        p = partner[i]
+        c_partner[q] = rank[p] if p >= 0 else p
+        c_dmin[q] = dmin[i]
+        c_rc[q] = rc[i]
+        for r in range(n_rules):
+            c_weights[q, r] = weights[i, r]
+        c_held[q] = held[i]
+
+
+@kernel(cost=4, width=5)  # four values and a row of k distances per UAV
+def _evasion_to_cells(
+    order, swarm, common, d_e, gmax, tdist, c_swarm, c_common, c_de, c_gmax, c_tdist
+):  # fmt: skip
+    """The evasion rule's own inputs in cell order (as :func:`_to_cells`); ``tdist`` ``[N, k]``
+    the threats' distances, or no rows (no threat picture to reorder)."""
+    k = c_tdist.shape[1]
+    rows = tdist.shape[0] > 0
+    for q in prange(order.shape[0]):
+        i = order[q]
+        c_swarm[q] = swarm[i]
+        c_common[q] = common[i]
+        c_de[q] = d_e[i]
+        c_gmax[q] = gmax[i]
+        if rows:
+            for m in range(k):
+                c_tdist[q, m] = tdist[i, m]
+
+
+@kernel(cost=1)  # two values per UAV
+def _from_cells(order, c_dpsi, c_dgamma, dpsi, dgamma):
+    """The deviations back in UAV order: row ``order[q]`` of ``dpsi``, ``dgamma`` is row q of
+    ``c_dpsi``, ``c_dgamma`` (``order`` a permutation: each row written once)."""
+    for q in prange(order.shape[0]):
+        i = order[q]
+        dpsi[i] = c_dpsi[q]
+        dgamma[i] = c_dgamma[q]
+
+
+#: a ``[0, 1]`` stand-in for the threats' distances where there is no picture to reorder
+_NO_ROWS = np.empty((0, 1))
+_BUFFERS = threading.local()
+
+
+def _buffers(n: int, r: int) -> tuple:
+    """The cell-order arrays of :func:`rules_and_blend_cells`, kept from step to step per
+    thread (fresh pages for them would cost page faults every step at a million UAVs; nothing
+    the step returns refers to them): positions, flight directions, targets ``[N, 3]``; angles,
+    speed, partner, intervals, collision radii ``[N]``; weights ``[N, R]``; held ``[N]``; the
+    two deviations ``[N]``. 185 bytes per UAV at R = 6."""
+    b = getattr(_BUFFERS, "b", None)
+    if b is None or b[0].shape[0] != n or b[8].shape[1] != r:
+        b = _BUFFERS.b = (
+            np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n),
+            np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty((n, r)), np.empty(n),
+            np.empty(n, np.bool_), np.empty(n), np.empty(n),
+        )  # fmt: skip
+    return b
+
+
+def rules_and_blend_cells(
+    cells: CellOrder, threats: Neighbors, pos, speed, psi, gamma, swarm, partner, target,
+    min_interval, collision_radius, evasion_distance, gamma_max, common, silent, weights, rows,
+    held=None,
+):  # fmt: skip
+    """The blend's ``(dpsi, dgamma)`` (``[N]`` [rad], UAV order) of the default rule table,
+    computed on the UAVs in cell order: the same values as ``fused.rules_and_blend`` and the
+    multi-call step, bit for bit.
+
+    Args:
+        cells: the step's search in cell order (``neighbors.search_in_cells``): the mates'
+            picture first, then the threats' if there are two.
+        threats: the threats' picture (UAV order): the second of ``cells``, or, with one
+            picture in ``cells``, a picture with no entries at all (one swarm: every row is the
+            same in any order).
+        pos .. weights: the step's ``Sense`` fields, in UAV order (as ``rules_and_blend``);
+            ``silent`` the ``[6]`` bool rules to skip, or None.
+        rows: the four ``[6, N]`` rule rows to write (gain filled with 1); they are left in cell
+            order.
+        held: ``[N]`` bool, the UAVs that hold on their last waypoint, or None.
+    """
+    n = psi.shape[0]
+    order, rank = cells.order, cells.rank
+    if order.shape[0] != n or rank.shape[0] != n:
+        raise ValueError(f"expected a cell order of {n} UAVs, got {order.shape[0]}")
+    mates = cells.idx[0]
+    if len(cells.idx) > 1:
+        tidx, tdist_in = cells.idx[1], threats.dist
+    elif threats.count.any():
+        raise ValueError("a threat picture with entries needs its cell order (a second picture)")
+    else:  # no entry anywhere: every row is the same in any order
+        tidx, tdist_in = threats.idx, None
+    if silent is None:
+        silent = np.zeros(len(ORDER), np.bool_)
+    psi_k, gamma_k, active_k, gain_k = rows
+    c_pos, c_vel, c_target, c_psi, c_gamma, c_speed, c_partner, c_dmin, c_weights, c_rc, c_held, \
+        c_dpsi, c_dgamma = _buffers(n, weights.shape[1])  # fmt: skip
+    _to_cells(
+        order, rank, pos, psi, gamma, speed, partner, target, min_interval, collision_radius,
+        weights, holding(held, n), c_pos, c_psi, c_gamma, c_speed, c_partner, c_target, c_dmin,
+        c_rc, c_weights, c_held,
+    )  # fmt: skip
+    _unit_velocity_kernel(c_psi, c_gamma, c_vel)
+    for r, name in enumerate(ORDER):
+        if silent[r]:  # weight 0 everywhere: as the multi-call step writes the row
+            psi_k[r], gamma_k[r], active_k[r] = c_psi, c_gamma, False
+            continue
+        out = (psi_k[r], gamma_k[r], active_k[r])
+        if name == "cohesion":
+            cohesion._kernel(c_pos, c_psi, c_gamma, mates, *out)
+        elif name == "following":
+            following._kernel(c_pos, c_psi, c_gamma, mates, c_partner, *out)
+        elif name == "homing":
+            homing._kernel(c_pos, c_psi, c_gamma, c_target, *out)
+        elif name == "dispersion":
+            dispersion._kernel(
+                c_pos, c_vel, c_speed, c_psi, c_gamma, mates, c_dmin, c_rc, *out, gain_k[r]
+            )
+        elif name == "alliance":
+            alliance._kernel(c_vel, c_psi, c_gamma, mates, *out)
+        else:  # evasion, with its own inputs reordered only when it runs
+            c_swarm, c_common = np.empty(n, np.int64), np.empty(n, np.bool_)
+            c_de, c_gmax = np.empty(n), np.empty(n)
+            if tdist_in is None:  # no threat picture: its rows (all alike) are read as they are
+                c_tdist, src, dst = threats.dist, _NO_ROWS, _NO_ROWS
+            else:
+                c_tdist = np.empty(tdist_in.shape)
+                src, dst = tdist_in, c_tdist
+            _evasion_to_cells(
+                order, swarm, common, evasion_distance, gamma_max, src, c_swarm, c_common, c_de,
+                c_gmax, dst,
+            )  # fmt: skip
+            worst = np.empty((n, 2 * evasion._N_CAND + 1))
+            evasion._kernel(
+                c_pos, c_psi, c_gamma, c_speed, c_vel, c_target, c_common, tidx, c_tdist, c_de,
+                c_rc, c_gmax, worst, *out, gain_k[r],
+            )  # fmt: skip
+            if c_common.any():  # the first of equal heading changes in UAV order: rows by rank
+                n_swarms = int(c_swarm.max()) + 1
+                evasion._share(
+                    c_swarm, c_psi, c_common, psi_k[r], active_k[r], gain_k[r], n_swarms, rank
+                )
+    _blend_kernel(
+        c_psi, c_gamma, psi_k, gamma_k, active_k, gain_k, c_weights, c_held, _EVADING, c_dpsi,
+        c_dgamma,
+    )  # fmt: skip
+    dpsi, dgamma = np.empty(n), np.empty(n)
+    _from_cells(order, c_dpsi, c_dgamma, dpsi, dgamma)
+    return dpsi, dgamma
