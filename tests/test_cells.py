@@ -1,0 +1,283 @@
+"""The rules in the k-NN search's cell order (``rules.cells``, issue 15): the search's cell-order
+pictures, the reorder kernels' parallel builds against NumPy, the rules and blend in cell order
+against the fused call bit for bit, and whole steps with and without the cell order (and against
+the reference step)."""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import numba
+import numpy as np
+import pytest
+
+import swarmguard
+from swarmguard import threads
+from swarmguard.neighbors import OTHER, SAME, knn, mates_and_threats, search_in_cells
+from swarmguard.rules import cells, evasion
+from swarmguard.rules.fused import rules_and_blend
+from swarmguard.scenario import parse_scenario
+
+#: above every new kernel's parallel threshold (the cheapest, ``_from_cells``, costs 1 per UAV)
+N = 30_000
+K = 12
+#: the module (``swarmguard.simulate`` is also the package's function of that name)
+sim = importlib.import_module("swarmguard.simulate")
+
+
+@pytest.fixture
+def two_threads():
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 Numba threads")
+    before = (threads.get_threads(), threads.STATE.tune)
+    threads.set_threads(2, tune=False)
+    yield
+    threads.set_threads(before[0], tune=before[1])
+
+
+def _world(seed: int = 4):
+    """N UAVs of two swarms mixed over a box at step.py's density (a 60 m lattice), in random
+    index order, with every per-UAV input of the rules set to something that makes them act."""
+    rng = np.random.default_rng(seed)
+    side = 60.0 * math.ceil(math.sqrt(N))
+    pos = np.column_stack(
+        [rng.uniform(0, side, N), rng.uniform(0, side, N), rng.uniform(90, 110, N)]
+    )
+    swarm = rng.integers(0, 2, N).astype(np.int64)
+    psi, gamma = rng.uniform(-np.pi, np.pi, N), rng.uniform(-0.1, 0.1, N)
+    speed = rng.uniform(15.0, 25.0, N)
+    partner = rng.integers(-1, N, N).astype(np.int64)
+    target = pos + rng.normal(0.0, 500.0, (N, 3))
+    target[rng.random(N) < 0.1] = np.nan  # no goal
+    f = {
+        "pos": pos, "swarm": swarm, "psi": psi, "gamma": gamma, "speed": speed,
+        "partner": partner, "target": target, "min_interval": rng.uniform(40.0, 90.0, N),
+        "collision_radius": np.full(N, 5.0), "evasion_distance": rng.uniform(100.0, 300.0, N),
+        "gamma_max": np.full(N, 0.3), "common": rng.random(N) < 0.3,
+        "weights": rng.uniform(0.0, 2.0, (N, 6)), "held": rng.random(N) < 0.2,
+    }  # fmt: skip
+    return f
+
+
+def test_the_search_in_cells_gives_the_pictures_and_their_cell_order(two_threads):
+    f = _world()
+    (same, other), where = search_in_cells(f["pos"], f["swarm"], 300.0, K, (SAME, OTHER))
+    want_s, want_o = mates_and_threats(f["pos"], f["swarm"], 300.0, K)
+    order, rank = where.order, where.rank
+    np.testing.assert_array_equal(rank[order], np.arange(N))
+    for got, want, slots in ((same, want_s, where.idx[0]), (other, want_o, where.idx[1])):
+        for a in ("idx", "dist", "count", "truncated"):
+            np.testing.assert_array_equal(getattr(got, a), getattr(want, a))
+        # row q: UAV order[q]'s row, each neighbour as its slot
+        relabelled = np.where(got.idx >= 0, rank[np.maximum(got.idx, 0)], -1)
+        np.testing.assert_array_equal(slots, relabelled[order])
+    one, w1 = search_in_cells(f["pos"], f["swarm"], 300.0, K, (SAME,))
+    np.testing.assert_array_equal(one[0].idx, knn(f["pos"], f["swarm"], 300.0, K, SAME).idx)
+    assert len(w1.idx) == 1
+    with pytest.raises(ValueError, match="more than 96"):
+        search_in_cells(f["pos"][:50], f["swarm"][:50], 300.0, K, (SAME,))
+
+
+def test_the_reorder_kernels_parallel_builds_are_numpy_indexing(two_threads):
+    f = _world()
+    rng = np.random.default_rng(1)
+    order = rng.permutation(N).astype(np.int64)
+    rank = np.empty(N, np.int64)
+    rank[order] = np.arange(N)
+    for fn in (cells._to_cells, cells._evasion_to_cells, cells._from_cells):
+        width = 1 if fn.width is None else K
+        assert N * (fn.cost + (0 if fn.width is None else width)) >= threads.STATE.min_work
+    out = [np.empty((N, 3)), np.empty(N), np.empty(N), np.empty(N), np.empty(N, np.int64)]
+    out += [np.empty((N, 3)), np.empty(N), np.empty(N), np.empty((N, 6)), np.empty(N, np.bool_)]
+    cells._to_cells.parallel(
+        order, rank, f["pos"], f["psi"], f["gamma"], f["speed"], f["partner"], f["target"],
+        f["min_interval"], f["collision_radius"], f["weights"], f["held"], *out,
+    )  # fmt: skip
+    names = ("pos", "psi", "gamma", "speed", "partner", "target", "min_interval")
+    names += ("collision_radius", "weights", "held")
+    for name, got in zip(names, out, strict=True):
+        want = f[name][order]
+        if name == "partner":  # a UAV index: its slot
+            want = np.where(want >= 0, rank[np.maximum(want, 0)], -1)
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    tdist = rng.uniform(0.0, 500.0, (N, K))
+    ev = [np.empty(N, np.int64), np.empty(N, np.bool_), np.empty(N), np.empty(N), np.empty((N, K))]
+    cells._evasion_to_cells.parallel(
+        order, f["swarm"], f["common"], f["evasion_distance"], f["gamma_max"], tdist, *ev
+    )
+    for got, want in zip(ev, (f["swarm"], f["common"], f["evasion_distance"], f["gamma_max"],
+                              tdist), strict=True):  # fmt: skip
+        np.testing.assert_array_equal(got, want[order])
+    a, b = rng.normal(size=N), rng.normal(size=N)
+    back_a, back_b = np.empty(N), np.empty(N)
+    cells._from_cells.parallel(order, a, b, back_a, back_b)
+    np.testing.assert_array_equal(back_a[order], a)
+    np.testing.assert_array_equal(back_b[order], b)
+
+
+@pytest.mark.parametrize("silent", [None, "following", "evasion"])
+def test_the_rules_in_cell_order_equal_the_fused_call_bit_for_bit(two_threads, silent):
+    f = _world(seed=11)
+    radius = 400.0
+    (same, other), where = search_in_cells(f["pos"], f["swarm"], radius, K, (SAME, OTHER))
+    quiet = np.zeros(6, np.bool_)
+    if silent is not None:
+        quiet[swarmguard.RULE_NAMES.index(silent)] = True
+    args = (
+        f["pos"], f["speed"], f["psi"], f["gamma"], f["swarm"], f["partner"], f["target"],
+        f["min_interval"], f["collision_radius"],
+    )  # fmt: skip
+    rows = (np.empty((6, N)), np.empty((6, N)), np.empty((6, N), np.bool_))
+    got = cells.rules_and_blend_cells(
+        where, other, *args, f["evasion_distance"], f["gamma_max"], f["common"], quiet,
+        f["weights"], (*rows, np.ones((6, N))), f["held"],
+    )  # fmt: skip
+    want_rows, want = rules_and_blend(
+        f["pos"], None, f["speed"], f["psi"], f["gamma"], f["swarm"], same, f["partner"],
+        f["target"], f["min_interval"], f["collision_radius"], other, f["evasion_distance"],
+        f["gamma_max"], f["common"], quiet, f["weights"], None, f["held"],
+    )  # fmt: skip
+    for x, y in zip(got, want, strict=True):
+        assert x.tobytes() == y.tobytes()  # bit for bit
+    # the rows are left in cell order: the fused call's rows, reordered
+    for x, y in zip(rows, want_rows, strict=False):
+        np.testing.assert_array_equal(x, y[:, where.order])
+    acted = want_rows[2].mean(axis=1)
+    assert (acted[~quiet] > 0.01).all() and (acted[quiet] == 0).all()  # every rule run acted
+    if silent != "evasion":
+        assert want_rows[2][5].sum() > 100  # evasion acted for many: the threats were read
+
+
+def test_the_rules_in_cell_order_refuse_threats_without_their_order():
+    f = _world()
+    (_, other), _ = search_in_cells(f["pos"], f["swarm"], 300.0, K, (SAME, OTHER))
+    _, where = search_in_cells(f["pos"], f["swarm"], 300.0, K, (SAME,))
+    rows = (np.empty((6, N)), np.empty((6, N)), np.empty((6, N), np.bool_), np.ones((6, N)))
+    with pytest.raises(ValueError, match="threat picture"):
+        cells.rules_and_blend_cells(
+            where, other, f["pos"], f["speed"], f["psi"], f["gamma"], f["swarm"], f["partner"],
+            f["target"], f["min_interval"], f["collision_radius"], f["evasion_distance"],
+            f["gamma_max"], f["common"], None, f["weights"], rows,
+        )  # fmt: skip
+
+
+def test_the_overall_mechanism_share_visits_the_members_in_uav_order():
+    # members 1 and 3 of swarm 0 need equally large heading changes the other way round: the
+    # first in UAV order (member 1, +0.5) is flown by the others, whatever order the rows are in
+    n = 6
+    swarm = np.zeros(n, np.int64)
+    psi = np.zeros(n)
+    common = np.ones(n, np.bool_)
+    out_psi = np.array([0.0, 0.5, 0.0, -0.5, 0.0, 0.0])  # exact after wrapping
+    active = np.array([False, True, False, True, False, False])
+
+    def share(order, visit):
+        p, a, g = out_psi[order].copy(), active[order].copy(), np.ones(n)
+        evasion._share(swarm[order], psi[order], common[order], p, a, g, 1, visit)
+        return p
+
+    in_order = share(np.arange(n), evasion._IN_ORDER)
+    assert in_order[0] == 0.5
+    order = np.array([3, 0, 1, 2, 4, 5])  # member 3 first in the rows
+    rank = np.empty(n, np.int64)
+    rank[order] = np.arange(n)
+    np.testing.assert_array_equal(share(order, rank), in_order[order])
+    assert share(order, evasion._IN_ORDER)[1] == -0.5  # rows in their own order: the other one
+
+
+def _head_on(mechanism: str, per_swarm: int = 400):
+    """Two swarms at the benchmark's density, head-on, overlapping by a fifth of their width at
+    the start (mates and threats sensed at once)."""
+    raw = swarmguard.load_scenario("head-on").model_dump()
+    spread = 60.0 * math.ceil(math.sqrt(per_swarm))
+    for i, s in enumerate(raw["swarms"][:2]):
+        s["count"], s["spread"], s["mechanism"] = per_swarm, spread, mechanism
+        s["center"] = [0.8 * spread * i, 0.0, 100.0]
+        s["heading_deg"] = 180.0 * i
+        s["waypoints"] = [[1e5 * (1 - 2 * i), 0.0, 100.0]]
+    raw["swarms"] = raw["swarms"][:2]
+    return swarmguard.build(parse_scenario(raw))
+
+
+def _fly(state, params, steps, backend="compiled"):
+    out = []
+    for _ in range(steps):
+        state = swarmguard.step(state, params, backend=backend)
+        out.append(state)
+    return out
+
+
+@pytest.mark.parametrize("mechanism", ["member", "overall"])
+def test_steps_in_cell_order_equal_the_steps_without_and_the_reference(monkeypatch, mechanism):
+    state, params = _head_on(mechanism)
+    calls = []
+    fn = sim.rules_and_blend_cells
+
+    def counted(*args):
+        calls.append(1)
+        return fn(*args)
+
+    monkeypatch.setattr(sim, "rules_and_blend_cells", counted)
+    monkeypatch.setattr(sim, "CELL_RULES_MIN_N", 97)  # the grid search's smallest N
+    steps = 40
+    a = _fly(state, params, steps)
+    assert len(calls) == steps
+    monkeypatch.setattr(sim, "CELL_RULES", False)
+    b = _fly(state, params, steps)
+    assert len(calls) == steps  # none of these
+    r = _fly(state, params, 3, "reference")
+    for x, y in zip(a, b, strict=True):
+        for f in ("pos", "psi", "gamma", "waypoint", "partner", "mode", "knn_truncated"):
+            u, v = getattr(x, f), getattr(y, f)
+            assert u.dtype == v.dtype and u.tobytes() == v.tobytes(), f  # bit for bit
+    for x, y in zip(a, r, strict=False):
+        np.testing.assert_allclose(x.pos, y.pos, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (x.psi - y.psi))), 0.0, atol=1e-9)
+        np.testing.assert_array_equal(x.mode, y.mode)
+    assert any((s.mode != 0).sum() > 50 for s in a)  # the mechanism switched: evasion in force
+
+
+def _one_swarm(n: int):
+    """benchmarks/step.py's workload: the single-swarm scenario scaled to n UAVs."""
+
+    raw = swarmguard.load_scenario("single-swarm").model_dump()
+    swarm = raw["swarms"][0]
+    swarm["count"], swarm["spread"] = n, 60.0 * math.ceil(math.sqrt(n))
+    swarm["waypoints"] = [[1e6, 0.0, 100.0]]
+    return swarmguard.build(parse_scenario(raw))
+
+
+def test_large_swarms_step_in_cell_order_with_one_or_two_threads(two_threads, monkeypatch):
+    state, params = _one_swarm(N)
+    assert N >= sim.CELL_RULES_MIN_N
+    runs = {}
+    for threads_, cell in ((2, True), (1, True), (2, False)):
+        threads.set_threads(threads_, tune=False)
+        monkeypatch.setattr(sim, "CELL_RULES", cell)
+        runs[threads_, cell] = _fly(state, params, 3)[-1]
+    for f in ("pos", "psi", "gamma", "waypoint", "knn_truncated"):
+        want = getattr(runs[2, False], f).tobytes()
+        assert getattr(runs[2, True], f).tobytes() == want, f
+        assert getattr(runs[1, True], f).tobytes() == want, f
+
+
+def test_the_rules_in_cell_order_hand_the_share_the_uav_order(monkeypatch):
+    # the overall mechanism's tie rule (the test above) needs the rows visited by rank
+    f = _world(seed=3)
+    (_, other), where = search_in_cells(f["pos"], f["swarm"], 400.0, K, (SAME, OTHER))
+    seen = []
+    share = evasion._share
+
+    def recorded(*args):
+        seen.append(args[-1])
+        return share(*args)
+
+    monkeypatch.setattr(evasion, "_share", recorded)
+    rows = (np.empty((6, N)), np.empty((6, N)), np.empty((6, N), np.bool_), np.ones((6, N)))
+    cells.rules_and_blend_cells(
+        where, other, f["pos"], f["speed"], f["psi"], f["gamma"], f["swarm"], f["partner"],
+        f["target"], f["min_interval"], f["collision_radius"], f["evasion_distance"],
+        f["gamma_max"], f["common"], None, f["weights"], rows, f["held"],
+    )  # fmt: skip
+    assert len(seen) == 1 and seen[0] is where.rank
