@@ -50,7 +50,8 @@ class CellOrder:
     next to each other): the step reorders its per-UAV arrays by ``order`` and runs the rules on
     them, whose neighbour reads then fall on nearby rows (issue 15: at N = 1,000,000 a read by
     UAV index misses every cache). From :func:`search_in_cells`; its arrays are the thread's
-    search workspace, valid until the thread's next search (nothing outside the step keeps them).
+    search workspace, valid until the thread's next search (nothing outside the step keeps
+    them).
 
     Attributes:
         order: ``[N]`` int64, cell-order slot -> UAV index.
@@ -459,8 +460,7 @@ class _Workspace:
     Memory: 8 (key) + 8 (order) + 24 (positions) + 8 (group) + 16 (radii) + 24 (cells) + 8 (ids)
     + 8 (starts) + 8 x 4 (counters) = 136 bytes per UAV, 136 MB at N = 1,000,000, held while the
     thread lives (one N at a time: a new N replaces it). A search in cell order
-    (:func:`search_in_cells`) adds the rank and a ``[N, k]`` table per picture (:meth:`cells`):
-    8 + k x 8 bytes per UAV per picture (104 at k = 12, one picture)."""
+    (:func:`search_in_cells`) adds its own outputs (:meth:`cells`)."""
 
     _local = threading.local()
 
@@ -479,11 +479,17 @@ class _Workspace:
 
     @classmethod
     def cells(cls, n: int, k: int, pictures: int) -> tuple:
-        """``(rank [N], (slots [N, k], ...) one per picture)``, kept like :meth:`get`'s arrays
-        (fresh pages for them every step would cost page faults at a million UAVs)."""
+        """``(rank [N], ((slots, idx [N, k] int64, dist [N, k], count [N] int64), ...) one per
+        picture)`` for :func:`search_in_cells`, kept like :meth:`get`'s arrays: fresh pages for
+        them every step cost about 10 % of the search at N = 100,000 and at 1,000,000 (page
+        faults; benchmarks/README.md, "Issue 15: the rules in cell order")."""
         c = getattr(cls._local, "cells", None)
-        if c is None or c[0].shape[0] != n or len(c[1]) < pictures or c[1][0].shape[1] != k:
-            c = np.empty(n, np.int64), tuple(np.empty((n, k), np.int64) for _ in range(pictures))
+        if c is None or c[0].shape[0] != n or len(c[1]) < pictures or c[1][0][0].shape[1] != k:
+            c = np.empty(n, np.int64), tuple(
+                (np.empty((n, k), np.int64), np.empty((n, k), np.int64), np.empty((n, k)),
+                 np.empty(n, np.int64))
+                for _ in range(pictures)
+            )  # fmt: skip
             cls._local.cells = c
         return c
 
@@ -539,10 +545,15 @@ def search_in_cells(
     pos: Positions, group: Ids, radius: Distances, k: int, modes: tuple[int, ...]
 ) -> tuple[list[Neighbors], CellOrder]:
     """The grid search's pictures, one per mode (``knn(pos, group, radius, k, mode)`` each, the
-    same records), and the same pictures in its cell order (:class:`CellOrder`, in the thread's
-    workspace: k x 8 bytes per UAV and picture more, plus 8 for the rank). For the step's rules
-    at large N (``rules.cells``); N must exceed the brute-force size (96), where the grid
-    search runs."""
+    same values), and the same pictures in its cell order (:class:`CellOrder`). For the step's
+    rules at large N (``rules.cells``); N must exceed the brute-force size (96), where the grid
+    search runs.
+
+    Every array returned but the pictures' ``truncated`` lives in the thread's search workspace
+    (``_Workspace``: 8 + k x 24 + 8 bytes per UAV and picture, 304 at k = 12 with one
+    picture) and is overwritten by the thread's next search of as many UAVs (the order by any,
+    the rest by the next :func:`search_in_cells`): use them before, or copy them. (The step
+    does; ``knn`` and ``mates_and_threats`` return fresh pictures.)"""
     pos, group, radius = _validate(pos, group, radius, k)
     if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
         raise ValueError(f"expected more than {_BRUTE_FORCE_MAX_N} UAVs, got {pos.shape[0]}")
@@ -565,7 +576,7 @@ def _grid(
         h *= 2.0
         span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
     ws = _Workspace.get(n)
-    rank, slots = _Workspace.cells(n, k, len(modes)) if cells else (ws[1][:0], ())
+    rank, kept = _Workspace.cells(n, k, len(modes)) if cells else (ws[1][:0], ())
     n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws, rank)
     _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     m = int(np.prod(span_cells))
@@ -579,16 +590,22 @@ def _grid(
         _hash_cells(ids[:n_ids], bits, table)
     out = []
     for p, mode in enumerate(modes):
-        # outputs are fresh: the step's records keep them (state.knn_truncated views ``over``)
-        idx, d2 = np.empty((n, k), np.int64), np.empty((n, k))
-        count, over = np.empty(n, np.int64), np.empty(n, np.bool_)
+        # outputs are fresh, but in the workspace for the step's search in cell order (which
+        # drops them within the step): the step's records keep ``over`` (state.knn_truncated)
+        if cells:
+            slots, idx, d2, count = kept[p]
+        else:
+            slots, idx, d2 = _NO_SLOTS, np.empty((n, k), np.int64), np.empty((n, k))
+            count = np.empty(n, np.int64)
+        over = np.empty(n, np.bool_)
         _grid_kernel(
             spos, sgroup, sr2, srad, mode, float(h), lo, scell, ids[:n_ids],
             starts[: n_ids + 1], ends, table, bits, order, span_cells, idx, d2, over, count,
-            slots[p] if cells else _NO_SLOTS,
+            slots,
         )  # fmt: skip
         out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
-    return out, (CellOrder(order, rank, slots[: len(modes)]) if cells else None)
+    where = CellOrder(order, rank, tuple(kept[p][0] for p in range(len(modes)))) if cells else None
+    return out, where
 
 
 #: the grid kernel's ``slots`` when no cell-order picture is wanted
