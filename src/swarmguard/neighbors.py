@@ -494,14 +494,24 @@ class _Workspace:
         return c
 
 
+#: a cell holds (k + 1) x this many UAVs at the swarm's mean density. With (k + 1) (the cell edge
+#: about the k-NN radius) a UAV's first shell, 3^dim cells, held 9-27 times the k + 1 it needs;
+#: a quarter of that took 8-46 % less time in all 12 cases measured (planar, 3-D and clustered
+#: worlds of 50,000 UAVs, k = 2, 6, 12, 24), with the same neighbours; where the edge is capped
+#: at the radius (the packed encounter worlds) nothing changes (benchmarks/README.md, "Issue 15:
+#: the rules in cell order")
+_CELL_FILL = 0.25
+
+
 def _cell_size(n: int, span: np.ndarray, rmax: float, k: int) -> float:
-    """Cell edge ~ the expected k-NN radius at the swarm's mean density, at most the largest radius."""
+    """Cell edge from the swarm's mean density: cells of (k + 1) x :data:`_CELL_FILL` UAVs on
+    average, at most the largest radius."""
     live = span > 1e-9 * max(rmax, 1.0)
     dim = int(live.sum())
     if dim == 0:
         return max(rmax, 1.0)
     vol = float(np.prod(span[live]))
-    h = (vol * (k + 1) / n) ** (1.0 / dim)
+    h = (vol * (k + 1) * _CELL_FILL / n) ** (1.0 / dim)
     return float(min(max(h, rmax / 64.0, 1e-6), max(rmax, 1e-6)))
 
 
