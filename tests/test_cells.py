@@ -250,7 +250,9 @@ def _one_swarm(n: int):
 
 def test_large_swarms_step_in_cell_order_with_one_or_two_threads(two_threads, monkeypatch):
     state, params = _one_swarm(N)
-    assert N >= sim.CELL_RULES_MIN_N
+    monkeypatch.setattr(sim, "CELL_RULES_MIN_N", N)  # the step's own choice, at a test's size
+    calls, fn = [], sim.rules_and_blend_cells
+    monkeypatch.setattr(sim, "rules_and_blend_cells", lambda *a: calls.append(1) or fn(*a))
     runs = {}
     for threads_, cell in ((2, True), (1, True), (2, False)):
         threads.set_threads(threads_, tune=False)
@@ -260,6 +262,7 @@ def test_large_swarms_step_in_cell_order_with_one_or_two_threads(two_threads, mo
         want = getattr(runs[2, False], f).tobytes()
         assert getattr(runs[2, True], f).tobytes() == want, f
         assert getattr(runs[1, True], f).tobytes() == want, f
+    assert len(calls) == 6  # the runs in cell order took that path, the last one did not
 
 
 def test_the_rules_in_cell_order_hand_the_share_the_uav_order(monkeypatch):

@@ -582,10 +582,10 @@ def _small(state: SwarmState, params: FlightParams) -> SwarmState:
 
 
 #: the default rule table runs in the k-NN search's cell order (``rules.cells``) from this many
-#: UAVs on, where a swarm's arrays outgrow a core's cache (chosen in benchmarks/README.md, "Issue
-#: 15: the rules in cell order"); False: never (the test oracle of that path)
+#: UAVs on, where it was faster than the reorder costs (docs/model.md §3; benchmarks/README.md,
+#: "Issue 15: the rules in cell order"); False: never (the test oracle of that path)
 CELL_RULES = True
-CELL_RULES_MIN_N = 20_000
+CELL_RULES_MIN_N = 75_000
 
 #: the default rule table below the parallel threshold runs as one compiled call
 #: (``rules.fused``); False: always the multi-call path (the fused call's test oracle)
