@@ -126,7 +126,16 @@ def worker(n: int, repeats: int, warmup: int, reference_max: int = DEFAULT_REFER
     first_c = step(state0, params, backend="compiled")
     first_call_ms = (time.perf_counter() - t0) * 1e3
     rss_warm = _max_rss_mib()
-    state, c_times = _time_steps(first_c, params, "compiled", max(warmup - 1, 0), steps)
+    # above the work threshold on 2+ threads the tuner's first trial (its 2 x trial steps,
+    # serial and parallel alternating) would be most of the timed steps at large N (7 at
+    # 100,000): warm up through it and time what it chose (as threads.py does)
+    trial = 0
+    if (
+        threads.STATE.tune and threads.get_threads() > 1
+        and n * (int(params.max_neighbors) + 4) >= threads.STATE.min_work
+    ):  # fmt: skip
+        trial = 2 * threads.TUNER.trial
+    state, c_times = _time_steps(first_c, params, "compiled", max(warmup - 1, 0) + trial, steps)
 
     # peak Python/NumPy allocations over a few more steps (tracing slows small-N steps, so it is
     # kept out of the timed loop); the first traced step's input state was allocated untraced
@@ -154,6 +163,8 @@ def worker(n: int, repeats: int, warmup: int, reference_max: int = DEFAULT_REFER
         "loadavg_before": load_before,
         "thread_settings": threads.settings().as_dict(),
         "first_call_ms": first_call_ms,
+        "tuner_trial_steps_warmed_up": trial,
+        "tuner_choices": {f"{k[0]}t/2^{k[1]}": v for k, v in threads.TUNER.choices().items()},
         "tracemalloc_peak_mib": peak_bytes / MIB,
         "max_rss_mib": rss_compiled,
         "rss_after_import_mib": rss_import,
