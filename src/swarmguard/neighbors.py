@@ -88,29 +88,33 @@ class Neighbors:
 
 @jit(inline="always")
 def _insert(idx, d2out, i, k, j, d2):
-    """Insert candidate (j, d2) into row i of the sorted top-k (ties broken by smaller index)."""
-    _insert_with(idx, d2out, i, k, j, d2, idx[:0], 0, 0)
-
-
-@jit(inline="always")
-def _insert_with(idx, d2out, i, k, j, d2, slots, qi, q):
-    """:func:`_insert`, and row ``qi`` of ``slots`` (when it has rows) kept in step with row i:
-    the candidate's entry there is ``q`` (the grid search's cell-order labels)."""
+    """Insert candidate (j, d2) into row i of the sorted top-k (ties broken by smaller index);
+    returns the slot it took, or -1 when the row keeps closer ones."""
     last = k - 1
     if idx[i, last] >= 0 and (d2 > d2out[i, last] or (d2 == d2out[i, last] and j > idx[i, last])):
-        return
+        return -1
     m = last
     while m > 0 and (
         idx[i, m - 1] < 0 or d2 < d2out[i, m - 1] or (d2 == d2out[i, m - 1] and j < idx[i, m - 1])
     ):
         idx[i, m] = idx[i, m - 1]
         d2out[i, m] = d2out[i, m - 1]
-        if slots.shape[0] > 0:
-            slots[qi, m] = slots[qi, m - 1]
         m -= 1
     idx[i, m] = j
     d2out[i, m] = d2
-    if slots.shape[0] > 0:
+    return m
+
+
+@jit(inline="always")
+def _insert_with(idx, d2out, i, k, j, d2, slots, qi, q):
+    """:func:`_insert`, and row ``qi`` of ``slots`` (when it has rows) kept in step with row i:
+    the candidate's entry there is ``q`` (the grid search's cell-order labels). Separate from
+    :func:`_insert`, which the small-N scans call for every candidate: an empty ``slots`` view
+    made per call there cost about 2 µs of a 10-UAV step (benchmarks/README.md)."""
+    m = _insert(idx, d2out, i, k, j, d2)
+    if m >= 0 and slots.shape[0] > 0:
+        for t in range(k - 1, m, -1):  # the same shift as the row's
+            slots[qi, t] = slots[qi, t - 1]
         slots[qi, m] = q
 
 
