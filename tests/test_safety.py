@@ -250,6 +250,18 @@ def test_a_lost_worst_case_against_a_faster_other_is_not_chased(fast_tables):
         np.testing.assert_allclose(rates[0::2][lost], umax * np.sign(nb[lost]))
 
 
+def _arc(pos, psi, u, v, dt):
+    """Each UAV on its exact arc for ``dt`` at turn rate ``u`` [rad/s] and speed ``v`` [m/s]:
+    ``pos`` ``[N, 3]`` moved in place; returns the new headings."""
+    turn = np.abs(u) > 1e-12
+    w = np.where(turn, u, 1.0)
+    pos[:, 0] += np.where(turn, v / w * (np.sin(psi + u * dt) - np.sin(psi)),
+                          v * np.cos(psi) * dt)  # fmt: skip
+    pos[:, 1] += np.where(turn, -v / w * (np.cos(psi + u * dt) - np.cos(psi)),
+                          v * np.sin(psi) * dt)  # fmt: skip
+    return psi + u * dt
+
+
 def _fly_between_two(tab, backend, offset):
     # issue 11, traced in `intruders`: a 20 m/s UAV and two 45 m/s intruders crossing its track
     # from both sides, each timed to be where the UAV will be in 3 s; the UAV's rules fly it
@@ -270,13 +282,7 @@ def _fly_between_two(tab, backend, offset):
         pairs, _, _ = _pair_terms(tab.as_set, pos, psi, nbr, np.zeros(3, np.int64), dt)
         both += int((pairs[:2] == EMERGENCY).all())
         rates.append(u[0])
-        turn = np.abs(u) > 1e-12
-        w = np.where(turn, u, 1.0)
-        pos[:, 0] += np.where(turn, v / w * (np.sin(psi + u * dt) - np.sin(psi)),
-                              v * np.cos(psi) * dt)  # fmt: skip
-        pos[:, 1] += np.where(turn, -v / w * (np.cos(psi + u * dt) - np.cos(psi)),
-                              v * np.sin(psi) * dt)  # fmt: skip
-        psi = psi + u * dt
+        psi = _arc(pos, psi, u, v, dt)
         closest = min(closest, float(np.hypot(*(pos[1:, :2] - pos[0, :2]).T).min()))
     return closest, np.array(rates), both
 
@@ -730,13 +736,7 @@ def _three_bodies(tset, backend, draws, seed=1, only=None):
             r, _, _ = fn(tset, pos, psi, nbr, none, on, np.ones(3), np.zeros(3),
                          np.full(3, 0.667), dt, af, speed=v)  # fmt: skip
             u = np.where(on, r, 0.0)
-            turn = np.abs(u) > 1e-12
-            w = np.where(turn, u, 1.0)
-            pos[:, 0] += np.where(turn, v / w * (np.sin(psi + u * dt) - np.sin(psi)),
-                                  v * np.cos(psi) * dt)  # fmt: skip
-            pos[:, 1] += np.where(turn, -v / w * (np.cos(psi + u * dt) - np.cos(psi)),
-                                  v * np.sin(psi) * dt)  # fmt: skip
-            psi = psi + u * dt
+            psi = _arc(pos, psi, u, v, dt)
             d = np.hypot(*(pos[1:, :2] - pos[0, :2]).T)
             closest = [min(closest[0], float(d[0])), min(closest[1], float(d[1]))]
         out.append(closest)

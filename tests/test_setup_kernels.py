@@ -11,7 +11,6 @@ import dataclasses
 import importlib
 import math
 
-import numba
 import numpy as np
 import pytest
 
@@ -22,16 +21,6 @@ N = 30_000
 K = 12
 #: the module (``swarmguard.simulate`` is also the package's function of that name)
 simulate = importlib.import_module("swarmguard.simulate")
-
-
-@pytest.fixture
-def two_threads():
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("needs 2 Numba threads")
-    before = (threads.get_threads(), threads.STATE.tune)
-    threads.set_threads(2, tune=False)
-    yield
-    threads.set_threads(before[0], tune=before[1])
 
 
 def _swarm(seed: int = 5):
