@@ -7,14 +7,15 @@ from __future__ import annotations
 
 import importlib
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import swarmguard
-from swarmguard import threads
+from swarmguard import neighbors, threads
 from swarmguard.neighbors import OTHER, SAME, knn, mates_and_threats, search_in_cells
-from swarmguard.rules import cells, evasion
+from swarmguard.rules import cells, evasion, following
 from swarmguard.rules.fused import rules_and_blend
 from swarmguard.scenario import parse_scenario
 
@@ -61,9 +62,22 @@ def test_the_search_in_cells_gives_the_pictures_and_their_cell_order(two_threads
         # row q: UAV order[q]'s row, each neighbour as its slot
         relabelled = np.where(got.idx >= 0, rank[np.maximum(got.idx, 0)], -1)
         np.testing.assert_array_equal(slots, relabelled[order])
+    for p, want in enumerate((want_s, want_o)):  # the distances in cell order
+        np.testing.assert_array_equal(where.dist[p], want.dist[order])
+    np.testing.assert_array_equal(where.pos, f["pos"][order])
     one, w1 = search_in_cells(f["pos"], f["swarm"], 300.0, K, (SAME,))
     np.testing.assert_array_equal(one[0].idx, knn(f["pos"], f["swarm"], 300.0, K, SAME).idx)
     assert len(w1.idx) == 1
+    # the rows in UAV order left out where not wanted; the cell order and truncated the same
+    (no_s, with_o), w2 = search_in_cells(
+        f["pos"], f["swarm"], 300.0, K, (SAME, OTHER), (False, True)
+    )
+    assert no_s.idx is None and no_s.dist is None and no_s.count is None
+    np.testing.assert_array_equal(no_s.truncated, want_s.truncated)
+    np.testing.assert_array_equal(with_o.idx, want_o.idx)
+    np.testing.assert_array_equal(w2.idx[0], where.idx[0])
+    with pytest.raises(ValueError, match="one rows flag per mode"):
+        search_in_cells(f["pos"], f["swarm"], 300.0, K, (SAME,), (True, True))
     with pytest.raises(ValueError, match="more than 96"):
         search_in_cells(f["pos"][:50], f["swarm"][:50], 300.0, K, (SAME,))
 
@@ -77,32 +91,72 @@ def test_the_reorder_kernels_parallel_builds_are_numpy_indexing(two_threads):
     for fn in (cells._to_cells, cells._evasion_to_cells, cells._from_cells):
         width = 1 if fn.width is None else K
         assert N * (fn.cost + (0 if fn.width is None else width)) >= threads.STATE.min_work
-    out = [np.empty((N, 3)), np.empty(N), np.empty(N), np.empty(N), np.empty(N, np.int64)]
+    partner = f["partner"].copy()
+    partner[:50] = np.arange(50)  # some UAVs their own partner: no partner
+    out = [np.empty((N, 3)), np.empty(N, np.bool_), np.empty(N), np.empty(N), np.empty(N)]
     out += [np.empty((N, 3)), np.empty(N), np.empty(N), np.empty((N, 6)), np.empty(N, np.bool_)]
     cells._to_cells.parallel(
-        order, rank, f["pos"], f["psi"], f["gamma"], f["speed"], f["partner"], f["target"],
+        order, f["pos"], f["psi"], f["gamma"], f["speed"], partner, f["target"],
         f["min_interval"], f["collision_radius"], f["weights"], f["held"], *out,
     )  # fmt: skip
-    names = ("pos", "psi", "gamma", "speed", "partner", "target", "min_interval")
+    names = ("partner_pos", "partner_ok", "psi", "gamma", "speed", "target", "min_interval")
     names += ("collision_radius", "weights", "held")
+    ok = (partner >= 0) & (partner != np.arange(N))
     for name, got in zip(names, out, strict=True):
-        want = f[name][order]
-        if name == "partner":  # a UAV index: its slot
-            want = np.where(want >= 0, rank[np.maximum(want, 0)], -1)
+        if name == "partner_ok":
+            want = ok[order]
+        elif name == "partner_pos":  # the partner's position, where there is one
+            want, got = f["pos"][partner[order]][ok[order]], got[ok[order]]
+        else:
+            want = f[name][order]
         np.testing.assert_array_equal(got, want, err_msg=name)
-    tdist = rng.uniform(0.0, 500.0, (N, K))
-    ev = [np.empty(N, np.int64), np.empty(N, np.bool_), np.empty(N), np.empty(N), np.empty((N, K))]
+    assert (~ok).sum() > 50  # both cases met
+    ev = [np.empty(N, np.int64), np.empty(N, np.bool_), np.empty(N), np.empty(N)]
     cells._evasion_to_cells.parallel(
-        order, f["swarm"], f["common"], f["evasion_distance"], f["gamma_max"], tdist, *ev
+        order, f["swarm"], f["common"], f["evasion_distance"], f["gamma_max"], *ev
     )
-    for got, want in zip(ev, (f["swarm"], f["common"], f["evasion_distance"], f["gamma_max"],
-                              tdist), strict=True):  # fmt: skip
+    for got, want in zip(ev, (f["swarm"], f["common"], f["evasion_distance"], f["gamma_max"]),
+                         strict=True):  # fmt: skip
         np.testing.assert_array_equal(got, want[order])
+    idx = rng.integers(-1, N, (N, K))
+    dist, count = rng.uniform(0.0, 500.0, (N, K)), rng.integers(0, K + 1, N)
+    assert N * (neighbors._rows_to_uav.cost + K) >= threads.STATE.min_work
+    back = [np.empty((N, K), np.int64), np.empty((N, K)), np.empty(N, np.int64)]
+    neighbors._rows_to_uav.parallel(order, idx, dist, count, *back)
+    for got, want in zip(back, (idx, dist, count), strict=True):  # row order[q] is row q
+        np.testing.assert_array_equal(got[order], want)
     a, b = rng.normal(size=N), rng.normal(size=N)
     back_a, back_b = np.empty(N), np.empty(N)
     cells._from_cells.parallel(order, a, b, back_a, back_b)
     np.testing.assert_array_equal(back_a[order], a)
     np.testing.assert_array_equal(back_b[order], b)
+
+
+def test_following_with_gathered_partners_is_the_rule_bit_for_bit(two_threads):
+    # the cell-order step's following kernel (the partner's position per row) against the
+    # rule's kernel (the partner read at its index) and the NumPy reference, parallel build
+    f = _world(seed=5)
+    partner = f["partner"].copy()
+    partner[:50] = np.arange(50)  # oneself: no partner
+    mates = knn(f["pos"], f["swarm"], 300.0, K, SAME)
+    n = N
+    assert n * following._kernel_gathered.cost >= threads.STATE.min_work
+    ok = (partner >= 0) & (partner != np.arange(n))
+    ppos = np.where(ok[:, None], f["pos"][np.maximum(partner, 0)], np.nan)
+    got = np.empty(n), np.empty(n), np.empty(n, np.bool_)
+    following._kernel_gathered.parallel(
+        f["pos"], f["psi"], f["gamma"], mates.idx, ppos, ok, *got
+    )  # fmt: skip
+    want = np.empty(n), np.empty(n), np.empty(n, np.bool_)
+    following._kernel.serial(f["pos"], f["psi"], f["gamma"], mates.idx, partner, *want)
+    for x, y in zip(got, want, strict=True):
+        assert x.tobytes() == y.tobytes()
+    sense = SimpleNamespace(pos=f["pos"], psi=f["psi"], gamma=f["gamma"], mates=mates,
+                            partner=partner)  # fmt: skip
+    ref = following.following_reference(sense)
+    np.testing.assert_allclose(got[0], ref.psi, atol=1e-12)
+    np.testing.assert_array_equal(got[2], ref.active)
+    assert got[2].mean() > 0.9
 
 
 @pytest.mark.parametrize("silent", [None, "following", "evasion"])

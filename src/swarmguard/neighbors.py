@@ -59,11 +59,17 @@ class CellOrder:
         idx: per picture searched, ``[N, k]`` int64: row q is the picture's row of UAV
             ``order[q]`` with each neighbour j given as its slot ``rank[j]`` (same entries, same
             order; -1 padding).
+        dist: per picture, ``[N, k]`` [m]: row q is the picture's ``dist`` row of UAV
+            ``order[q]``.
+        pos: ``[N, 3]`` [m], the positions searched, row q that of UAV ``order[q]`` (the rules'
+            positions in cell order, already gathered by the search's set-up).
     """
 
     order: Ids
     rank: Ids
     idx: tuple[Ids, ...]
+    dist: tuple[Distances, ...]
+    pos: Positions
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,7 +220,10 @@ def _grid_kernel(
     # ``over[i]``: more than k candidates within the radius. Until one beyond the k kept is seen,
     # the search goes on over every cell within the radius (to tell "exactly k" from "more").
     # ``slots`` ``[N, k]`` (or no rows: not wanted): row qi, the row of UAV i = order[qi] with
-    # the neighbours' cell-order slots q in place of their indices j (CellOrder.idx).
+    # the neighbours' cell-order slots q in place of their indices j (CellOrder.idx). With
+    # ``slots``, ``idx``, ``d2out`` and ``count`` are written in cell order too (row qi, not i):
+    # written in UAV order, each UAV's rows landed on scattered lines (at N = 1,000,000 a miss
+    # each); ``over`` stays in UAV order (the step's state.knn_truncated)
     n = spos.shape[0]
     cells = slots.shape[0] > 0
     k = idx.shape[1]
@@ -223,9 +232,10 @@ def _grid_kernel(
     lox, loy, loz = lo[0], lo[1], lo[2]
     for qi in prange(n):
         i = order[qi]
+        w = np.int64(qi) if cells else i  # the output row
         for m in range(k):  # the row is this iteration's alone: set it here, in parallel
-            idx[i, m] = -1
-            d2out[i, m] = np.inf
+            idx[w, m] = -1
+            d2out[w, m] = np.inf
             if cells:
                 slots[qi, m] = -1
         cx, cy, cz = cell[qi, 0], cell[qi, 1], cell[qi, 2]
@@ -249,7 +259,7 @@ def _grid_kernel(
                         gy = max(loy + b * h - py, py - (loy + (b + 1) * h), 0.0)
                         gz = max(loz + c * h - pz, pz - (loz + (c + 1) * h), 0.0)
                         gap2 = gx * gx + gy * gy + gz * gz
-                        if gap2 > r2[qi] or (seen > k and gap2 > d2out[i, k - 1]):
+                        if gap2 > r2[qi] or (seen > k and gap2 > d2out[w, k - 1]):
                             continue
                         key = (a * ny + b) * nz + c
                         if ends.shape[0] > 0:  # a dense box: the cell's run read directly
@@ -277,10 +287,10 @@ def _grid_kernel(
                             d2 = dx * dx + dy * dy + dz * dz
                             if d2 <= r2[qi]:
                                 seen += 1
-                                _insert_with(idx, d2out, i, k, j, d2, slots, qi, q)
+                                _insert_with(idx, d2out, w, k, j, d2, slots, qi, q)
             # anything in shell r+1 or beyond is at least r*h away
             reach = r * h
-            if seen > k and d2out[i, k - 1] <= reach * reach:
+            if seen > k and d2out[w, k - 1] <= reach * reach:
                 break
             if reach > radius[qi] or r >= rmax:
                 break
@@ -293,16 +303,16 @@ def _grid_kernel(
             # every cell left: stopping here changes nothing but the time
             far = _side(_side(_side(np.inf, lox, px, cx, r, h, nx), loy, py, cy, r, h, ny),
                         loz, pz, cz, r, h, nz)  # fmt: skip
-            if far * far > r2[qi] or (seen > k and far * far > d2out[i, k - 1]):
+            if far * far > r2[qi] or (seen > k and far * far > d2out[w, k - 1]):
                 break
             r += 1
         over[i] = seen > k
         c = 0
         for m in range(k):  # squared distances -> distances, and the row's count
-            d2out[i, m] = math.sqrt(d2out[i, m])
-            if idx[i, m] >= 0:
+            d2out[w, m] = math.sqrt(d2out[w, m])
+            if idx[w, m] >= 0:
                 c += 1
-        count[i] = c
+        count[w] = c
 
 
 #: Fibonacci hashing (2^64 / the golden ratio) of the occupied cells' ids: the ids of neighbouring
@@ -556,31 +566,44 @@ def knn(
 
 
 def search_in_cells(
-    pos: Positions, group: Ids, radius: Distances, k: int, modes: tuple[int, ...]
+    pos: Positions,
+    group: Ids,
+    radius: Distances,
+    k: int,
+    modes: tuple[int, ...],
+    rows: tuple[bool, ...] | None = None,
 ) -> tuple[list[Neighbors], CellOrder]:
     """The grid search's pictures, one per mode (``knn(pos, group, radius, k, mode)`` each, the
     same values), and the same pictures in its cell order (:class:`CellOrder`). For the step's
     rules at large N (``rules.cells``); N must exceed the brute-force size (96), where the grid
     search runs.
 
-    Every array returned but the pictures' ``truncated`` lives in the thread's search workspace
-    (``_Workspace``: 8 + k x 24 + 8 bytes per UAV and picture, 304 at k = 12 with one
-    picture) and is overwritten by the thread's next search of as many UAVs (the order by any,
-    the rest by the next :func:`search_in_cells`): use them before, or copy them. (The step
-    does; ``knn`` and ``mates_and_threats`` return fresh pictures.)"""
+    ``rows``: per mode, whether its picture's ``idx``, ``dist`` and ``count`` are wanted in UAV
+    order too (None: all). The search writes its rows in cell order; a picture's rows in UAV
+    order are a scatter of those (:func:`_rows_to_uav`), skipped where not wanted: that
+    picture's ``idx``, ``dist`` and ``count`` are then None (its ``truncated`` is always there).
+
+    The cell-order arrays live in the thread's search workspace (``_Workspace``: 8 + k x 24 + 8
+    bytes per UAV and picture, 304 at k = 12 with one picture) and are overwritten by the
+    thread's next search of as many UAVs (the order and positions by any, the rest by the next
+    :func:`search_in_cells`): use them before, or copy them. The pictures in UAV order are
+    fresh arrays."""
     pos, group, radius = _validate(pos, group, radius, k)
     if pos.shape[0] <= _BRUTE_FORCE_MAX_N:
         raise ValueError(f"expected more than {_BRUTE_FORCE_MAX_N} UAVs, got {pos.shape[0]}")
-    pictures, cells = _grid(pos, group, radius, k, modes, cells=True)
+    if rows is not None and len(rows) != len(modes):
+        raise ValueError(f"expected one rows flag per mode ({len(modes)}), got {len(rows)}")
+    pictures, cells = _grid(pos, group, radius, k, modes, cells=True, rows=rows)
     return pictures, cells
 
 
 def _grid(
-    pos, group, radius, k: int, modes: tuple[int, ...], cells: bool = False
+    pos, group, radius, k: int, modes: tuple[int, ...], cells: bool = False, rows=None
 ) -> tuple[list[Neighbors], CellOrder | None]:
     """The compiled search for N > the brute-force size: one set-up (bounds, cells, the sort by
     cell: compiled, into a reused workspace), then one grid pass per mode; ``cells``: the
-    pictures in cell order too (else None)."""
+    pictures in cell order too (else None), and in UAV order where ``rows`` (per mode; None:
+    all) asks for them (see :func:`search_in_cells`)."""
     n = pos.shape[0]
     lo, hi = np.empty(3), np.empty(3)
     _bounds(pos, lo, hi)
@@ -604,8 +627,9 @@ def _grid(
         _hash_cells(ids[:n_ids], bits, table)
     out = []
     for p, mode in enumerate(modes):
-        # outputs are fresh, but in the workspace for the step's search in cell order (which
-        # drops them within the step): the step's records keep ``over`` (state.knn_truncated)
+        # outputs are fresh, but in the workspace for the step's search in cell order (rows in
+        # cell order, which the step drops within the step): the step's records keep ``over``
+        # (state.knn_truncated)
         if cells:
             slots, idx, d2, count = kept[p]
         else:
@@ -617,9 +641,35 @@ def _grid(
             starts[: n_ids + 1], ends, table, bits, order, span_cells, idx, d2, over, count,
             slots,
         )  # fmt: skip
-        out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
-    where = CellOrder(order, rank, tuple(kept[p][0] for p in range(len(modes)))) if cells else None
+        if cells and (rows is None or rows[p]):  # the rows in UAV order, where wanted
+            idx_u, d2_u, count_u = np.empty((n, k), np.int64), np.empty((n, k)), np.empty(n, np.int64)
+            _rows_to_uav(order, idx, d2, count, idx_u, d2_u, count_u)
+            out.append(Neighbors(idx=idx_u, dist=d2_u, count=count_u, truncated=over))
+        elif cells:
+            out.append(Neighbors(idx=None, dist=None, count=None, truncated=over))
+        else:
+            out.append(Neighbors(idx=idx, dist=d2, count=count, truncated=over))
+    where = None
+    if cells:
+        where = CellOrder(
+            order, rank, tuple(kept[p][0] for p in range(len(modes))),
+            tuple(kept[p][2] for p in range(len(modes))), spos,
+        )  # fmt: skip
     return out, where
+
+
+@kernel(cost=3, width=2)  # two rows of k and a count copied per UAV
+def _rows_to_uav(order, idx, dist, count, idx_u, dist_u, count_u):
+    """A picture's rows from cell order to UAV order: row ``order[q]`` of ``idx_u``, ``dist_u``
+    ``[N, k]`` and ``count_u`` ``[N]`` is row q of ``idx``, ``dist``, ``count`` (the entries
+    are UAV indices in both)."""
+    k = idx.shape[1]
+    for q in prange(order.shape[0]):
+        i = order[q]
+        for m in range(k):
+            idx_u[i, m] = idx[q, m]
+            dist_u[i, m] = dist[q, m]
+        count_u[i] = count[q]
 
 
 #: the grid kernel's ``slots`` when no cell-order picture is wanted

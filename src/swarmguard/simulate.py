@@ -308,9 +308,12 @@ def _step_body(
             threats = _no_threats(n)
     elif in_cells:  # the same pictures, and in cell order (valid until this thread's next search)
         two = params.n_swarms > 1
+        # the mates' rows in UAV order only for the decision layer's filter (the rules read
+        # them in cell order), the threats' for the mechanisms' decision too
+        rows = (params.safety_tables is not None,) + ((True,) if two else ())
         pictures, cells = search_in_cells(
             state.pos, state.swarm, params.detection, params.max_neighbors,
-            (SAME, OTHER) if two else (SAME,),
+            (SAME, OTHER) if two else (SAME,), rows,
         )  # fmt: skip
         mates, threats = pictures if two else (pictures[0], _no_threats(n))
     elif params.n_swarms > 1:

@@ -35,22 +35,28 @@ __all__ = ["rules_and_blend_cells"]
 
 @kernel(cost=6)  # a dozen rows gathered from scattered places per UAV
 def _to_cells(
-    order, rank, pos, psi, gamma, speed, partner, target, dmin, rc, weights, held, c_pos, c_psi,
-    c_gamma, c_speed, c_partner, c_target, c_dmin, c_rc, c_weights, c_held,
+    order, pos, psi, gamma, speed, partner, target, dmin, rc, weights, held, c_ppos, c_pok,
+    c_psi, c_gamma, c_speed, c_target, c_dmin, c_rc, c_weights, c_held,
 ):  # fmt: skip
     """The rules' per-UAV inputs in cell order: row q of each ``c_*`` is row ``order[q]`` of its
-    input; the partner, a UAV index, becomes its slot (``rank``; -1 stays -1)."""
+    input; for the partner (a UAV index), its position (``c_ppos`` ``[N, 3]``, from ``pos``)
+    and whether there is one that is not oneself (``c_pok``): following's one read of a random
+    UAV, done here once instead of as its slot here (``rank[p]``, a random row) and its
+    position in the rule (another). The positions themselves are the search's (``CellOrder.pos``,
+    already in cell order)."""
     n_rules = weights.shape[1]
     for q in prange(order.shape[0]):
         i = order[q]
         for a in range(3):
-            c_pos[q, a] = pos[i, a]
             c_target[q, a] = target[i, a]
         c_psi[q] = psi[i]
         c_gamma[q] = gamma[i]
         c_speed[q] = speed[i]
         p = partner[i]
-        c_partner[q] = rank[p] if p >= 0 else p
+        ok = p >= 0 and p != i
+        c_pok[q] = ok
+        if ok:
+            c_ppos[q, 0], c_ppos[q, 1], c_ppos[q, 2] = pos[p, 0], pos[p, 1], pos[p, 2]
         c_dmin[q] = dmin[i]
         c_rc[q] = rc[i]
         for r in range(n_rules):
@@ -58,23 +64,16 @@ def _to_cells(
         c_held[q] = held[i]
 
 
-@kernel(cost=4, width=5)  # four values and a row of k distances per UAV
-def _evasion_to_cells(
-    order, swarm, common, d_e, gmax, tdist, c_swarm, c_common, c_de, c_gmax, c_tdist
-):  # fmt: skip
-    """The evasion rule's own inputs in cell order (as :func:`_to_cells`); ``tdist`` ``[N, k]``
-    the threats' distances, or no rows (no threat picture to reorder)."""
-    k = c_tdist.shape[1]
-    rows = tdist.shape[0] > 0
+@kernel(cost=4)  # four values per UAV
+def _evasion_to_cells(order, swarm, common, d_e, gmax, c_swarm, c_common, c_de, c_gmax):
+    """The evasion rule's own inputs in cell order (as :func:`_to_cells`; the threats'
+    distances the search wrote in cell order already, ``CellOrder.dist``)."""
     for q in prange(order.shape[0]):
         i = order[q]
         c_swarm[q] = swarm[i]
         c_common[q] = common[i]
         c_de[q] = d_e[i]
         c_gmax[q] = gmax[i]
-        if rows:
-            for m in range(k):
-                c_tdist[q, m] = tdist[i, m]
 
 
 @kernel(cost=1)  # two values per UAV
@@ -87,22 +86,21 @@ def _from_cells(order, c_dpsi, c_dgamma, dpsi, dgamma):
         dgamma[i] = c_dgamma[q]
 
 
-#: a ``[0, 1]`` stand-in for the threats' distances where there is no picture to reorder
-_NO_ROWS = np.empty((0, 1))
 _BUFFERS = threading.local()
 
 
 def _buffers(n: int, r: int) -> tuple:
     """The cell-order arrays of :func:`rules_and_blend_cells`, kept from step to step per
     thread (fresh pages for them would cost page faults every step at a million UAVs; nothing
-    the step returns refers to them): positions, flight directions, targets ``[N, 3]``; angles,
-    speed, partner, intervals, collision radii ``[N]``; weights ``[N, R]``; held ``[N]``; the
-    two deviations ``[N]``. 185 bytes per UAV at R = 6."""
+    the step returns refers to them): the partners' positions, flight directions, targets
+    ``[N, 3]``; angles, speed ``[N]``; whether there is a partner ``[N]`` bool; intervals
+    ``[N]``; weights ``[N, R]``; collision radii ``[N]``; held ``[N]``; the two deviations
+    ``[N]``. 178 bytes per UAV at R = 6 (the positions are the search's)."""
     b = getattr(_BUFFERS, "b", None)
     if b is None or b[0].shape[0] != n or b[8].shape[1] != r:
         b = _BUFFERS.b = (
             np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n),
-            np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty((n, r)), np.empty(n),
+            np.empty(n), np.empty(n, np.bool_), np.empty(n), np.empty((n, r)), np.empty(n),
             np.empty(n, np.bool_), np.empty(n), np.empty(n),
         )  # fmt: skip
     return b
@@ -124,31 +122,34 @@ def rules_and_blend_cells(
             picture in ``cells``, a picture with no entries at all (one swarm: every row is the
             same in any order).
         pos .. weights: the step's ``Sense`` fields, in UAV order (as ``rules_and_blend``);
-            ``silent`` the ``[6]`` bool rules to skip, or None.
+            ``silent`` the ``[6]`` bool rules to skip, or None. ``pos`` must be the positions
+            searched: the rules read them in cell order from ``cells.pos``, and ``pos`` only
+            for the partners'.
         rows: the four ``[6, N]`` rule rows to write (gain filled with 1); they are left in cell
             order.
         held: ``[N]`` bool, the UAVs that hold on their last waypoint, or None.
     """
     n = psi.shape[0]
     order, rank = cells.order, cells.rank
-    if order.shape[0] != n or rank.shape[0] != n:
+    if order.shape[0] != n or rank.shape[0] != n or cells.pos.shape[0] != n:
         raise ValueError(f"expected a cell order of {n} UAVs, got {order.shape[0]}")
     mates = cells.idx[0]
-    if len(cells.idx) > 1:
-        tidx, tdist_in = cells.idx[1], threats.dist
+    if len(cells.idx) > 1:  # the threats' rows, already in cell order
+        tidx, tdist = cells.idx[1], cells.dist[1]
     elif threats.count.any():
         raise ValueError("a threat picture with entries needs its cell order (a second picture)")
     else:  # no entry anywhere: every row is the same in any order
-        tidx, tdist_in = threats.idx, None
+        tidx, tdist = threats.idx, threats.dist
     if silent is None:
         silent = np.zeros(len(ORDER), np.bool_)
     psi_k, gamma_k, active_k, gain_k = rows
-    c_pos, c_vel, c_target, c_psi, c_gamma, c_speed, c_partner, c_dmin, c_weights, c_rc, c_held, \
+    c_ppos, c_vel, c_target, c_psi, c_gamma, c_speed, c_pok, c_dmin, c_weights, c_rc, c_held, \
         c_dpsi, c_dgamma = _buffers(n, weights.shape[1])  # fmt: skip
+    c_pos = cells.pos
     _to_cells(
-        order, rank, pos, psi, gamma, speed, partner, target, min_interval, collision_radius,
-        weights, holding(held, n), c_pos, c_psi, c_gamma, c_speed, c_partner, c_target, c_dmin,
-        c_rc, c_weights, c_held,
+        order, pos, psi, gamma, speed, partner, target, min_interval, collision_radius, weights,
+        holding(held, n), c_ppos, c_pok, c_psi, c_gamma, c_speed, c_target, c_dmin, c_rc,
+        c_weights, c_held,
     )  # fmt: skip
     _unit_velocity_kernel(c_psi, c_gamma, c_vel)
     for r, name in enumerate(ORDER):
@@ -159,7 +160,7 @@ def rules_and_blend_cells(
         if name == "cohesion":
             cohesion._kernel(c_pos, c_psi, c_gamma, mates, *out)
         elif name == "following":
-            following._kernel(c_pos, c_psi, c_gamma, mates, c_partner, *out)
+            following._kernel_gathered(c_pos, c_psi, c_gamma, mates, c_ppos, c_pok, *out)
         elif name == "homing":
             homing._kernel(c_pos, c_psi, c_gamma, c_target, *out)
         elif name == "dispersion":
@@ -171,18 +172,13 @@ def rules_and_blend_cells(
         else:  # evasion, with its own inputs reordered only when it runs
             c_swarm, c_common = np.empty(n, np.int64), np.empty(n, np.bool_)
             c_de, c_gmax = np.empty(n), np.empty(n)
-            if tdist_in is None:  # no threat picture: its rows (all alike) are read as they are
-                c_tdist, src, dst = threats.dist, _NO_ROWS, _NO_ROWS
-            else:
-                c_tdist = np.empty(tdist_in.shape)
-                src, dst = tdist_in, c_tdist
             _evasion_to_cells(
-                order, swarm, common, evasion_distance, gamma_max, src, c_swarm, c_common, c_de,
-                c_gmax, dst,
+                order, swarm, common, evasion_distance, gamma_max, c_swarm, c_common, c_de,
+                c_gmax,
             )  # fmt: skip
             worst = np.empty((n, 2 * evasion._N_CAND + 1))
             evasion._kernel(
-                c_pos, c_psi, c_gamma, c_speed, c_vel, c_target, c_common, tidx, c_tdist, c_de,
+                c_pos, c_psi, c_gamma, c_speed, c_vel, c_target, c_common, tidx, tdist, c_de,
                 c_rc, c_gmax, worst, *out, gain_k[r],
             )  # fmt: skip
             if c_common.any():  # the first of equal heading changes in UAV order: rows by rank

@@ -13,10 +13,29 @@ import math
 
 import numpy as np
 
-from .._jit import kernel, prange
+from .._jit import jit, kernel, prange
 from .base import EPS, Rule, RuleOutput, Sense, angles_of, output_from_directions
 
 __all__ = ["FOLLOWING", "draw_partners"]
+
+
+@jit(inline="always")
+def _toward(ex, ey, ez, dx, dy, dz):
+    """``(dx, dy, dz)`` plus the unit vector along ``(ex, ey, ez)`` (unchanged when shorter
+    than EPS)."""
+    r = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if r > EPS:
+        return dx + ex / r, dy + ey / r, dz + ez / r
+    return dx, dy, dz
+
+
+@jit(inline="always")
+def _write(i, psi, gamma, dx, dy, dz, out_psi, out_gamma, out_active):
+    """Row i of the outputs: the direction ``(dx, dy, dz)``'s angles, or inactive (own angles)."""
+    out_psi[i], out_gamma[i], out_active[i] = psi[i], gamma[i], False
+    if dx * dx + dy * dy + dz * dz > EPS * EPS:
+        out_psi[i], out_gamma[i] = angles_of(dx, dy, dz)
+        out_active[i] = True
 
 
 @kernel(cost=4, width=3)  # the partner, and each of k neighbours
@@ -27,15 +46,29 @@ def _kernel(pos, psi, gamma, nbr, partner, out_psi, out_gamma, out_active):
             if j < 0 or j == i:
                 continue
             ex, ey, ez = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
-            r = math.sqrt(ex * ex + ey * ey + ez * ez)
-            if r > EPS:
-                dx += ex / r
-                dy += ey / r
-                dz += ez / r
-        out_psi[i], out_gamma[i], out_active[i] = psi[i], gamma[i], False
-        if dx * dx + dy * dy + dz * dz > EPS * EPS:
-            out_psi[i], out_gamma[i] = angles_of(dx, dy, dz)
-            out_active[i] = True
+            dx, dy, dz = _toward(ex, ey, ez, dx, dy, dz)
+        _write(i, psi, gamma, dx, dy, dz, out_psi, out_gamma, out_active)
+
+
+@kernel(cost=4)  # the nearest mate and the partner
+def _kernel_gathered(pos, psi, gamma, nbr, partner_pos, partner_ok, out_psi, out_gamma, out_active):
+    """:func:`_kernel` with the partner's position given per row (``partner_pos`` ``[N, 3]``,
+    read where ``partner_ok`` ``[N]`` bool: a partner that is not oneself) instead of read at
+    its index: the large-N step in cell order (``rules.cells``) gathers it along with the
+    other inputs, so the one read of a random UAV's row is not paid twice (once for its slot,
+    once for its position). The same arithmetic in the same order: the same bits."""
+    for i in prange(pos.shape[0]):
+        dx = dy = dz = 0.0
+        j = nbr[i, 0]
+        if j >= 0 and j != i:
+            ex, ey, ez = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]
+            dx, dy, dz = _toward(ex, ey, ez, dx, dy, dz)
+        if partner_ok[i]:
+            ex = partner_pos[i, 0] - pos[i, 0]
+            ey = partner_pos[i, 1] - pos[i, 1]
+            ez = partner_pos[i, 2] - pos[i, 2]
+            dx, dy, dz = _toward(ex, ey, ez, dx, dy, dz)
+        _write(i, psi, gamma, dx, dy, dz, out_psi, out_gamma, out_active)
 
 
 def following(s: Sense, out: RuleOutput | None = None) -> RuleOutput:
