@@ -34,7 +34,7 @@ def _swarm(seed: int = 5):
     return pos, rng.integers(0, 2, N).astype(np.int64), np.full(N, 500.0)
 
 
-@pytest.mark.parametrize("name", ["_bounds", "_cell_keys", "_gather"])
+@pytest.mark.parametrize("name", ["_bounds", "_cell_keys", "_gather", "_invert"])
 def test_the_set_up_kernels_go_parallel_at_this_size(name, two_threads):
     fn = getattr(neighbors, name)
     assert N * fn.cost >= threads.STATE.min_work  # the dispatch picks the parallel build here
@@ -60,9 +60,9 @@ def test_cell_keys_and_gather_parallel_builds_match_numpy():
     order = np.argsort(key, kind="stable")
     spos, sgroup, sr2, srad = np.empty((N, 3)), np.empty(N, np.int64), np.empty(N), np.empty(N)
     scell, rank = np.empty((N, 3), np.int64), np.empty(N, np.int64)
-    neighbors._gather.parallel(
-        order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell, rank
-    )
+    neighbors._gather.parallel(order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell)
+    assert N * neighbors._invert.cost >= threads.STATE.min_work
+    neighbors._invert.parallel(order, rank)
     np.testing.assert_array_equal(rank[order], np.arange(N))
     np.testing.assert_array_equal(spos, pos[order])
     np.testing.assert_array_equal(sgroup, group[order])

@@ -13,6 +13,7 @@ unvisited cell can be. Small swarms use a direct O(N^2) scan. :func:`knn_referen
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from dataclasses import dataclass
@@ -55,7 +56,9 @@ class CellOrder:
 
     Attributes:
         order: ``[N]`` int64, cell-order slot -> UAV index.
-        rank: ``[N]`` int64, UAV index -> slot (``rank[order] = arange(N)``).
+        rank: ``[N]`` int64, UAV index -> slot (``rank[order] = arange(N)``); worked out on
+            first use (a scattered write per UAV that the step needs only for the overall
+            mechanism's shared choice), into ``rank_buffer``.
         idx: per picture searched, ``[N, k]`` int64: row q is the picture's row of UAV
             ``order[q]`` with each neighbour j given as its slot ``rank[j]`` (same entries, same
             order; -1 padding).
@@ -66,10 +69,15 @@ class CellOrder:
     """
 
     order: Ids
-    rank: Ids
     idx: tuple[Ids, ...]
     dist: tuple[Distances, ...]
     pos: Positions
+    rank_buffer: Ids
+
+    @functools.cached_property
+    def rank(self) -> Ids:
+        _invert(self.order, self.rank_buffer)
+        return self.rank_buffer
 
 
 @dataclass(frozen=True, eq=False)
@@ -382,35 +390,46 @@ def _bounds(pos, lo, hi):
 _DENSE_CELLS_PER_UAV = 4
 
 
+@jit(inline="always")
+def _cell_of(x, y, z, h, lo, ncell):
+    """The cell ``(cx, cy, cz)`` of the point ``(x, y, z)``: cells of edge ``h`` from ``lo``,
+    ``ncell`` ``[3]`` per axis (the last cell of an axis takes its upper bound)."""
+    cx = min(np.int64(math.floor((x - lo[0]) / h)), ncell[0] - 1)
+    cy = min(np.int64(math.floor((y - lo[1]) / h)), ncell[1] - 1)
+    cz = min(np.int64(math.floor((z - lo[2]) / h)), ncell[2] - 1)
+    return cx, cy, cz
+
+
 @kernel(cost=2)  # three floors per UAV
 def _cell_keys(pos, h, lo, ncell, key):
     """Cell id of every UAV: cells of edge ``h`` from ``lo``, ``ncell`` ``[3]`` per axis."""
-    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    ny, nz = ncell[1], ncell[2]
     for i in prange(pos.shape[0]):
-        cx = min(np.int64(math.floor((pos[i, 0] - lo[0]) / h)), nx - 1)
-        cy = min(np.int64(math.floor((pos[i, 1] - lo[1]) / h)), ny - 1)
-        cz = min(np.int64(math.floor((pos[i, 2] - lo[2]) / h)), nz - 1)
+        cx, cy, cz = _cell_of(pos[i, 0], pos[i, 1], pos[i, 2], h, lo, ncell)
         key[i] = (cx * ny + cy) * nz + cz
 
 
 @kernel(cost=2)  # one row copied per UAV
-def _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell, rank):
-    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), and their cells;
-    ``rank`` (when it has rows) the inverse of ``order`` (UAV -> slot)."""
-    ny, nz = ncell[1], ncell[2]
-    ranks = rank.shape[0] > 0
+def _gather(order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell):
+    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), and their cells. The
+    cells are worked out again from the positions (as :func:`_cell_keys` did, the same
+    arithmetic) rather than read from the keys by UAV index: at N = 1,000,000 that read is
+    one more random row per UAV, each a cache miss."""
     for q in prange(order.shape[0]):
         i = order[q]
-        kq = key[i]
-        spos[q, 0], spos[q, 1], spos[q, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+        spos[q, 0], spos[q, 1], spos[q, 2] = x, y, z
         sgroup[q] = group[i]
         sr2[q] = radius[i] * radius[i]
         srad[q] = radius[i]
-        scell[q, 2] = kq % nz
-        scell[q, 1] = (kq // nz) % ny
-        scell[q, 0] = kq // (nz * ny)
-        if ranks:
-            rank[i] = q
+        scell[q, 0], scell[q, 1], scell[q, 2] = _cell_of(x, y, z, h, lo, ncell)
+
+
+@kernel(cost=1)  # one value per UAV
+def _invert(order, rank):
+    """``rank`` ``[N]``: the inverse of the permutation ``order`` (``rank[order[q]] = q``)."""
+    for q in prange(order.shape[0]):
+        rank[order[q]] = q
 
 
 @jit
@@ -451,17 +470,16 @@ def _sort_keys(key, m, order, ids, starts, counts):
     return n_ids
 
 
-def _sort_by_cell(pos, group, radius, h, lo, ncell, ws, rank):
+def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
     """Bin UAVs into cells of edge ``h`` from ``lo`` and reorder them by cell id (stable): fills
-    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and, when it has rows, ``rank``
-    (the inverse of the order), and returns the number of occupied cells. The keys and the
-    reordered rows are per-UAV kernels (parallel for large N); the sort between them is
-    serial."""
+    the workspace ``ws`` (:class:`_Workspace` arrays, see there) and returns the number of
+    occupied cells. The keys and the reordered rows are per-UAV kernels (parallel for large
+    N); the sort between them is serial."""
     key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     _cell_keys(pos, h, lo, ncell, key)
     m = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
     n_ids = _sort_keys(key, m, order, ids, starts, counts)
-    _gather(order, pos, group, radius, key, ncell, spos, sgroup, sr2, srad, scell, rank)
+    _gather(order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell)
     return n_ids
 
 
@@ -614,7 +632,7 @@ def _grid(
         span_cells = np.floor((hi - lo) / h).astype(np.int64) + 1
     ws = _Workspace.get(n)
     rank, kept = _Workspace.cells(n, k, len(modes)) if cells else (ws[1][:0], ())
-    n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws, rank)
+    n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
     _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
     m = int(np.prod(span_cells))
     # a dense box (counting sort): its counters now hold each cell's run end, read by cell id;
@@ -652,8 +670,8 @@ def _grid(
     where = None
     if cells:
         where = CellOrder(
-            order, rank, tuple(kept[p][0] for p in range(len(modes))),
-            tuple(kept[p][2] for p in range(len(modes))), spos,
+            order, tuple(kept[p][0] for p in range(len(modes))),
+            tuple(kept[p][2] for p in range(len(modes))), spos, rank,
         )  # fmt: skip
     return out, where
 

@@ -130,8 +130,8 @@ def rules_and_blend_cells(
         held: ``[N]`` bool, the UAVs that hold on their last waypoint, or None.
     """
     n = psi.shape[0]
-    order, rank = cells.order, cells.rank
-    if order.shape[0] != n or rank.shape[0] != n or cells.pos.shape[0] != n:
+    order = cells.order  # (its inverse, cells.rank, only where the overall mechanism shares)
+    if order.shape[0] != n or cells.pos.shape[0] != n:
         raise ValueError(f"expected a cell order of {n} UAVs, got {order.shape[0]}")
     mates = cells.idx[0]
     if len(cells.idx) > 1:  # the threats' rows, already in cell order
@@ -184,7 +184,8 @@ def rules_and_blend_cells(
             if c_common.any():  # the first of equal heading changes in UAV order: rows by rank
                 n_swarms = int(c_swarm.max()) + 1
                 evasion._share(
-                    c_swarm, c_psi, c_common, psi_k[r], active_k[r], gain_k[r], n_swarms, rank
+                    c_swarm, c_psi, c_common, psi_k[r], active_k[r], gain_k[r], n_swarms,
+                    cells.rank,
                 )
     _blend_kernel(
         c_psi, c_gamma, psi_k, gamma_k, active_k, gain_k, c_weights, c_held, _EVADING, c_dpsi,
