@@ -229,13 +229,17 @@ def test_the_overall_mechanism_share_visits_the_members_in_uav_order():
     assert share(order, evasion._IN_ORDER)[1] == -0.5  # rows in their own order: the other one
 
 
-def _head_on(mechanism: str, per_swarm: int = 400):
+def _head_on(mechanism: str, per_swarm: int = 400, safety: str = "off"):
     """Two swarms at the benchmark's density, head-on, overlapping by a fifth of their width at
-    the start (mates and threats sensed at once)."""
+    the start (mates and threats sensed at once); ``safety="filter"``: the decision layer's
+    filter on 21^3 tables (read from the cache, or solved once)."""
     raw = swarmguard.load_scenario("head-on").model_dump()
     spread = 60.0 * math.ceil(math.sqrt(per_swarm))
+    if safety != "off":
+        raw["simulation"]["safety_grid"] = 21
     for i, s in enumerate(raw["swarms"][:2]):
         s["count"], s["spread"], s["mechanism"] = per_swarm, spread, mechanism
+        s["safety"] = safety
         s["center"] = [0.8 * spread * i, 0.0, 100.0]
         s["heading_deg"] = 180.0 * i
         s["waypoints"] = [[1e5 * (1 - 2 * i), 0.0, 100.0]]
@@ -251,9 +255,14 @@ def _fly(state, params, steps, backend="compiled"):
     return out
 
 
-@pytest.mark.parametrize("mechanism", ["member", "overall"])
-def test_steps_in_cell_order_equal_the_steps_without_and_the_reference(monkeypatch, mechanism):
-    state, params = _head_on(mechanism)
+@pytest.mark.parametrize("mechanism, safety", [("member", "off"), ("overall", "off"),
+                                               ("member", "filter")])  # fmt: skip
+def test_steps_in_cell_order_equal_the_steps_without_and_the_reference(
+    monkeypatch, mechanism, safety
+):
+    # with the filter the step asks the search for the mates' rows in UAV order too (the
+    # filter reads them); without, only the threats' (the mechanisms' decision)
+    state, params = _head_on(mechanism, safety=safety)
     calls = []
     fn = sim.rules_and_blend_cells
 
@@ -271,7 +280,8 @@ def test_steps_in_cell_order_equal_the_steps_without_and_the_reference(monkeypat
     assert len(calls) == steps  # none of these
     r = _fly(state, params, 3, "reference")
     for x, y in zip(a, b, strict=True):
-        for f in ("pos", "psi", "gamma", "waypoint", "partner", "mode", "knn_truncated"):
+        fields = ("pos", "psi", "gamma", "waypoint", "partner", "mode", "knn_truncated")
+        for f in fields + (("safety",) if safety != "off" else ()):
             u, v = getattr(x, f), getattr(y, f)
             assert u.dtype == v.dtype and u.tobytes() == v.tobytes(), f  # bit for bit
     for x, y in zip(a, r, strict=False):

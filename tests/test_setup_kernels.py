@@ -60,7 +60,9 @@ def test_cell_keys_and_gather_parallel_builds_match_numpy():
     order = np.argsort(key, kind="stable")
     spos, sgroup, sr2, srad = np.empty((N, 3)), np.empty(N, np.int64), np.empty(N), np.empty(N)
     scell, rank = np.empty((N, 3), np.int64), np.empty(N, np.int64)
-    neighbors._gather.parallel(order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell)
+    neighbors._gather.parallel(
+        order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell
+    )
     assert N * neighbors._invert.cost >= threads.STATE.min_work
     neighbors._invert.parallel(order, rank)
     np.testing.assert_array_equal(rank[order], np.arange(N))

@@ -87,7 +87,9 @@ class Neighbors:
     Attributes:
         idx: ``[N, k]`` int64 neighbour indices, nearest first (ties by index), -1 padding.
         dist: ``[N, k]`` distances [m], ``inf`` padding.
-        count: ``[N]`` number of valid entries per row.
+        count: ``[N]`` number of valid entries per row. (``idx``, ``dist`` and ``count`` are
+            None in a picture of :func:`search_in_cells` whose rows in UAV order were not
+            asked for: the step's mates without a safety filter.)
         truncated: ``[N]`` bool, more than ``k`` candidates lay within the radius: the row holds the
             k nearest and the others were dropped (the capacity bound of docs/model.md §3). Like
             jax-md's ``did_buffer_overflow``, the search reports it instead of hiding it. None
@@ -660,7 +662,8 @@ def _grid(
             slots,
         )  # fmt: skip
         if cells and (rows is None or rows[p]):  # the rows in UAV order, where wanted
-            idx_u, d2_u, count_u = np.empty((n, k), np.int64), np.empty((n, k)), np.empty(n, np.int64)
+            idx_u, d2_u = np.empty((n, k), np.int64), np.empty((n, k))
+            count_u = np.empty(n, np.int64)
             _rows_to_uav(order, idx, d2, count, idx_u, d2_u, count_u)
             out.append(Neighbors(idx=idx_u, dist=d2_u, count=count_u, truncated=over))
         elif cells:

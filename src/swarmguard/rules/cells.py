@@ -186,7 +186,7 @@ def rules_and_blend_cells(
                 evasion._share(
                     c_swarm, c_psi, c_common, psi_k[r], active_k[r], gain_k[r], n_swarms,
                     cells.rank,
-                )
+                )  # fmt: skip
     _blend_kernel(
         c_psi, c_gamma, psi_k, gamma_k, active_k, gain_k, c_weights, c_held, _EVADING, c_dpsi,
         c_dgamma,
