@@ -53,6 +53,8 @@ SPEED = 20.0
 ALTITUDE = 300.0
 #: the detection distance the routes are laid out against [m] (DistancesConfig's default)
 DETECTION = 500.0
+#: track following (docs/model.md "Returning to the planned track"), as the built-in encounters
+LOOKAHEAD = 400.0
 
 #: the stated ranges of every drawn parameter (uniform unless noted)
 RANGES = {
@@ -120,6 +122,7 @@ def _swarm(name, count, speed, start, waypoints, heading) -> dict:
         "name": name, "count": int(count), "spread": round(_spread(count), 3),
         "center": [float(v) for v in start], "heading_deg": math.degrees(heading),
         "waypoints": [[float(v) for v in w] for w in waypoints], "uav": {"speed": float(speed)},
+        "lookahead": LOOKAHEAD,
         "hold": True,  # loiter at the destination: stragglers can find the swarm again
     }  # fmt: skip
 
