@@ -26,6 +26,7 @@ def test_every_encounter_is_a_valid_scenario():
             sc = parse_scenario(e.scenario("member", "off"))
             assert sc.simulation.planar == (family != "3d")
             assert all(s.mechanism == "member" for s in sc.swarms)
+            assert all(s.lookahead == 400.0 for s in sc.swarms)  # on tracks (docs/model.md)
             if family == "alone":
                 assert len(sc.swarms) == 1 and not sc.intruders
             else:

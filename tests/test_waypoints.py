@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -173,3 +175,44 @@ def test_a_holding_swarm_loiters_at_its_destination():
         ends[hold] = np.linalg.norm(state.pos[:, :2].mean(axis=0) - [400.0, 0.0])
         assert (state.waypoint == 1).all()  # arrived either way
     assert ends[True] < 150.0 < ends[False]  # 60 s at 20 m/s: it would be far past
+
+
+def _capture_time_from(clump: dict, lookahead: float, seed: int, t_max: float = 80.0) -> float:
+    """Fly ``clump`` (``pos`` [n, 3] m, ``psi``, ``gamma`` [n] rad, ``waypoint`` [3] m) as one
+    holding swarm homing on ``waypoint``: the time [s] its centroid comes inside the capture
+    radius (inf: not within ``t_max``)."""
+    import dataclasses
+
+    from swarmguard import build
+    from swarmguard.scenario import parse_scenario
+    from swarmguard.simulate import step
+
+    n = clump["pos"].shape[0]
+    swarm = {"count": n, "spread": 300.0, "center": clump["pos"].mean(axis=0).tolist(),
+             "waypoints": [clump["waypoint"].tolist()], "lookahead": lookahead, "hold": True}  # fmt: skip
+    sim = {"duration": t_max, "seed": seed, "planar": True, "dt": 0.05}
+    state, params = build(parse_scenario({"simulation": sim, "swarms": [swarm]}))
+    state = dataclasses.replace(
+        state, pos=clump["pos"].copy(), psi=clump["psi"].copy(), gamma=clump["gamma"].copy()
+    )
+    while state.t < t_max:
+        state = step(state, params)
+        if state.waypoint[0] > params.waypoint_last[0]:
+            return state.t
+    return np.inf
+
+
+def test_a_spread_swarm_mills_beside_its_destination_on_point_homing_not_on_its_track():
+    """Why generated swarms follow tracks (docs/model.md, "Returning to the planned track").
+    ``tests/data/milling_clump.npz``: the 30 members of generated ``intruders`` encounter 400
+    (seed 11, flown among encounters 400-499, member + filter, point homing) at t = 100 s, after
+    the member mechanism opened the swarm: its centroid 116 m from its destination, its members
+    in normal mode. It then circled outside the 100 m capture radius for 31 s. From that state,
+    whatever the following rule's draws: point homing lets it mill, on a track it is straight in."""
+    path = Path(__file__).parent / "data" / "milling_clump.npz"
+    with np.load(path) as z:
+        clump = {k: z[k] for k in ("pos", "psi", "gamma", "waypoint")}
+    point = [_capture_time_from(clump, 0.0, seed) for seed in range(4)]
+    track = [_capture_time_from(clump, 400.0, seed) for seed in range(4)]
+    assert max(track) < 5.0, track  # 16 m to go: 2.1-2.2 s measured
+    assert min(point) > 10.0, point  # 14.9-56.1 s measured over 8 draws
