@@ -259,3 +259,29 @@ def test_measures_narrowed_from_the_steps_pictures_are_the_searched_ones(monkeyp
     assert _same(ge.rows([a]), ge.rows([b]))
     # the case measures something: close pairs within CLOSE_RADIUS, collisions, separations
     assert a.collided.any() and np.isfinite(a.min_across).any() and np.isfinite(a.min_within).all()
+
+
+def test_each_encounter_is_measured_at_its_own_end():
+    """A packed world flies as long as its longest encounter; the others' route completion,
+    re-forming and end distances (stranded) are taken at their own end: the same as a world cut
+    there (the flights are the same up to then)."""
+    units = generate("turns", 3, seed=4)
+    ends = np.array([30.0, 45.0, 60.0])
+    sc, groups, offsets = ge.pack(units, "member", "off", duration=60.0)
+    f = ge.fly(sc, groups, len(units), offsets, ends=ends)
+    slot = groups[: len(sc.swarms)]
+    for m, end in enumerate(ends):
+        sc_m, groups_m, offsets_m = ge.pack(units, "member", "off", duration=end)
+        cut = ge.fly(sc_m, groups_m, len(units), offsets_m)
+        own = slot[f.end_swarm] == m
+        np.testing.assert_array_equal(f.end_dist[own], cut.end_dist[own])
+        swarms = slot == m
+        np.testing.assert_array_equal(f.done_t[swarms], cut.done_t[swarms])
+        np.testing.assert_array_equal(f.reformed[swarms], cut.reformed[swarms])
+    whole = ge.fly(sc, groups, len(units), offsets)  # no ends: every slot at the world's end
+    np.testing.assert_array_equal(
+        whole.end_dist[slot[f.end_swarm] == 2], f.end_dist[slot[f.end_swarm] == 2]
+    )
+    assert not np.array_equal(whole.end_dist, f.end_dist)
+    with pytest.raises(ValueError, match="ends"):
+        ge.fly(sc, groups, len(units), offsets, ends=ends[:2])

@@ -204,15 +204,29 @@ def _num(v) -> float | None:
 
 def fly(
     sc: Scenario, slot_of_group: np.ndarray, n_slots: int, offsets: np.ndarray | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None, ends: np.ndarray | None = None,
 ) -> Flight:  # fmt: skip
-    """Fly a packed world (:func:`pack`) and measure every encounter (the module doc)."""
+    """Fly a packed world (:func:`pack`) and measure every encounter (the module doc).
+
+    ``ends``: ``[n_slots]`` the end of each slot's own run [s] (its encounter's ``duration``), or
+    None (every slot ends with the world). The world flies as long as its longest encounter; a
+    slot's route completion, re-forming and members' end distances (stranded) are measured at its
+    own end, as a run of that encounter alone would measure them. Collisions and separations are
+    measured over the whole world run (the shorter encounters' swarms hold longer: more exposure).
+    """
     state, params = build(sc)
     n, n_sw = state.n, len(sc.swarms)
     member = ~params.scripted
     slot = slot_of_group[state.swarm]
     rc = params.collision_radius
     steps = max(1, round(sc.simulation.duration / sc.simulation.dt))
+    if ends is None:
+        end_k = np.full(n_slots, steps, dtype=np.int64)
+    else:
+        ends = np.asarray(ends, dtype=float)
+        if ends.shape != (n_slots,) or not np.isfinite(ends).all() or (ends <= 0).any():
+            raise ValueError(f"expected ends [{n_slots}] > 0 s, got {ends!r}")
+        end_k = np.clip(np.round(ends / sc.simulation.dt).astype(np.int64), 1, steps)
     min_within = np.full(n_slots, np.inf)
     min_across = np.full(n_slots, np.inf)
     codes: list[np.ndarray] = []
@@ -222,6 +236,11 @@ def fly(
     swarm_ids = np.where(member, state.swarm, 0)
     end_swarm = swarm_ids[member]
     arrive_dist = np.full(end_swarm.size, np.nan)  # each member's distance when its swarm arrived
+    end_dist = np.full(end_swarm.size, np.nan)  # ... and at the end of its encounter's own run
+    member_end_k = end_k[slot[member]]
+    swarm_end_k = end_k[slot_of_group[:n_sw]]
+    snap_steps = set(np.unique(end_k).tolist())
+    scale_k: list[int] = []
     scales, present, frames, frame_t = [], [], [], []
     # The measures' searches are narrowed from the step's own pictures (the k nearest mates and
     # threats within detection, searched once per step at the positions measured, then handed
@@ -237,6 +256,7 @@ def fly(
 
     def observe(k, pics):
         if k % SCALE_EVERY == 0 or k == steps:
+            scale_k.append(k)
             scales.append(swarm_scale(state.pos, state.swarm, params.n_swarms)[:n_sw])
             if reach >= DETECTION:
                 near = narrowed(state.pos, pics[1:], DETECTION, 1).count > 0
@@ -277,25 +297,29 @@ def fly(
                 mates, threats = mates_and_threats(state.pos, state.swarm, MEASURE_RADIUS, 1)
             np.minimum.at(min_within, slot[member], mates.dist[member, 0])
             np.minimum.at(min_across, slot[member], threats.dist[member, 0])
-        newly = (state.waypoint[rep] > last) & ~np.isfinite(done_t)
+        newly = (state.waypoint[rep] > last) & ~np.isfinite(done_t) & (k <= swarm_end_k)
         if newly.any():
             done_t[newly] = state.t
             now = newly[end_swarm]
             arrive_dist[now] = centroid_distances(state.pos[member], end_swarm, n_sw)[now]
+        if k in snap_steps:
+            now = member_end_k == k
+            end_dist[now] = centroid_distances(state.pos[member], end_swarm, n_sw)[now]
         observe(k, pics)
         if progress is not None and (k % 20 == 0 or k == steps):
             progress(k, steps)
     pairs = np.unique(np.concatenate(codes)) if codes else np.zeros(0, np.int64)
     n_pairs = np.bincount(slot[pairs // n], minlength=n_slots)
-    scales, present = np.asarray(scales), np.asarray(present)
+    scales, present, scale_k = np.asarray(scales), np.asarray(present), np.asarray(scale_k)
     reformed = np.full(n_sw, np.nan)
     for s in range(n_sw):
-        seen = np.flatnonzero(present[:, s])
+        upto = int(np.searchsorted(scale_k, swarm_end_k[s], side="right"))  # its own run
+        seen = np.flatnonzero(present[:upto, s])
         if seen.size:
             pre = scales[seen[0], s]
-            reformed[s] = float((scales[seen[-1] :, s] <= REFORM_FACTOR * pre).any())
-    # at the end of the run, and at the swarm's arrival (at the end for one that never arrived)
-    end_dist = centroid_distances(state.pos[member], end_swarm, n_sw)
+            reformed[s] = float((scales[seen[-1] : upto, s] <= REFORM_FACTOR * pre).any())
+    # at the end of the encounter's own run, and at the swarm's arrival (at the end for one that
+    # never arrived)
     arrive_dist = np.where(np.isnan(arrive_dist), end_dist, arrive_dist)
     strand = np.bincount(end_swarm[end_dist > STRANDED_M], minlength=n_sw)
     flight = Flight(
@@ -341,9 +365,10 @@ def fly_setting(payload: tuple, progress: Callable[[int, int], None] | None = No
     units = generate(family, n, seed)
     if mech is None:
         sc, groups, _ = pack(units, "none", "off", dt, alone=True)
-        return fly(sc, groups, groups.size, progress=progress)
+        ends = [e.duration for e in units for _ in e.swarms]  # one slot per swarm
+        return fly(sc, groups, groups.size, progress=progress, ends=ends)
     sc, groups, offsets = pack(units, mech, safety, dt)
-    return fly(sc, groups, len(units), offsets, progress)
+    return fly(sc, groups, len(units), offsets, progress, [e.duration for e in units])
 
 
 def run(
