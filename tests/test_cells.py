@@ -14,6 +14,7 @@ import pytest
 
 import swarmguard
 from swarmguard import neighbors, threads
+from swarmguard.arrays import records
 from swarmguard.neighbors import OTHER, SAME, knn, mates_and_threats, search_in_cells
 from swarmguard.rules import cells, evasion, following
 from swarmguard.rules.fused import rules_and_blend
@@ -88,17 +89,20 @@ def test_the_reorder_kernels_parallel_builds_are_numpy_indexing(two_threads):
     order = rng.permutation(N).astype(np.int64)
     rank = np.empty(N, np.int64)
     rank[order] = np.arange(N)
-    for fn in (cells._to_cells, cells._evasion_to_cells, cells._from_cells):
+    for fn in (cells._pack, cells._to_cells, cells._evasion_to_cells, cells._from_cells):
         width = 1 if fn.width is None else K
         assert N * (fn.cost + (0 if fn.width is None else width)) >= threads.STATE.min_work
     partner = f["partner"].copy()
     partner[:50] = np.arange(50)  # some UAVs their own partner: no partner
     out = [np.empty((N, 3)), np.empty(N, np.bool_), np.empty(N), np.empty(N), np.empty(N)]
     out += [np.empty((N, 3)), np.empty(N), np.empty(N), np.empty((N, 6)), np.empty(N, np.bool_)]
-    cells._to_cells.parallel(
-        order, f["pos"], f["psi"], f["gamma"], f["speed"], partner, f["target"],
-        f["min_interval"], f["collision_radius"], f["weights"], f["held"], *out,
+    rec = records(N, 16)
+    assert rec.ctypes.data % 64 == 0 and rec.strides == (128, 8)
+    cells._pack.parallel(
+        f["psi"], f["gamma"], f["speed"], partner, f["target"], f["min_interval"],
+        f["collision_radius"], f["weights"], f["held"], rec, rec.view(np.int64),
     )  # fmt: skip
+    cells._to_cells.parallel(order, f["pos"], rec, rec.view(np.int64), *out)
     names = ("partner_pos", "partner_ok", "psi", "gamma", "speed", "target", "min_interval")
     names += ("collision_radius", "weights", "held")
     ok = (partner >= 0) & (partner != np.arange(N))

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from swarmguard import neighbors, threads
+from swarmguard.arrays import records
 from swarmguard.neighbors import SAME, knn, knn_reference
 
 N = 30_000
@@ -52,8 +53,9 @@ def test_cell_keys_and_gather_parallel_builds_match_numpy():
     pos, group, radius = _swarm()
     lo, h = pos.min(axis=0), 137.0
     ncell = np.floor((pos.max(axis=0) - lo) / h).astype(np.int64) + 1
-    key = np.empty(N, np.int64)
-    neighbors._cell_keys.parallel(pos, h, lo, ncell, key)
+    key, rec = np.empty(N, np.int64), records(N, 8)
+    assert rec.ctypes.data % 64 == 0 and rec.strides == (64, 8)  # a record a cache line
+    neighbors._cell_keys.parallel(pos, group, radius, h, lo, ncell, key, rec, rec.view(np.int64))
     c = np.minimum(np.floor((pos - lo) / h).astype(np.int64), ncell - 1)
     want = (c[:, 0] * ncell[1] + c[:, 1]) * ncell[2] + c[:, 2]
     np.testing.assert_array_equal(key, want)
@@ -61,7 +63,7 @@ def test_cell_keys_and_gather_parallel_builds_match_numpy():
     spos, sgroup, sr2, srad = np.empty((N, 3)), np.empty(N, np.int64), np.empty(N), np.empty(N)
     scell, rank = np.empty((N, 3), np.int64), np.empty(N, np.int64)
     neighbors._gather.parallel(
-        order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell
+        order, rec, rec.view(np.int64), h, lo, ncell, spos, sgroup, sr2, srad, scell
     )
     assert N * neighbors._invert.cost >= threads.STATE.min_work
     neighbors._invert.parallel(order, rank)

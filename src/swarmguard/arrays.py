@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Angles", "Bools", "Distances", "Ids", "Positions", "Speeds", "Vectors"]
+__all__ = ["Angles", "Bools", "Distances", "Ids", "Positions", "Speeds", "Vectors", "records"]
 
 #: positions ``[N, 3]`` [m] (x east, y north, z up)
 Positions = npt.NDArray[np.float64]
@@ -25,3 +25,15 @@ Distances = npt.NDArray[np.float64]
 Ids = npt.NDArray[np.int64]
 #: masks ``[N]``
 Bools = npt.NDArray[np.bool_]
+
+
+def records(n: int, width: int) -> np.ndarray:
+    """``[n, width]`` float64 scratch whose rows start on 64-byte (cache-line) boundaries
+    (``width`` a multiple of 8): per-UAV records read by UAV index from scattered places
+    (``neighbors._gather``, ``rules.cells._to_cells``). NumPy aligns large arrays to 16 bytes
+    only, and a record that straddles two lines costs a second miss."""
+    if width % 8:
+        raise ValueError(f"expected a width that is a multiple of 8, got {width}")
+    buf = np.empty(n * width + 8)
+    off = (-buf.ctypes.data % 64) // 8
+    return buf[off : off + n * width].reshape(n, width)

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._jit import jit, kernel, prange
-from .arrays import Bools, Distances, Ids, Positions
+from .arrays import Bools, Distances, Ids, Positions, records
 
 __all__ = [
     "ANY",
@@ -403,27 +403,35 @@ def _cell_of(x, y, z, h, lo, ncell):
 
 
 @kernel(cost=2)  # three floors per UAV
-def _cell_keys(pos, h, lo, ncell, key):
-    """Cell id of every UAV: cells of edge ``h`` from ``lo``, ``ncell`` ``[3]`` per axis."""
+def _cell_keys(pos, group, radius, h, lo, ncell, key, rec, rec_i):
+    """Cell id of every UAV: cells of edge ``h`` from ``lo``, ``ncell`` ``[3]`` per axis; and,
+    in the same pass in UAV order, each UAV's record for :func:`_gather`: row i of ``rec``
+    ``[N, 8]`` holds the position (3) and the radius, and column 4 of ``rec_i`` (the same
+    memory as int64) the group. :func:`_gather` then reads one 64-byte record per UAV by its
+    index, where reading ``pos``, ``group`` and ``radius`` touched three lines, each a cache
+    miss at N = 1,000,000 (benchmarks/README.md, "Packed gathers")."""
     ny, nz = ncell[1], ncell[2]
     for i in prange(pos.shape[0]):
-        cx, cy, cz = _cell_of(pos[i, 0], pos[i, 1], pos[i, 2], h, lo, ncell)
+        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+        cx, cy, cz = _cell_of(x, y, z, h, lo, ncell)
         key[i] = (cx * ny + cy) * nz + cz
+        rec[i, 0], rec[i, 1], rec[i, 2], rec[i, 3] = x, y, z, radius[i]
+        rec_i[i, 4] = group[i]
 
 
-@kernel(cost=2)  # one row copied per UAV
-def _gather(order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell):
-    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), and their cells. The
-    cells are worked out again from the positions (as :func:`_cell_keys` did, the same
-    arithmetic) rather than read from the keys by UAV index: at N = 1,000,000 that read is
-    one more random row per UAV, each a cache miss."""
+@kernel(cost=2)  # one record copied per UAV
+def _gather(order, rec, rec_i, h, lo, ncell, spos, sgroup, sr2, srad, scell):
+    """The UAVs' rows in cell order (``order``: cell-order slot -> UAV), from their records
+    (:func:`_cell_keys`), and their cells. The cells are worked out again from the positions
+    (as :func:`_cell_keys` did, the same arithmetic) rather than read from the keys by UAV
+    index: at N = 1,000,000 that read is one more random row per UAV, each a cache miss."""
     for q in prange(order.shape[0]):
         i = order[q]
-        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+        x, y, z, r = rec[i, 0], rec[i, 1], rec[i, 2], rec[i, 3]
         spos[q, 0], spos[q, 1], spos[q, 2] = x, y, z
-        sgroup[q] = group[i]
-        sr2[q] = radius[i] * radius[i]
-        srad[q] = radius[i]
+        sgroup[q] = rec_i[i, 4]
+        sr2[q] = r * r
+        srad[q] = r
         scell[q, 0], scell[q, 1], scell[q, 2] = _cell_of(x, y, z, h, lo, ncell)
 
 
@@ -477,23 +485,24 @@ def _sort_by_cell(pos, group, radius, h, lo, ncell, ws):
     the workspace ``ws`` (:class:`_Workspace` arrays, see there) and returns the number of
     occupied cells. The keys and the reordered rows are per-UAV kernels (parallel for large
     N); the sort between them is serial."""
-    key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
-    _cell_keys(pos, h, lo, ncell, key)
+    key, order, spos, sgroup, sr2, srad, scell, ids, starts, counts, rec, rec_i = ws
+    _cell_keys(pos, group, radius, h, lo, ncell, key, rec, rec_i)
     m = int(ncell[0]) * int(ncell[1]) * int(ncell[2])
     n_ids = _sort_keys(key, m, order, ids, starts, counts)
-    _gather(order, pos, group, radius, h, lo, ncell, spos, sgroup, sr2, srad, scell)
+    _gather(order, rec, rec_i, h, lo, ncell, spos, sgroup, sr2, srad, scell)
     return n_ids
 
 
 class _Workspace:
     """Scratch arrays of the compiled set-up, kept from one step to the next (per thread, per N):
     the sort key, the order, the positions, groups, squared radii, radii and cells in cell order,
-    the occupied cells' ids and run starts, and the counting sort's counters (in a sparse box,
-    where no counting sort runs, the occupied cells' hash table: :func:`_hash_cells`).
+    the occupied cells' ids and run starts, the counting sort's counters (in a sparse box,
+    where no counting sort runs, the occupied cells' hash table: :func:`_hash_cells`), and the
+    UAVs' records in UAV order (:func:`_cell_keys`, with their int64 view).
 
     Memory: 8 (key) + 8 (order) + 24 (positions) + 8 (group) + 16 (radii) + 24 (cells) + 8 (ids)
-    + 8 (starts) + 8 x 4 (counters) = 136 bytes per UAV, 136 MB at N = 1,000,000, held while the
-    thread lives (one N at a time: a new N replaces it). A search in cell order
+    + 8 (starts) + 8 x 4 (counters) + 64 (records) = 200 bytes per UAV, 200 MB at N = 1,000,000,
+    held while the thread lives (one N at a time: a new N replaces it). A search in cell order
     (:func:`search_in_cells`) adds its own outputs (:meth:`cells`)."""
 
     _local = threading.local()
@@ -508,6 +517,8 @@ class _Workspace:
                 np.empty(n, np.int64), np.empty(n + 1, np.int64),
                 np.empty(_DENSE_CELLS_PER_UAV * n + 1025, np.int64),
             )  # fmt: skip
+            rec = records(n, 8)
+            ws = (*ws, rec, rec.view(np.int64))
             cls._local.ws = ws
         return ws
 
@@ -635,7 +646,7 @@ def _grid(
     ws = _Workspace.get(n)
     rank, kept = _Workspace.cells(n, k, len(modes)) if cells else (ws[1][:0], ())
     n_ids = _sort_by_cell(pos, group, radius, float(h), lo, span_cells, ws)
-    _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts = ws
+    _, order, spos, sgroup, sr2, srad, scell, ids, starts, counts, _, _ = ws
     m = int(np.prod(span_cells))
     # a dense box (counting sort): its counters now hold each cell's run end, read by cell id;
     # a sparse box: the counters, unused, hold the occupied cells' hash table (<= 4 N slots)

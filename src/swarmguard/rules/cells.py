@@ -23,6 +23,7 @@ import threading
 import numpy as np
 
 from .._jit import kernel, prange
+from ..arrays import records
 from ..kinematics import _unit_velocity_kernel
 from ..neighbors import CellOrder, Neighbors
 from . import alliance, cohesion, dispersion, evasion, following, homing
@@ -33,35 +34,61 @@ from .fused import _EVADING, ORDER
 __all__ = ["rules_and_blend_cells"]
 
 
-@kernel(cost=6)  # a dozen rows gathered from scattered places per UAV
-def _to_cells(
-    order, pos, psi, gamma, speed, partner, target, dmin, rc, weights, held, c_ppos, c_pok,
-    c_psi, c_gamma, c_speed, c_target, c_dmin, c_rc, c_weights, c_held,
-):  # fmt: skip
-    """The rules' per-UAV inputs in cell order: row q of each ``c_*`` is row ``order[q]`` of its
-    input; for the partner (a UAV index), its position (``c_ppos`` ``[N, 3]``, from ``pos``)
-    and whether there is one that is not oneself (``c_pok``): following's one read of a random
-    UAV, done here once instead of as its slot here (``rank[p]``, a random row) and its
-    position in the rule (another). The positions themselves are the search's (``CellOrder.pos``,
-    already in cell order)."""
+@kernel(cost=2)  # a row of a few values copied per UAV, in order
+def _pack(psi, gamma, speed, partner, target, dmin, rc, weights, held, rec, rec_i):
+    """The rules' per-UAV inputs side by side in one record per UAV, in UAV order (a pass that
+    reads and writes in order): row i of ``rec`` ``[N, W]`` holds psi, gamma, speed, the target
+    (3), the interval, the collision radius, the R weights and held (1.0 or 0.0); its last
+    column, read through ``rec_i`` (the same memory as int64), the partner. :func:`_to_cells`
+    then reads one record per UAV, a cache line or two, where reading the inputs themselves by
+    UAV index touched one line per array: at N = 1,000,000 each a miss (benchmarks/README.md,
+    "Packed gathers")."""
     n_rules = weights.shape[1]
+    last = rec.shape[1] - 1
+    for i in prange(psi.shape[0]):
+        rec[i, 0] = psi[i]
+        rec[i, 1] = gamma[i]
+        rec[i, 2] = speed[i]
+        for a in range(3):
+            rec[i, 3 + a] = target[i, a]
+        rec[i, 6] = dmin[i]
+        rec[i, 7] = rc[i]
+        for r in range(n_rules):
+            rec[i, 8 + r] = weights[i, r]
+        rec[i, 8 + n_rules] = 1.0 if held[i] else 0.0
+        rec_i[i, last] = partner[i]
+
+
+@kernel(cost=6)  # a record and the partner's position gathered from scattered places per UAV
+def _to_cells(
+    order, pos, rec, rec_i, c_ppos, c_pok, c_psi, c_gamma, c_speed, c_target, c_dmin, c_rc,
+    c_weights, c_held,
+):  # fmt: skip
+    """The rules' per-UAV inputs in cell order: row q of each ``c_*`` is the value of UAV
+    ``order[q]`` in its record (:func:`_pack`); for the partner (a UAV index), its position
+    (``c_ppos`` ``[N, 3]``, from ``pos``) and whether there is one that is not oneself
+    (``c_pok``): following's one read of a random UAV, done here once instead of as its slot
+    here (``rank[p]``, a random row) and its position in the rule (another). The positions
+    themselves are the search's (``CellOrder.pos``, already in cell order)."""
+    n_rules = c_weights.shape[1]
+    last = rec.shape[1] - 1
     for q in prange(order.shape[0]):
         i = order[q]
+        c_psi[q] = rec[i, 0]
+        c_gamma[q] = rec[i, 1]
+        c_speed[q] = rec[i, 2]
         for a in range(3):
-            c_target[q, a] = target[i, a]
-        c_psi[q] = psi[i]
-        c_gamma[q] = gamma[i]
-        c_speed[q] = speed[i]
-        p = partner[i]
+            c_target[q, a] = rec[i, 3 + a]
+        c_dmin[q] = rec[i, 6]
+        c_rc[q] = rec[i, 7]
+        for r in range(n_rules):
+            c_weights[q, r] = rec[i, 8 + r]
+        c_held[q] = rec[i, 8 + n_rules] != 0.0
+        p = rec_i[i, last]
         ok = p >= 0 and p != i
         c_pok[q] = ok
         if ok:
             c_ppos[q, 0], c_ppos[q, 1], c_ppos[q, 2] = pos[p, 0], pos[p, 1], pos[p, 2]
-        c_dmin[q] = dmin[i]
-        c_rc[q] = rc[i]
-        for r in range(n_rules):
-            c_weights[q, r] = weights[i, r]
-        c_held[q] = held[i]
 
 
 @kernel(cost=4)  # four values per UAV
@@ -95,13 +122,16 @@ def _buffers(n: int, r: int) -> tuple:
     the step returns refers to them): the partners' positions, flight directions, targets
     ``[N, 3]``; angles, speed ``[N]``; whether there is a partner ``[N]`` bool; intervals
     ``[N]``; weights ``[N, R]``; collision radii ``[N]``; held ``[N]``; the two deviations
-    ``[N]``. 178 bytes per UAV at R = 6 (the positions are the search's)."""
+    ``[N]``; and :func:`_pack`'s records ``[N, W]`` (W = 10 + R rounded up to 8: whole 64-byte
+    lines, each record starting on a line) with their int64 view. 306 bytes per UAV at R = 6
+    (the positions are the search's)."""
     b = getattr(_BUFFERS, "b", None)
     if b is None or b[0].shape[0] != n or b[8].shape[1] != r:
+        rec = records(n, -(-(10 + r) // 8) * 8)
         b = _BUFFERS.b = (
             np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n),
             np.empty(n), np.empty(n, np.bool_), np.empty(n), np.empty((n, r)), np.empty(n),
-            np.empty(n, np.bool_), np.empty(n), np.empty(n),
+            np.empty(n, np.bool_), np.empty(n), np.empty(n), rec, rec.view(np.int64),
         )  # fmt: skip
     return b
 
@@ -144,11 +174,14 @@ def rules_and_blend_cells(
         silent = np.zeros(len(ORDER), np.bool_)
     psi_k, gamma_k, active_k, gain_k = rows
     c_ppos, c_vel, c_target, c_psi, c_gamma, c_speed, c_pok, c_dmin, c_weights, c_rc, c_held, \
-        c_dpsi, c_dgamma = _buffers(n, weights.shape[1])  # fmt: skip
+        c_dpsi, c_dgamma, rec, rec_i = _buffers(n, weights.shape[1])  # fmt: skip
     c_pos = cells.pos
+    _pack(
+        psi, gamma, speed, partner, target, min_interval, collision_radius, weights,
+        holding(held, n), rec, rec_i,
+    )  # fmt: skip
     _to_cells(
-        order, pos, psi, gamma, speed, partner, target, min_interval, collision_radius, weights,
-        holding(held, n), c_ppos, c_pok, c_psi, c_gamma, c_speed, c_target, c_dmin, c_rc,
+        order, pos, rec, rec_i, c_ppos, c_pok, c_psi, c_gamma, c_speed, c_target, c_dmin, c_rc,
         c_weights, c_held,
     )  # fmt: skip
     _unit_velocity_kernel(c_psi, c_gamma, c_vel)
