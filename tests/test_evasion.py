@@ -133,6 +133,13 @@ def test_decide_switches_weights_and_interval():
     np.testing.assert_array_equal(d.weights, params.weights_member)
     np.testing.assert_array_equal(d.min_interval, params.expanded_interval)
     assert (d.mode == 3).all() and not d.common.any()
+    # members holding on their destination keep the member weights but not the wider interval
+    held = np.arange(state.n) % 3 == 0
+    d = decide(state.swarm, near, params, held)
+    np.testing.assert_array_equal(d.weights, params.weights_member)
+    np.testing.assert_array_equal(d.min_interval[held], params.min_interval[held])
+    np.testing.assert_array_equal(d.min_interval[~held], params.expanded_interval[~held])
+    assert (d.mode[held] == 2).all() and (d.mode[~held] == 3).all()
     _, p_over = _crossing("overall")
     d = decide(state.swarm, near, p_over)
     np.testing.assert_array_equal(d.weights, p_over.weights_overall)
@@ -153,9 +160,10 @@ def test_compiled_decide_matches_its_numpy_twin():
         idx = np.where(rng.random((n, 3)) < 0.2 * (trial % 3), rng.integers(0, n, (n, 3)), -1)
         dist = np.where(idx >= 0, rng.uniform(0, 500, (n, 3)), np.inf)
         threats = type(knn(state.pos, state.swarm, 1.0, 3, OTHER))(idx, dist, (idx >= 0).sum(1))
+        held = None if trial % 2 else rng.random(n) < 0.3
         got, want = (
-            decide(state.swarm, threats, params),
-            decide_reference(state.swarm, threats, params),
+            decide(state.swarm, threats, params, held),
+            decide_reference(state.swarm, threats, params, held),
         )
         for field in ("weights", "min_interval", "common", "mode"):
             np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
@@ -320,3 +328,46 @@ def test_the_overall_common_picture_keeps_the_seed_order(impl):
     # the same overtaking conflict in the overall mechanism's common picture: the right turn
     out = getattr(EVASION, impl)(_overtaking(math.radians(45.0), common=True))
     assert out.active[0] and math.sin(out.psi[0]) < 0
+
+
+def _holding_scale(two: bool, seed: int, t_end: float = 150.0) -> tuple[float, bool]:
+    """One swarm of 10 (member mechanism) flying to hold 225 m west of the origin, alone or with
+    a second swarm holding 225 m east of it (450 m apart: in sight). Returns the first swarm's
+    mean member-centroid distance [m] over the last 30 s, and whether a holding member ever
+    flew the expanded interval (mode 3)."""
+    from swarmguard.scenario import parse_scenario
+
+    swarms = []
+    for k, (x, wx) in enumerate([(-600.0, -225.0), (600.0, 225.0)][: 2 if two else 1]):
+        swarms.append({
+            "name": f"s{k}", "count": 10, "spread": 150.0, "center": [x, 0.0, 100.0],
+            "heading_deg": 180.0 if x > 0 else 0.0, "waypoints": [[wx, 0.0, 100.0]],
+            "mechanism": "member", "hold": True, "lookahead": 400.0,
+        })  # fmt: skip
+    sim = {"duration": t_end, "seed": seed, "planar": True}
+    state, params = build(parse_scenario({"simulation": sim, "swarms": swarms}))
+    scales, opened = [], False
+    last = params.waypoint_last
+    while state.t < t_end - 1e-9:
+        state = step(state, params)
+        held = (last >= 0) & (state.waypoint == last + 1)
+        opened |= bool((state.mode[held] == 3).any())
+        if state.t > t_end - 30.0:
+            m = state.swarm == 0
+            c = state.pos[m].mean(axis=0)
+            scales.append(float(np.linalg.norm(state.pos[m] - c, axis=1).mean()))
+    return float(np.mean(scales)), opened
+
+
+def test_swarms_holding_in_sight_of_each_other_do_not_stay_open():
+    # before the hold case, each swarm kept the other in sight and flew the expanded interval
+    # for as long as it held: 1.7-3.2x its scale alone (seeds 1-3)
+    from swarmguard.experiments.encounters import STRANDED_FACTOR
+
+    ratios = []
+    for seed in (1, 2, 3):
+        alone, _ = _holding_scale(False, seed)
+        pair, opened = _holding_scale(True, seed)
+        assert not opened
+        ratios.append(pair / alone)
+    assert np.mean(ratios) < STRANDED_FACTOR

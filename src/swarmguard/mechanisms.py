@@ -8,7 +8,10 @@ Per swarm, each step, from the threats its members sense within the detection di
 - ``member`` (§3.2): once any member detects a threat, every member flies the *member* weights
   (cohesion reduced). While a threat is inside the extended distance of any member, the minimum
   interval grows from its normal to its expanded value, so the swarm opens and lets the threat
-  through. Each member evades its own threats inside the evasion distance.
+  through. Each member evades its own threats inside the evasion distance. A member that holds
+  on its destination keeps the normal interval: there is no route left to open the swarm for,
+  and two swarms holding in sight of each other would otherwise stay open for as long as they
+  hold (docs/model.md, "At a hold, the member mechanism does not open the swarm").
 
 When no member senses a threat any more, the normal weights and interval return and the swarm
 re-forms. The mode in force is kept in ``SwarmState.mode`` (see :data:`MODES`).
@@ -66,8 +69,9 @@ def normal_decision(params: FlightParams) -> Decision:
 
 @jit
 def _decide_kernel(swarm, idx, dist, mech, extended_d, w_normal, w_overall, w_member, d_normal,
-                   d_expanded, n_swarms, weights, interval, common, mode):  # fmt: skip
-    # two passes: what each swarm senses, then what each member flies
+                   d_expanded, n_swarms, held, weights, interval, common, mode):  # fmt: skip
+    # two passes: what each swarm senses, then what each member flies. ``held``: [N] bool, or
+    # empty (nobody holds)
     detected = np.zeros(n_swarms, np.bool_)
     extended = np.zeros(n_swarms, np.bool_)
     n = swarm.shape[0]
@@ -80,7 +84,7 @@ def _decide_kernel(swarm, idx, dist, mech, extended_d, w_normal, w_overall, w_me
         s = swarm[i]
         overall = mech[i] == 1 and detected[s]
         member = mech[i] == 2 and detected[s]
-        expanded = mech[i] == 2 and extended[s]
+        expanded = mech[i] == 2 and extended[s] and not (held.shape[0] > 0 and held[i])
         src = w_overall if overall else (w_member if member else w_normal)
         for r in range(weights.shape[1]):
             weights[i, r] = src[i, r]
@@ -89,9 +93,12 @@ def _decide_kernel(swarm, idx, dist, mech, extended_d, w_normal, w_overall, w_me
         mode[i] = 1 if overall else (3 if expanded else (2 if member else 0))
 
 
-def decide(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decision:
+def decide(
+    swarm: np.ndarray, threats: Neighbors, params: FlightParams, held: np.ndarray | None = None
+) -> Decision:
     """Apply every swarm's mechanism to this step's threat picture: one compiled pass over the
-    UAVs (:func:`decide_reference` is its NumPy oracle)."""
+    UAVs (:func:`decide_reference` is its NumPy oracle). ``held``: ``[N]`` bool, the members
+    that hold on their destination (they keep the normal interval), or None (nobody holds)."""
     if not params.any_mechanism:
         return normal_decision(params)
     n = swarm.shape[0]
@@ -100,13 +107,21 @@ def decide(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decis
     _decide_kernel(
         swarm, threats.idx[:, 0], threats.dist[:, 0], params.mechanism, params.extended,
         params.weights, params.weights_overall, params.weights_member, params.min_interval,
-        params.expanded_interval, params.n_swarms, weights, interval, common, mode,
+        params.expanded_interval, params.n_swarms, _NO_HOLD if held is None else held, weights,
+        interval, common, mode,
     )  # fmt: skip
     return Decision(weights=weights, min_interval=interval, common=common, mode=mode)
 
 
-def decide_reference(swarm: np.ndarray, threats: Neighbors, params: FlightParams) -> Decision:
-    """Apply every swarm's mechanism to this step's threat picture (vectorised over UAVs)."""
+#: ``held`` for :func:`_decide_kernel` when nobody holds
+_NO_HOLD = np.zeros(0, np.bool_)
+
+
+def decide_reference(
+    swarm: np.ndarray, threats: Neighbors, params: FlightParams, held: np.ndarray | None = None
+) -> Decision:
+    """Apply every swarm's mechanism to this step's threat picture (vectorised over UAVs; as
+    :func:`decide`)."""
     mech = params.mechanism
     if not params.any_mechanism:
         return normal_decision(params)
@@ -118,6 +133,8 @@ def decide_reference(swarm: np.ndarray, threats: Neighbors, params: FlightParams
     overall = (mech == 1) & detected
     member = (mech == 2) & detected
     expanded = (mech == 2) & extended
+    if held is not None:
+        expanded &= ~held
     weights = np.where(
         overall[:, None],
         params.weights_overall,

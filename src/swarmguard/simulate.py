@@ -344,7 +344,7 @@ def _step_body(
             override = np.where(params.guided, rp, override)
     # the swarm's decision: from the sensed picture and the route target to commanded rates
     decision_start = time.perf_counter() if clock is not None else 0.0
-    decision = (decide_reference if ref else decide)(state.swarm, threats, params)
+    decision = (decide_reference if ref else decide)(state.swarm, threats, params, held)
     silent = params.silent_rules if len(rules) == len(params.rule_names) else None
 
     def rule_command():
