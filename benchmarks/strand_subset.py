@@ -10,11 +10,21 @@ undisturbed times, with the run as long as the whole draw's longest encounter (a
 stranded members (the experiment's own measure) and the late swarms. Not part of `make test`.
 
     python benchmarks/strand_subset.py --family turns --n 200 --seed 5 --gap 700
+
+``--own-end`` measures each encounter at its own end (as ``experiment encounters`` does since the
+eighth session); ``--no-hold-case`` flies the member mechanism without its hold case (a holding
+member opens the swarm as on its route, as before the ninth session), for the side-by-side in
+docs/model.md, "At a hold, the member mechanism does not open the swarm":
+
+    python benchmarks/strand_subset.py --family turns --n 1000 --seed 1 --safety filter --own-end
+    python benchmarks/strand_subset.py --family turns --n 1000 --seed 1 --safety filter --own-end \
+        --no-hold-case
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import time
 
 import numpy as np
@@ -40,16 +50,27 @@ def main() -> None:
     ap.add_argument("--gap", type=float, default=700.0)
     ap.add_argument("--first", type=int, default=0, help="the first N encounters instead")
     ap.add_argument("--safety", default="off")
+    ap.add_argument("--own-end", action="store_true", help="measure each encounter at its own end")
+    ap.add_argument(
+        "--no-hold-case",
+        action="store_true",
+        help="holding members open the swarm too (the mechanism before its hold case)",
+    )
     a = ap.parse_args()
+    if a.no_hold_case:  # the step's decision without the held members (simulate imports decide)
+        sim = importlib.import_module("swarmguard.simulate")
+        decide = sim.decide
+        sim.decide = lambda swarm, threats, params, held=None: decide(swarm, threats, params)
     units = generate(a.family, a.n, a.seed)
     duration = max(e.duration for e in units)
     keep = list(range(a.first)) if a.first else [i for i, e in enumerate(units) if _gap(e) < a.gap]
     sub = [units[i] for i in keep]
     t0 = time.perf_counter()
     sc, groups, _ = pack(sub, "none", "off", alone=True, duration=duration)
-    alone = fly(sc, groups, groups.size)
+    ends_alone = [e.duration for e in sub for _ in e.swarms] if a.own_end else None
+    alone = fly(sc, groups, groups.size, ends=ends_alone)
     sc, groups, offsets = pack(sub, "member", a.safety, duration=duration)
-    f = fly(sc, groups, len(sub), offsets)
+    f = fly(sc, groups, len(sub), offsets, ends=[e.duration for e in sub] if a.own_end else None)
     f.family, f.undisturbed_t = a.family, alone.done_t
     f.stranded = stranded_against(f, alone)
     f.stranded_arrival = stranded_against(f, alone, arrival=True)
