@@ -24,6 +24,7 @@ import numpy as np
 
 import swarmguard as sg
 from step import _build, _sizes
+from swarmguard.state import _record
 
 SETTINGS = {"one call": (True, True), "fused rules": (False, True), "multi-call": (False, False)}
 
@@ -44,14 +45,12 @@ def parts(sim) -> None:
     state, params = _build(10)
     for _ in range(50):
         state = sg.step(state, params)
-    *route_args, silent, decision, k, dt, planar = sim._small_args(params)
-    rows = sim._rule_rows(len(sg.RULES), state.n, fill=False)
+    _want, decision, dt, route_args, silent, k, planar = sim._small_plan(params)
     args = (
         state.pos, state.swarm, params.detection, k, state.waypoint, *route_args, state.speed,
         state.psi, state.gamma, state.partner, decision.min_interval, params.collision_radius,
         params.evasion, params.gamma_max, decision.common, silent, decision.weights,
         params.k_psi, params.k_gamma, params.psi_rate_max, params.gamma_rate_max, dt, planar,
-        *rows,
     )  # fmt: skip
     one = numba.njit(lambda a: 0)
     many = numba.njit(lambda *a: 0)
@@ -60,11 +59,28 @@ def parts(sim) -> None:
     fields = {f: getattr(state, f) for f in ("pos", "psi", "gamma", "speed", "swarm")}
     rows_out = {
         "step (`swarmguard.step`)": lambda: sg.step(state, params),
-        "input check (`check_inputs`)": lambda: sim.check_inputs(state, params),
+        "full input check (`check_inputs`; the step's is inside the call)": lambda: (
+            sim.check_inputs(state, params)
+        ),
         f"the one compiled call (`_small_step`, {len(args)} arguments)": lambda: sim._small_step(
             *args
         ),
-        "new state record (`SwarmState`, 13 fields)": lambda: sg.SwarmState(
+        "new state record (`state._record`, 13 fields)": lambda: _record(
+            0.0,
+            1,
+            state.pos,
+            state.psi,
+            state.gamma,
+            state.speed,
+            state.swarm,
+            state.waypoint,
+            state.partner,
+            None,
+            None,
+            None,
+            None,
+        ),
+        "new state record (`SwarmState(...)`)": lambda: sg.SwarmState(
             t=0.0,
             step=1,
             waypoint=state.waypoint,

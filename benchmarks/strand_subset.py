@@ -11,6 +11,9 @@ stranded members (the experiment's own measure) and the late swarms. Not part of
 
     python benchmarks/strand_subset.py --family turns --n 200 --seed 5 --gap 700
 
+``--largest M`` keeps instead the encounters whose largest swarm has at least M members (the
+`sizes` family's stranding, tenth session), ``--limit K`` the first K of those kept.
+
 ``--own-end`` measures each encounter at its own end (as ``experiment encounters`` does since the
 eighth session); ``--no-hold-case`` flies the member mechanism without its hold case (a holding
 member opens the swarm as on its route, as before the ninth session), for the side-by-side in
@@ -49,6 +52,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--gap", type=float, default=700.0)
     ap.add_argument("--first", type=int, default=0, help="the first N encounters instead")
+    ap.add_argument(
+        "--largest",
+        type=int,
+        default=0,
+        help="instead of --gap: the encounters whose largest swarm has at least this many members",
+    )
+    ap.add_argument("--limit", type=int, default=0, help="at most this many of the kept (0: all)")
     ap.add_argument("--safety", default="off")
     ap.add_argument("--own-end", action="store_true", help="measure each encounter at its own end")
     ap.add_argument(
@@ -63,7 +73,14 @@ def main() -> None:
         sim.decide = lambda swarm, threats, params, held=None: decide(swarm, threats, params)
     units = generate(a.family, a.n, a.seed)
     duration = max(e.duration for e in units)
-    keep = list(range(a.first)) if a.first else [i for i, e in enumerate(units) if _gap(e) < a.gap]
+    if a.first:
+        keep = list(range(a.first))
+    elif a.largest:
+        keep = [i for i, e in enumerate(units) if max(s["count"] for s in e.swarms) >= a.largest]
+    else:
+        keep = [i for i, e in enumerate(units) if _gap(e) < a.gap]
+    if a.limit:
+        keep = keep[: a.limit]
     sub = [units[i] for i in keep]
     t0 = time.perf_counter()
     sc, groups, _ = pack(sub, "none", "off", alone=True, duration=duration)

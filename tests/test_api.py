@@ -10,9 +10,18 @@ import swarmguard as sg
 from swarmguard.simulate import check_inputs, check_inputs_reference, simulate, step
 
 
-@pytest.fixture(scope="module")
-def built():
-    return sg.build(sg.load_scenario("intruder", {"simulation.duration": 1.0}))
+@pytest.fixture(scope="module", params=["intruder", "single-swarm"])
+def built(request):
+    """Two swarms (the general step) and one small swarm (the one-call step, whose check is
+    inside the call: stepped once first, so its params take that path from then on)."""
+    state, params = sg.build(sg.load_scenario(request.param, {"simulation.duration": 1.0}))
+    if params.n_swarms == 1:
+        import importlib
+
+        sim = importlib.import_module("swarmguard.simulate")
+        step(state, params)
+        assert params in sim._SMALL_PLANS and state.n <= 96  # the one-call path from now on
+    return state, params
 
 
 def _arr(state, name, i, value):
@@ -34,6 +43,7 @@ BAD_STATES = {
     "speed negative": (lambda s, p: _arr(s, "speed", 4, -20.0), "state.speed"),
     "psi length": (lambda s, p: s.evolve(psi=s.psi[:-1].copy()), "state.psi"),
     "swarm float": (lambda s, p: s.evolve(swarm=s.swarm.astype(float)), "state.swarm"),
+    "pos a list": (lambda s, p: s.evolve(pos=s.pos.tolist()), "state.pos"),
     "waypoint past the list": (
         lambda s, p: _arr(s, "waypoint", 0, p.waypoints.shape[0] + 1),
         "state.waypoint",
@@ -83,15 +93,17 @@ def test_a_good_state_passes_and_the_route_done_index_is_allowed(built):
         step(done.evolve(waypoint=done.waypoint + (params.waypoint_last >= 0)), params)
 
 
-def test_a_state_changed_in_place_after_step_is_still_checked():
+@pytest.mark.parametrize("scenario", ["two-swarms", "single-swarm"])
+def test_a_state_changed_in_place_after_step_is_still_checked(scenario):
     # step's output is a record of plain arrays: a caller may write into them before the next
-    # step; an out-of-range id must still be refused, not reach a compiled kernel (segfault)
-    state, params = sg.build(sg.load_scenario("two-swarms", {"simulation.duration": 1.0}))
+    # step; an out-of-range id must still be refused, not reach a compiled kernel (segfault).
+    # One small swarm: the second step is the one-call path, its check inside the call
+    state, params = sg.build(sg.load_scenario(scenario, {"simulation.duration": 1.0}))
     s1 = step(state, params)
     s1.swarm[0] = 10**6
     with pytest.raises(ValueError, match=r"state\.swarm"):
         step(s1, params)
-    state, params = sg.build(sg.load_scenario("two-swarms", {"simulation.duration": 1.0}))
+    state, params = sg.build(sg.load_scenario(scenario, {"simulation.duration": 1.0}))
     s2 = step(state, params)
     s2.pos[0, 0] = np.nan
     with pytest.raises(ValueError, match=r"state\.pos"):
@@ -114,7 +126,9 @@ def test_swarm_id_beyond_n_swarms_never_reaches_a_kernel(built):
     # before issue 10 this wrote out of bounds inside the compiled route kernel
     state, params = built
     bad = _arr(state, "swarm", 0, 10**6)
-    with pytest.raises(ValueError, match=r"state\.swarm: expected ids in \[0, 2\)"):
+    with pytest.raises(
+        ValueError, match=rf"state\.swarm: expected ids in \[0, {params.n_swarms}\)"
+    ):
         step(bad, params)
 
 

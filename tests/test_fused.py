@@ -100,13 +100,16 @@ def test_other_rule_tables_and_large_swarms_take_the_multi_call_path(monkeypatch
     swarmguard.step(state, params)
 
 
-def _one_swarm(count: int, planar: bool):
+def _one_swarm(count: int, planar: bool, mechanism: str | None = None):
     """The built-in single swarm with ``count`` UAVs, two waypoints 400 m apart, flown by the
-    default path (the route captures both within :data:`SMALL_STEPS`)."""
+    default path (the route captures both within :data:`SMALL_STEPS`); ``mechanism``: the
+    swarm's evasion mechanism (None: the scenario's)."""
     raw = swarmguard.load_scenario("single-swarm").model_dump()
     raw["simulation"]["planar"] = planar
     raw["simulation"]["follow_redraw"] = 1.0  # partners redrawn every 20 steps
     s = raw["swarms"][0]
+    if mechanism is not None:
+        s["mechanism"] = mechanism
     s["count"], s["spread"] = count, 20.0 * count**0.5 + 100.0
     s["waypoints"] = [[300.0, 0.0, 100.0], [300.0, 400.0, 100.0 if planar else 120.0]]
     return swarmguard.build(parse_scenario(raw))
@@ -115,11 +118,21 @@ def _one_swarm(count: int, planar: bool):
 SMALL_STEPS = 1_500
 
 
-@pytest.mark.parametrize(("count", "planar"), [(10, True), (40, False), (96, True)])
+@pytest.mark.parametrize(
+    ("count", "planar", "mechanism"),
+    [(10, True, None), (40, False, None), (96, True, None), (24, False, "member")],
+)
 def test_the_one_call_small_step_equals_the_general_step_and_the_reference(
-    monkeypatch, count, planar
+    monkeypatch, count, planar, mechanism
 ):
-    start, params = _one_swarm(count, planar)
+    start, params = _one_swarm(count, planar, mechanism)
+    if mechanism is not None:
+        # one swarm senses no threat: the one call flies the normal decision, as decide gives
+        assert params.any_mechanism
+        got = sim.decide(start.swarm, sim._no_threats(start.n), params)
+        want = sim.normal_decision(params)
+        for f in ("weights", "min_interval", "common", "mode"):
+            assert np.array_equal(getattr(got, f), getattr(want, f)), f
     calls = _count_calls(monkeypatch, "_small_step")
     runs = {}
     for key, on in (("small", True), ("general", False)):
@@ -137,11 +150,15 @@ def test_the_one_call_small_step_equals_the_general_step_and_the_reference(
             assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), (i, f)  # bit for bit
         assert a.t == b.t and a.step == b.step
     ref = start
-    for i in range(0, 200):  # and the reference's values (a shorter flight: the NumPy step)
+    # and the reference's values (a shorter flight: the NumPy step). The two round differently
+    # (ulps), and the flock amplifies it: 7e-9 m at step 200 measured for 24 UAVs in 3-D, 1e-13
+    # at step 100; a wrong rule or route would be metres off
+    tol = 1e-7
+    for i in range(0, 200):
         ref = swarmguard.step(ref, params, backend="reference")
         a = runs["small"][i]
-        np.testing.assert_allclose(a.pos, ref.pos, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(np.angle(np.exp(1j * (a.psi - ref.psi))), 0.0, atol=1e-9)
+        np.testing.assert_allclose(a.pos, ref.pos, rtol=0, atol=tol)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (a.psi - ref.psi))), 0.0, atol=tol)
         np.testing.assert_array_equal(a.knn_truncated, ref.knn_truncated)
     turned = np.abs(np.angle(np.exp(1j * (runs["small"][-1].psi - start.psi))))
     assert (turned > 1e-3).all()  # every UAV steered

@@ -49,7 +49,7 @@ from .rules.following import draw_partners
 from .rules.fused import _fused, rules_and_blend
 from .run import Run
 from .safety.filter import filter_commands, filter_commands_reference
-from .state import TRUNCATED_MATES, TRUNCATED_THREATS, SwarmState, velocity
+from .state import TRUNCATED_MATES, TRUNCATED_THREATS, SwarmState, _record, velocity
 from .waypoints import _holds, _route_kernel, route, route_reference, track_heading
 
 __all__ = ["Run", "check_inputs", "check_inputs_reference", "simulate", "step"]
@@ -232,6 +232,17 @@ def step(
             ``knn(..., SAME)`` and an empty threat picture), e.g. for its own measurements
             (``experiments.encounters.fly``). Trusted, not checked; None: searched here.
     """
+    if (
+        rules is RULES and backend == "compiled" and SMALL_STEP and controller is None
+        and clock is None and routed is None and sensed is None
+    ):  # fmt: skip
+        # a small swarm's whole step, the input check included, in one compiled call (params
+        # that took it once, after the full check; None: these inputs need the full check)
+        plan = _SMALL_PLANS.get(params)
+        if plan is not None:
+            new = _small(state, params, plan)
+            if new is not None:
+                return new
     check_inputs(state, params)  # every call: a caller may have changed the arrays in place
     return _step(state, params, rules, backend, controller, clock, routed, sensed)
 
@@ -257,7 +268,9 @@ def _step(
             and (rules is RULES or tuple(rules) == RULES)
             and params.weights.shape == (state.pos.shape[0], len(RULES))
         ):  # fmt: skip
-            return _small(state, params)  # all serial: nothing for the tuner to time
+            new = _small(state, params, _small_plan(params))  # checked: never None here
+            if new is not None:  # all serial: nothing for the tuner to time
+                return new
         token = _threads.TUNER.begin(state.n * (int(params.max_neighbors) + 4))
         if token is not None:
             t0 = time.perf_counter()
@@ -498,14 +511,22 @@ def _small_step(
     pos, swarm, detection, k, waypoint, waypoints, first, last, origin, lookahead,
     capture_radius, n_swarms, hold, speed, psi, gamma, partner, min_interval, collision_radius,
     evasion_d, gamma_max, common, silent, weights, k_psi, k_gamma, psi_rate_max, gamma_rate_max,
-    dt, planar, psi_k, gamma_k, active_k, gain_k,
+    dt, planar,
 ):  # fmt: skip
     """The general step's kernels for one swarm of at most ``_BRUTE_FORCE_MAX_N`` UAVs, in its
-    order, in one compiled call: the k-NN scan (mates only: no other group), the route, the
-    flight directions, the six rules and the blend (``rules.fused``), the move. The same
-    functions the general path calls one by one, so the same bits (tests/test_fused.py).
-    Returns ``(pos, psi, gamma, waypoint, truncated)``, the new state's arrays."""
+    order, in one compiled call: :func:`check_inputs`' value checks, the k-NN scan (mates only:
+    no other group), the route, the flight directions, the six rules and the blend
+    (``rules.fused``), the move. The same functions the general path calls one by one, so the
+    same bits (tests/test_fused.py).
+
+    Returns ``(pos, psi, gamma, waypoint, truncated, ok)``: the new state's arrays, ``truncated``
+    ``[N]`` int8 (``TRUNCATED_MATES`` or 0). ``ok`` False: some value fails the checks and
+    nothing was computed (the first four are the inputs); the caller raises."""
     n = pos.shape[0]
+    if _any_bad_serial(
+        pos, psi, gamma, speed, swarm, waypoint, partner, last, n_swarms, waypoints.shape[0]
+    ):  # before anything indexes by an id
+        return pos, psi, gamma, waypoint, np.zeros(0, np.int8), False
     idx, _, _, over = _brute(pos, swarm, detection, 0, k)  # SAME
     wp_out = np.empty_like(waypoint)
     target = np.empty((n, 3))
@@ -513,9 +534,10 @@ def _small_step(
         pos, swarm, waypoint, waypoints, first, last, origin, lookahead, capture_radius, n_swarms,
         hold, wp_out, target,
     )  # fmt: skip
-    for r in range(gain_k.shape[0]):
-        for i in range(n):
-            gain_k[r, i] = 1.0
+    r_n = (weights.shape[1], n)
+    psi_k, gamma_k, active_k, gain_k = (
+        np.empty(r_n), np.empty(r_n), np.empty(r_n, np.bool_), np.ones(r_n)
+    )  # fmt: skip
     held = np.empty(n, np.bool_)
     for i in range(n):  # as _held
         held[i] = hold[i] and last[i] >= 0 and wp_out[i] == last[i] + 1
@@ -534,53 +556,78 @@ def _small_step(
         pos, psi, gamma, speed, dpsi, dgamma, k_psi, k_gamma, psi_rate_max, gamma_rate_max,
         gamma_max, dt, planar, none, none, out_pos, out_psi, out_gamma, out_rp, out_rg,
     )  # fmt: skip
-    return out_pos, out_psi, out_gamma, wp_out, over
+    truncated = np.empty(n, np.int8)
+    for i in range(n):
+        truncated[i] = TRUNCATED_MATES if over[i] else 0
+    return out_pos, out_psi, out_gamma, wp_out, truncated, True
 
 
 _advance_serial = _advance_kernel.serial
-#: per params record, the arguments of :func:`_small_step` it gives (none is copied: an array
-#: changed in place is seen)
-_SMALL_ARGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_any_bad_serial = _any_bad.serial
+_F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
+#: per params record that takes the one-call path, what :func:`_small` needs of it (see
+#: :func:`_small_plan`); none of its arrays is copied: an array changed in place is seen
+_SMALL_PLANS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _small_args(params: FlightParams) -> tuple:
-    args = _SMALL_ARGS.get(params)
-    if args is None:
+def _small_plan(params: FlightParams) -> tuple:
+    """What :func:`_small` needs of ``params``, made once per params record: the shapes and
+    dtypes a state must have, the normal decision, and :func:`_small_step`'s arguments that come
+    from ``params``.
+
+    Made only from :func:`_step`, after :func:`check_inputs` passed on these params (their rows
+    are checked), for one swarm: nothing is detected, so every mechanism gives the normal
+    decision (``mechanisms.decide`` with an empty threat picture; tests/test_fused.py)."""
+    plan = _SMALL_PLANS.get(params)
+    if plan is None:
         n = params.n
         silent = params.silent_rules if len(RULES) == len(params.rule_names) else None
-        args = _SMALL_ARGS[params] = (
-            params.waypoints.reshape(-1, 3), params.waypoint_first, params.waypoint_last,
-            params.route_origin, params.lookahead, params.capture_radius, int(params.n_swarms),
-            _holds(params.route_hold, n),
+        decision = normal_decision(params)
+        want = ((n, 3),) + ((n,),) * 6 + (_F8,) * 4 + (_I8,) * 3
+        plan = _SMALL_PLANS[params] = (
+            want, decision, float(params.dt),
+            (params.waypoints.reshape(-1, 3), params.waypoint_first, params.waypoint_last,
+             params.route_origin, params.lookahead, params.capture_radius, int(params.n_swarms),
+             _holds(params.route_hold, n)),
             np.zeros(len(RULES), np.bool_) if silent is None else silent,
-            # no mechanism: the normal decision, which refers to the params' own arrays
-            None if params.any_mechanism else normal_decision(params),
-            int(params.max_neighbors), float(params.dt), bool(params.planar),
+            int(params.max_neighbors), bool(params.planar),
         )  # fmt: skip
-    return args
+    return plan
 
 
-def _small(state: SwarmState, params: FlightParams) -> SwarmState:
-    """:func:`_step_body` for a small swarm through :func:`_small_step` (see ``SMALL_STEP``)."""
-    *route_args, silent, decision, k, dt, planar = _small_args(params)
-    if decision is None:  # a mechanism, but one swarm: nothing detected (decide says so)
-        decision = decide(state.swarm, _no_threats(state.n), params)
-    rows = _rule_rows(len(RULES), state.n, fill=False)  # the call sets the gains
-    pos, psi, gamma, waypoint, over = _small_step(
-        state.pos, state.swarm, params.detection, k, state.waypoint, *route_args, state.speed,
-        state.psi, state.gamma, state.partner, decision.min_interval, params.collision_radius,
-        params.evasion, params.gamma_max, decision.common, silent, decision.weights,
-        params.k_psi, params.k_gamma, params.psi_rate_max, params.gamma_rate_max, dt, planar,
-        *rows,
+def _small(state: SwarmState, params: FlightParams, plan: tuple) -> SwarmState | None:
+    """:func:`step` for a small swarm through :func:`_small_step` (see ``SMALL_STEP``), with
+    :func:`check_inputs`' checks: the shapes and dtypes here, the values inside the call.
+    None: the state fails them (or is not made of arrays); the caller takes the full check,
+    which says what failed."""
+    want, decision, dt, route_args, silent, k, planar = plan
+    s = state
+    try:
+        pos, psi, gamma, speed, partner = s.pos, s.psi, s.gamma, s.speed, s.partner
+        got = (
+            pos.shape, psi.shape, gamma.shape, speed.shape, s.swarm.shape, s.waypoint.shape,
+            partner.shape, pos.dtype, psi.dtype, gamma.dtype, speed.dtype, s.swarm.dtype,
+            s.waypoint.dtype, partner.dtype,
+        )  # fmt: skip
+    except AttributeError:
+        return None
+    if got != want:
+        return None
+    p = params
+    pos, psi, gamma, waypoint, truncated, ok = _small_step(
+        pos, s.swarm, p.detection, k, s.waypoint, *route_args, speed, psi, gamma, partner,
+        decision.min_interval, p.collision_radius, p.evasion, p.gamma_max, decision.common,
+        silent, decision.weights, p.k_psi, p.k_gamma, p.psi_rate_max, p.gamma_rate_max, dt,
+        planar,
     )  # fmt: skip
-    n_step = state.step + 1
-    partner = state.partner
-    if params.follow_redraw_steps > 0 and n_step % params.follow_redraw_steps == 0:
-        partner = draw_partners(state.swarm, params.seed, n_step // params.follow_redraw_steps)
-    return SwarmState(
-        t=state.t + params.dt, step=n_step, pos=pos, psi=psi, gamma=gamma, speed=state.speed,
-        swarm=state.swarm, waypoint=waypoint, partner=partner, mode=decision.mode, safety=None,
-        knn_truncated=over.view(np.int8), off_table=None,
+    if not ok:
+        return None
+    n_step = s.step + 1
+    if p.follow_redraw_steps > 0 and n_step % p.follow_redraw_steps == 0:
+        partner = draw_partners(s.swarm, p.seed, n_step // p.follow_redraw_steps)
+    return _record(
+        s.t + dt, n_step, pos, psi, gamma, speed, s.swarm, waypoint, partner, decision.mode,
+        None, truncated, None,
     )  # fmt: skip
 
 

@@ -64,6 +64,36 @@ class SwarmState:
         return replace(self, **changes)
 
 
+_new = object.__new__
+
+
+def _record(
+    t,
+    step,
+    pos,
+    psi,
+    gamma,
+    speed,
+    swarm,
+    waypoint,
+    partner,
+    mode,
+    safety,
+    knn_truncated,
+    off_table,
+) -> SwarmState:
+    """``SwarmState(...)`` with every field given in order, without the frozen dataclass'
+    checked assignment of each field (2 µs of a 15 µs step at N = 10); the same record
+    (tests/test_state.py)."""
+    s = _new(SwarmState)
+    s.__dict__.update(
+        t=t, step=step, pos=pos, psi=psi, gamma=gamma, speed=speed, swarm=swarm,
+        waypoint=waypoint, partner=partner, mode=mode, safety=safety,
+        knn_truncated=knn_truncated, off_table=off_table,
+    )  # fmt: skip
+    return s
+
+
 def velocity(psi: Angles, gamma: Angles, speed: Speeds | float = 1.0) -> Vectors:
     """Velocity vectors ``[N, 3]`` from heading and path angle: seed eqs (1)–(3).
 
