@@ -18,8 +18,10 @@ hj_reachability (issue 15): when it is installed (``pip install -e ".[hj-reachab
 same air3D problem on the same grid (same nodes: its periodic axis also leaves out 2 pi) is solved
 with ``hj.step`` at ``very_high`` accuracy (WENO5, TVD-RK3, CFL 0.75, global Lax-Friedrichs, the
 backward-reachable-tube min), for the sizes up to ``--hj-max`` (default 51), in the same run. Its
-first call compiles (XLA) and is timed apart; the median of ``--repeats`` further calls is
-compared with the fused ``high`` row of the same size. Reported: the ratio, and the share of nodes
+first call compiles (XLA) and is timed apart; then ``--repeats`` calls, each right after one
+more fused ``high`` solve of ours, so that the two alternate and a change of the machine's speed
+hits both (the shared VM's speed drifts by 10-25 % over a minute). The ratio is of the two
+medians over those pairs. Reported: the ratio, and the share of nodes
 where the two value functions have the same sign. Targets: at 51³, fused ``high`` at least 3x
 faster than hj_reachability's ``very_high``, with the sign of V agreeing at >= 99.9 % of the
 nodes. ``--json PATH`` writes the rows, the machine, the load and the thread settings.
@@ -51,9 +53,12 @@ T_MEMORY_N, T_MEMORY_PRESET, T_MEMORY_MB = 101, "high", 2048.0
 T_HJ_N, T_HJ_PRESET, T_HJ_ACCURACY, T_HJ_RATIO, T_HJ_SIGN = 51, "high", "very_high", 3.0, 0.999
 
 
-def hj_solve(n: int, repeats: int) -> dict | None:
+def hj_solve(n: int, repeats: int, ours=None) -> dict | None:
     """Solve the benchmark's air3D tube with hj_reachability (None when it is not installed):
-    the first call (XLA compilation) apart, then the median of ``repeats`` calls, and V."""
+    the first call (XLA compilation) apart, then the median of ``repeats`` calls, and V.
+    ``ours``: a function solving the same tube with swarmguard, run before each of those calls
+    (in turn, so that a change of the machine's speed hits both); its times are returned as
+    ``ours_times_s``."""
     try:
         import hj_reachability as hj
         import jax
@@ -65,8 +70,7 @@ def hj_solve(n: int, repeats: int) -> dict | None:
         hj.sets.Box(np.array([-6.0, -10.0, 0.0]), np.array([20.0, 10.0, 2 * np.pi])),
         (n, n, n), periodic_dims=2,
     )  # fmt: skip
-    ours = grid(n).states
-    node_gap = float(np.abs(np.asarray(g.states) - ours).max())
+    node_gap = float(np.abs(np.asarray(g.states) - grid(n).states).max())
     values = jnp.linalg.norm(g.states[..., :2], axis=-1) - 5.0
     dyn = hj.systems.Air3d(evader_speed=5.0, pursuer_speed=5.0)  # u, d bounds 1: ours
     settings = hj.SolverSettings.with_accuracy(
@@ -80,12 +84,17 @@ def hj_solve(n: int, repeats: int) -> dict | None:
     t0 = time.perf_counter()
     solve()
     first = time.perf_counter() - t0
-    times, v = [], None
+    times, mine, v = [], [], None
     for _ in range(repeats):
+        if ours is not None:
+            t0 = time.perf_counter()
+            ours()
+            mine.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         v = solve()
         times.append(time.perf_counter() - t0)
     return {
+        "ours_times_s": mine,
         "n": n,
         "accuracy": T_HJ_ACCURACY,
         "first_call_s": first,
@@ -153,9 +162,11 @@ def hj_checks(rows: list[dict], hj_rows: list[dict]) -> list[tuple[str, bool | N
     if T_HJ_N not in ours or T_HJ_N not in theirs:
         return [(f"{name}: not measured", None), (f"{sign}: not measured", None)]
     a, b = ours[T_HJ_N], theirs[T_HJ_N]
-    ratio = b["wall_s"] / a["wall_s"]
+    # against our solves in turn with theirs, where run (hj_solve's ``ours``), else our own row
+    mine = b.get("ours_wall_s", a["wall_s"])
+    ratio = b["wall_s"] / mine
     return [
-        (f"{name}: {b['wall_s']:.2f} / {a['wall_s']:.2f} s = {ratio:.2f}x", ratio >= T_HJ_RATIO),
+        (f"{name}: {b['wall_s']:.2f} / {mine:.2f} s = {ratio:.2f}x", ratio >= T_HJ_RATIO),
         (f"{sign}: {b['sign_agreement']:.4%}", b["sign_agreement"] >= T_HJ_SIGN),
     ]
 
@@ -229,22 +240,28 @@ def main() -> int:
                 )
         if n <= args.hj_max:
             load_hj = _loadavg()
-            r = hj_solve(n, args.repeats)
+            ours = [x for x in rows if x["n"] == n and x["fused"]]
+            ref = next((x for x in ours if x["preset"] == T_HJ_PRESET), ours[0] if ours else None)
+            again = None
+            if ref is not None:  # solved again in turn with theirs: the ratio is of those pairs
+
+                def again(g=g, target=target, preset=ref["preset"]):
+                    backward_reachable_tube(g, Air3D(), target, 2.8, preset)
+
+            r = hj_solve(n, args.repeats, again)
             if r is not None:
                 r["loadavg_before"] = load_hj
-                ours = [x for x in rows if x["n"] == n and x["fused"]]
-                ref = next(
-                    (x for x in ours if x["preset"] == T_HJ_PRESET), ours[0] if ours else None
-                )
                 if ref is not None:
                     r["ours_preset"] = ref["preset"]
-                    r["ratio"] = r["wall_s"] / ref["wall_s"]
+                    r["ours_wall_s"] = statistics.median(r["ours_times_s"])
+                    r["ratio"] = r["wall_s"] / r["ours_wall_s"]
                     r["sign_agreement"] = float(np.mean((r["v"] < 0) == (ref["v"] < 0)))
                     r["max_abs_diff"] = float(np.abs(r["v"] - ref["v"]).max())
                 print(
                     f"| {n}^3 | hj_reachability {r['accuracy']} | jax {r['jax']} "
                     f"| {r['wall_s']:.2f} (first call {r['first_call_s']:.1f}) | | {_peak_rss_mb():.0f} "
-                    f"| {(r['v'] < 0).mean():.4f} | ratio {r.get('ratio', float('nan')):.2f}x, "
+                    f"| {(r['v'] < 0).mean():.4f} | ratio {r.get('ratio', float('nan')):.2f}x against "
+                    f"ours in turn ({r.get('ours_wall_s', float('nan')):.2f} s), "
                     f"sign agreement {r.get('sign_agreement', float('nan')):.4%}, "
                     f"max abs diff {r.get('max_abs_diff', float('nan')):.3f}, node gap {r['node_gap']:.1e} |",
                     flush=True,

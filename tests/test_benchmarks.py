@@ -142,3 +142,7 @@ def test_hji_checks_against_hj_reachability():
     (speed, ok_speed), (sign, ok_sign) = hji.hj_checks(rows, theirs)
     assert not ok_speed and "5.00 / 2.00 s = 2.50x" in speed  # 2.5x < 3x
     assert ok_sign and "99.9500%" in sign
+    # solved in turn with theirs: the ratio is against those solves, not the row's
+    theirs[0]["ours_wall_s"] = 1.6
+    (speed, ok_speed), _ = hji.hj_checks(rows, theirs)
+    assert ok_speed and "5.00 / 1.60 s = 3.12x" in speed

@@ -251,3 +251,23 @@ def test_the_generic_no_manoeuvre_system_matches_air3d_own():
     generic = backward_reachable_tube(g, HeldControl(dyn), target, 1.0, "low")[1]
     np.testing.assert_allclose(generic, own, atol=1e-12)
     assert HeldControl(dyn).u_max.tolist() == [0.0] and HeldControl(dyn).d_max.tolist() == [1.0]
+
+
+def test_compact_terms_store_each_term_once_per_axis_it_varies_on():
+    from swarmguard.reach.schemes import _compact_terms
+
+    shape = (4, 5, 6)
+    rng = np.random.default_rng(2)
+    i, j, k = np.meshgrid(*(np.arange(n) for n in shape), indexing="ij")
+    terms = [
+        rng.normal(size=shape),  # varies everywhere: stored whole
+        np.cos(0.3 * k) + 0 * i,  # on the last axis only
+        2.0 * i - j,  # on the first two
+        np.full(shape, -1.0),  # constant: one value
+    ]
+    data, table = _compact_terms(shape, [t.reshape(-1) for t in terms])
+    assert data.size == 120 + 6 + 20 + 1
+    assert (table[3, 1:] == 0).all() and (table[1, 1:3] == 0).all() and table[2, 3] == 0
+    for q, t in enumerate(terms):  # every node reads back its exact value
+        got = data[table[q, 0] + i * table[q, 1] + j * table[q, 2] + k * table[q, 3]]
+        assert np.array_equal(got, t), q

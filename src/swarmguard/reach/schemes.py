@@ -247,6 +247,40 @@ def _pad3(v, periodic, out):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _phi(a, b, c, d, eps):
+    """Jiang & Peng's (2000) WENO correction Φ(a, b, c, d) of second differences, its weights
+    over one common denominator (as :func:`_weno1`)."""
+    i0 = 13.0 * (a - b) * (a - b) + 3.0 * (a - 3.0 * b) * (a - 3.0 * b)
+    i1 = 13.0 * (b - c) * (b - c) + 3.0 * (b + c) * (b + c)
+    i2 = 13.0 * (c - d) * (c - d) + 3.0 * (3.0 * c - d) * (3.0 * c - d)
+    q0, q1, q2 = (i0 + eps) * (i0 + eps), (i1 + eps) * (i1 + eps), (i2 + eps) * (i2 + eps)
+    w0, w1, w2 = q1 * q2, 6.0 * q0 * q2, 3.0 * q0 * q1
+    return (w0 * (a - 2.0 * b + c) * (1 / 3) + (w2 - 0.5 * (w0 + w1 + w2)) * (b - 2.0 * c + d)
+            * (1 / 6)) / (w0 + w1 + w2)  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _weno_pair(d0, d1, d2, d3, d4, d5):
+    """The left and right WENO5 derivatives of one point from its six backward differences
+    ``d0 … d5`` (D⁻ at i−2 … i+3): ``_weno1(d0 … d4)`` and ``_weno1(d5 … d1)`` in Jiang & Peng's
+    form, which shares the central part and the second differences between the two (the same
+    values in exact arithmetic, ε scaled with the indicators: 12 × Osher & Fedkiw's)."""
+    central = (7.0 * (d2 + d3) - d1 - d4) * (1 / 12)
+    a, b, c, d, e = d1 - d0, d2 - d1, d3 - d2, d4 - d3, d5 - d4
+    s1, s2, s3, s4 = d1 * d1, d2 * d2, d3 * d3, d4 * d4
+    mid = s1 if s1 > s2 else s2
+    mid = mid if mid > s3 else s3
+    mid = mid if mid > s4 else s4
+    s0, s5 = d0 * d0, d5 * d5
+    lo = mid if mid > s0 else s0
+    hi = mid if mid > s5 else s5
+    return (
+        central - _phi(a, b, c, d, 12.0 * (1e-6 * lo + 1e-30)),
+        central + _phi(e, d, c, b, 12.0 * (1e-6 * hi + 1e-30)),
+    )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _weno_line(am3, am2, am1, a0, ap1, ap2, ap3, h, lo, hi):
     """WENO5 left and right derivatives along a line of points, from seven rows of padded values
     shifted by −3 … +3 along the differenced axis (each ``[n]``). An elementwise loop, so the
@@ -254,32 +288,34 @@ def _weno_line(am3, am2, am1, a0, ap1, ap2, ap3, h, lo, hi):
     for k in range(lo.shape[0]):
         d0, d1, d2 = (am2[k] - am3[k]) * h, (am1[k] - am2[k]) * h, (a0[k] - am1[k]) * h
         d3, d4, d5 = (ap1[k] - a0[k]) * h, (ap2[k] - ap1[k]) * h, (ap3[k] - ap2[k]) * h
-        lo[k] = _weno1(d0, d1, d2, d3, d4)
-        hi[k] = _weno1(d5, d4, d3, d2, d1)
+        lo[k], hi[k] = _weno_pair(d0, d1, d2, d3, d4, d5)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _weno_lf_3d(p, inv_h, f, gu, gd, su, sd, alpha, out):
+def _weno_lf_3d(p, inv_h, data, table, su, sd, out):
     """Fused WENO5 + Lax–Friedrichs right-hand side on a 3-D grid.
 
-    ``p`` is the padded value array (:func:`_pad3`); ``out`` ``[n0, n1, n2]``; the terms are laid
-    out component-first: ``f`` ``[D, M]``, ``gu`` ``[U, D, M]``, ``gd`` ``[W, D, M]``, ``alpha``
-    ``[D, M]``. Line by line along the last axis, the left and right WENO5 derivatives of the three
-    axes go into six short buffers, and the numerical Hamiltonian of :func:`lax_friedrichs` is
-    formed from them; no derivative array of the grid's size is stored.
+    ``p`` is the padded value array (:func:`_pad3`); ``out`` ``[n0, n1, n2]``. The terms are
+    :func:`_compact_terms`' ``data`` and ``table``: term ``q`` at node ``(i, j, k)`` is
+    ``data[table[q, 0] + i table[q, 1] + j table[q, 2] + k table[q, 3]]``, the terms in the
+    order f ``[D]``, alpha ``[D]``, G_u ``[U, D]``, G_d ``[W, D]``. Line by line along the last
+    axis, the left and right WENO5 derivatives of the three axes go into six short buffers and
+    the terms along the line into line buffers, and the numerical Hamiltonian of
+    :func:`lax_friedrichs` is formed from them; no derivative array of the grid's size is stored.
     """
     for i in numba.prange(out.shape[0]):
-        _weno_lf_plane(p, i, inv_h, f, gu, gd, su, sd, alpha, out)
+        _weno_lf_plane(p, i, inv_h, data, table, su, sd, out)
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
-def _weno_lf_plane(p, i, inv_h, f, gu, gd, su, sd, alpha, out):
+def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
     """One plane ``out[i]`` of :func:`_weno_lf_3d` (a plain function, so that the parallel loop
     around it does not turn its inner loops into nested parallel regions)."""
     n1, n2 = out.shape[1], out.shape[2]
-    nu, nw = gu.shape[0], gd.shape[0]
+    nu, nw = su.shape[0], sd.shape[0]
     h0, h1, h2 = inv_h[0], inv_h[1], inv_h[2]
     buf = np.empty((6, n2))
+    line = np.empty((table.shape[0], n2))
     a = i + 3
     for j in range(n1):
         b = j + 3
@@ -297,44 +333,74 @@ def _weno_lf_plane(p, i, inv_h, f, gu, gd, su, sd, alpha, out):
             row[0:n2], row[1 : n2 + 1], row[2 : n2 + 2], row[3 : n2 + 3],
             row[4 : n2 + 4], row[5 : n2 + 5], row[6 : n2 + 6], h2, buf[4], buf[5],
         )  # fmt: skip
-        base = (i * n1 + j) * n2
+        for q in range(table.shape[0]):  # each term along this line, from its compact store
+            start = table[q, 0] + i * table[q, 1] + j * table[q, 2]
+            if table[q, 3]:  # it varies along the line: stored contiguously along it
+                line[q] = data[start : start + n2]
+            else:
+                line[q] = data[start]
+        ham = out[i, j]
+        # one loop per term, not the terms' loops inside one loop over the line: each is then a
+        # plain elementwise loop the compiler vectorises
         for k in range(n2):
-            m = base + k
             m0, s0 = 0.5 * (buf[0, k] + buf[1, k]), 0.5 * (buf[1, k] - buf[0, k])
             m1, s1 = 0.5 * (buf[2, k] + buf[3, k]), 0.5 * (buf[3, k] - buf[2, k])
             m2, s2 = 0.5 * (buf[4, k] + buf[5, k]), 0.5 * (buf[5, k] - buf[4, k])
-            ham = m0 * f[0, m] + m1 * f[1, m] + m2 * f[2, m]
-            ham += alpha[0, m] * s0 + alpha[1, m] * s1 + alpha[2, m] * s2
-            for q in range(nu):
-                ham += su[q] * abs(m0 * gu[q, 0, m] + m1 * gu[q, 1, m] + m2 * gu[q, 2, m])
-            for q in range(nw):
-                ham += sd[q] * abs(m0 * gd[q, 0, m] + m1 * gd[q, 1, m] + m2 * gd[q, 2, m])
-            out[i, j, k] = ham
+            buf[0, k], buf[2, k], buf[4, k] = m0, m1, m2
+            ham[k] = (m0 * line[0, k] + m1 * line[1, k] + m2 * line[2, k]
+                      + (line[3, k] * s0 + line[4, k] * s1 + line[5, k] * s2))  # fmt: skip
+        for q in range(nu + nw):
+            sq = su[q] if q < nu else sd[q - nu]
+            g0, g1, g2 = line[6 + 3 * q], line[7 + 3 * q], line[8 + 3 * q]
+            for k in range(n2):
+                ham[k] += sq * abs(buf[0, k] * g0[k] + buf[2, k] * g1[k] + buf[4, k] * g2[k])
+
+
+def _compact_terms(shape, terms) -> tuple[np.ndarray, np.ndarray]:
+    """Each term (an array over the grid, ``shape``) stored once along every axis it does not
+    vary on (exactly equal values), for :func:`_weno_lf_3d`: ``(data, table)``, term ``q``
+    at ``data[table[q] · (1, i, j, k)]``.
+
+    Air3D's terms depend on one or two of the three coordinates (f on the heading, G_u on x or
+    y, G_d on none): read in full, the twelve ``[M]`` arrays were about a tenth of the fused
+    kernel's time in memory traffic. The values read are the same, so the result is too."""
+    parts, table, off = [], np.zeros((len(terms), 4), np.int64), 0
+    for q, term in enumerate(terms):
+        c = np.asarray(term, dtype=float).reshape(shape)
+        for ax in range(c.ndim):
+            first = np.take(c, [0], axis=ax)
+            if c.shape[ax] > 1 and np.array_equal(c, np.broadcast_to(first, c.shape)):
+                c = first
+        c = np.ascontiguousarray(c)
+        steps = [st // c.itemsize if c.shape[ax] > 1 else 0 for ax, st in enumerate(c.strides)]
+        table[q] = [off, *steps]
+        parts.append(c.reshape(-1))
+        off += c.size
+    return np.concatenate(parts), table
 
 
 def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
     """A right-hand side ``rhs(v)`` for 3-D grids that fuses :func:`weno5` along the three axes with
     :func:`lax_friedrichs_compiled` in one parallel pass (same numbers to rounding; the tests compare
-    the two). The padded buffer is allocated once and reused by every call."""
+    the two). The padded buffer is allocated once and reused by every call; the terms are stored
+    compactly (:func:`_compact_terms`)."""
     if grid.ndim != 3:
         raise ValueError(f"expected a 3-D grid, got {grid.ndim}-D")
     buf = np.empty(tuple(n + 2 * _GHOST for n in grid.shape))
     f, gu, gd, su, sd = terms
-    soa = (
-        np.ascontiguousarray(f.T),
-        np.ascontiguousarray(gu.transpose(2, 1, 0)),
-        np.ascontiguousarray(gd.transpose(2, 1, 0)),
-        su,
-        sd,
-        np.ascontiguousarray(alpha_flat.T),
-    )
+    data, table = _compact_terms(grid.shape, (
+        [f[:, d] for d in range(3)] + [alpha_flat[:, d] for d in range(3)]
+        + [gu[:, d, q] for q in range(gu.shape[2]) for d in range(3)]
+        + [gd[:, d, q] for q in range(gd.shape[2]) for d in range(3)]
+    ))  # fmt: skip
+    su, sd = np.ascontiguousarray(su, dtype=float), np.ascontiguousarray(sd, dtype=float)
     periodic = np.array(grid.periodic, dtype=np.bool_)
     inv_h = 1.0 / np.asarray(grid.spacing, dtype=float)
 
     def rhs(v: np.ndarray) -> np.ndarray:
         _pad3(np.ascontiguousarray(v), periodic, buf)
         out = np.empty(grid.shape)
-        _weno_lf_3d(buf, inv_h, *soa, out)
+        _weno_lf_3d(buf, inv_h, data, table, su, sd, out)
         return out
 
     return rhs
