@@ -1,5 +1,6 @@
-"""Trace one generated encounter inside its packed world: each swarm's centroid, waypoint, spread
-and mechanism modes every few seconds.
+"""Trace one generated encounter inside its packed world: each swarm's centroid, waypoint, spread,
+mechanism modes, the members farther than ``--far`` from the centroid and (with the filter) the
+decision layer's classes every few seconds.
 
 Issue 11 (docs/results.md, "Late swarms in `turns`"). The encounter is flown inside the packed world
 of the draw's first ``idx + 1`` encounters, so its swarms keep the ids, and therefore the follow
@@ -31,6 +32,9 @@ def main() -> None:
     ap.add_argument("--mechanism", default="member")
     ap.add_argument("--safety", default="off")
     ap.add_argument("--every", type=float, default=5.0, help="seconds between lines")
+    ap.add_argument(
+        "--far", type=float, default=500.0, help="members farther than this from the centroid [m]"
+    )
     a = ap.parse_args()
     units = generate(a.family, a.n, a.seed)
     if not 0 <= a.encounter < len(units):
@@ -52,14 +56,20 @@ def main() -> None:
             for g in swarms:
                 m = state.swarm == g
                 c = state.pos[m].mean(axis=0)
-                spread = float(np.linalg.norm(state.pos[m] - c, axis=1).max())
+                dist = np.linalg.norm(state.pos[m] - c, axis=1)
+                spread = float(dist.max())
+                far = int((dist > a.far).sum())
                 modes = ""
                 if state.mode is not None:
                     count = np.bincount(state.mode[m], minlength=len(MODES))
                     modes = ",".join(f"{MODES[i]}:{int(count[i])}" for i in np.flatnonzero(count))
+                if state.safety is not None:
+                    cls = np.bincount(state.safety[m], minlength=3)
+                    modes += f" free/conflict/emergency {cls[0]}/{cls[1]}/{cls[2]}"
                 c = c - origin
-                parts.append(f"s{g} wp={int(state.waypoint[m][0])} c=({c[0]:.0f},{c[1]:.0f}) "
-                             f"spread={spread:.0f} {modes}")  # fmt: skip
+                parts.append(f"s{g} n={int(m.sum())} wp={int(state.waypoint[m][0])} "
+                             f"c=({c[0]:.0f},{c[1]:.0f}) spread={spread:.0f} far={far} "
+                             f"{modes}")  # fmt: skip
             print(" | ".join(parts), flush=True)
         if k < steps:
             state = step(state, params)
