@@ -4,7 +4,7 @@ Issue 11, fifth session (docs/results.md, "Stranded members (fifth session)"). D
 generated encounters of a family and keeps those whose swarms' destinations are closer than
 ``--gap`` m plus the two swarms' half-spreads (the encounters where swarms hold within detection
 of each other, where the `turns` family's stranded members were), or the first ``--first``
-encounters. It flies them in one world under the member mechanism, plus every swarm alone for the
+encounters. It flies them in one world under the member mechanism (``--mechanism``), plus every swarm alone for the
 undisturbed times, with the run as long as the whole draw's longest encounter (as
 ``swarmguard experiment encounters`` flies them). It prints collisions, routes within 1.5x,
 stranded members (the experiment's own measure) and the late swarms. Not part of `make test`.
@@ -60,6 +60,7 @@ def main() -> None:
     )
     ap.add_argument("--limit", type=int, default=0, help="at most this many of the kept (0: all)")
     ap.add_argument("--safety", default="off")
+    ap.add_argument("--mechanism", default="member", choices=["member", "overall", "none"])
     ap.add_argument("--own-end", action="store_true", help="measure each encounter at its own end")
     ap.add_argument(
         "--no-hold-case",
@@ -86,7 +87,7 @@ def main() -> None:
     sc, groups, _ = pack(sub, "none", "off", alone=True, duration=duration)
     ends_alone = [e.duration for e in sub for _ in e.swarms] if a.own_end else None
     alone = fly(sc, groups, groups.size, ends=ends_alone)
-    sc, groups, offsets = pack(sub, "member", a.safety, duration=duration)
+    sc, groups, offsets = pack(sub, a.mechanism, a.safety, duration=duration)
     f = fly(sc, groups, len(sub), offsets, ends=[e.duration for e in sub] if a.own_end else None)
     f.family, f.undisturbed_t = a.family, alone.done_t
     f.stranded = stranded_against(f, alone)
