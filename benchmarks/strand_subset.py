@@ -4,8 +4,8 @@ Issue 11, fifth session (docs/results.md, "Stranded members (fifth session)"). D
 generated encounters of a family and keeps those whose swarms' destinations are closer than
 ``--gap`` m plus the two swarms' half-spreads (the encounters where swarms hold within detection
 of each other, where the `turns` family's stranded members were), or the first ``--first``
-encounters. It flies them in one world under the member mechanism (``--mechanism``), plus every swarm alone for the
-undisturbed times, with the run as long as the whole draw's longest encounter (as
+encounters. It flies them in one world under the member mechanism (or ``--mechanism``), plus
+every swarm alone for the undisturbed times, with the run as long as the whole draw's longest encounter (as
 ``swarmguard experiment encounters`` flies them). It prints collisions, routes within 1.5x,
 stranded members (the experiment's own measure) and the late swarms. Not part of `make test`.
 
