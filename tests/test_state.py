@@ -26,10 +26,7 @@ def test_the_fast_record_is_the_dataclass_record():
     assert type(fast) is SwarmState
     for name in names:
         assert getattr(fast, name) is getattr(slow, name), name
-    assert vars(fast) == vars(slow) or all(
-        vars(fast)[k] is vars(slow)[k] for k in names
-    )  # the same attributes, nothing more
-    assert set(vars(fast)) == set(names)
+    assert set(vars(fast)) == set(names)  # the same attributes, nothing more
     with pytest.raises(dataclasses.FrozenInstanceError):
         fast.t = 2.0  # still frozen
     assert fast.evolve(t=3.0).t == 3.0 and fast.n == n

@@ -83,7 +83,7 @@ def _record(
     off_table,
 ) -> SwarmState:
     """``SwarmState(...)`` with every field given in order, without the frozen dataclass'
-    checked assignment of each field (2 µs of a 15 µs step at N = 10); the same record
+    checked assignment of each field (2 µs of a 16 µs step at N = 10); the same record
     (tests/test_state.py)."""
     s = _new(SwarmState)
     s.__dict__.update(
