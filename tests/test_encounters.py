@@ -27,6 +27,8 @@ def test_every_encounter_is_a_valid_scenario():
             assert sc.simulation.planar == (family != "3d")
             assert all(s.mechanism == "member" for s in sc.swarms)
             assert all(s.lookahead == 400.0 for s in sc.swarms)  # on tracks (docs/model.md)
+            for s in sc.swarms:  # stragglers rejoin beyond 1.5x the formation's half-width
+                assert s.rejoin_radius == pytest.approx(1.5 * s.spread / 2, abs=1e-3)
             if family == "alone":
                 assert len(sc.swarms) == 1 and not sc.intruders
             else:

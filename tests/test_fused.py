@@ -100,10 +100,11 @@ def test_other_rule_tables_and_large_swarms_take_the_multi_call_path(monkeypatch
     swarmguard.step(state, params)
 
 
-def _one_swarm(count: int, planar: bool, mechanism: str | None = None):
+def _one_swarm(count: int, planar: bool, mechanism: str | None = None, track: bool = False):
     """The built-in single swarm with ``count`` UAVs, two waypoints 400 m apart, flown by the
     default path (the route captures both within :data:`SMALL_STEPS`); ``mechanism``: the
-    swarm's evasion mechanism (None: the scenario's)."""
+    swarm's evasion mechanism (None: the scenario's); ``track``: on a track with a rejoin radius
+    that most members start beyond."""
     raw = swarmguard.load_scenario("single-swarm").model_dump()
     raw["simulation"]["planar"] = planar
     raw["simulation"]["follow_redraw"] = 1.0  # partners redrawn every 20 steps
@@ -112,6 +113,8 @@ def _one_swarm(count: int, planar: bool, mechanism: str | None = None):
         s["mechanism"] = mechanism
     s["count"], s["spread"] = count, 20.0 * count**0.5 + 100.0
     s["waypoints"] = [[300.0, 0.0, 100.0], [300.0, 400.0, 100.0 if planar else 120.0]]
+    if track:
+        s["lookahead"], s["rejoin_radius"] = 200.0, 60.0
     return swarmguard.build(parse_scenario(raw))
 
 
@@ -119,13 +122,17 @@ SMALL_STEPS = 1_500
 
 
 @pytest.mark.parametrize(
-    ("count", "planar", "mechanism"),
-    [(10, True, None), (40, False, None), (96, True, None), (24, False, "member")],
-)
+    ("count", "planar", "mechanism", "track"),
+    [(10, True, None, False), (40, False, None, False), (96, True, None, False),
+     (24, False, "member", False), (30, True, None, True)],
+)  # fmt: skip
 def test_the_one_call_small_step_equals_the_general_step_and_the_reference(
-    monkeypatch, count, planar, mechanism
+    monkeypatch, count, planar, mechanism, track
 ):
-    start, params = _one_swarm(count, planar, mechanism)
+    start, params = _one_swarm(count, planar, mechanism, track)
+    if track:  # most members start beyond the rejoin radius: the pull is in the flight
+        off = np.linalg.norm(start.pos - start.pos.mean(axis=0), axis=1)
+        assert (off > params.rejoin).mean() > 0.5
     if mechanism is not None:
         # one swarm senses no threat: the one call flies the normal decision, as decide gives
         assert params.any_mechanism

@@ -57,6 +57,30 @@ def test_track_following_targets(impl):
     np.testing.assert_allclose(t - pos, [[80.0, -40.0, 0.0], [80.0, -40.0, 0.0]], atol=1e-12)
 
 
+@pytest.mark.parametrize("impl", [targets, targets_reference])
+def test_a_member_beyond_the_rejoin_radius_steers_back_toward_its_swarm(impl):
+    # three members on the leg (0,0,0) -> (1000,0,0), centroid (0, 0): one 100 m and one 900 m
+    # to the left, one 1,000 m to the right; rejoin radius 300 m, lookahead 400 m (P = (400, 0))
+    pos = np.array([[0.0, 100.0, 0.0], [0.0, 900.0, 0.0], [0.0, -1000.0, 0.0]])
+    swarm = np.zeros(3, dtype=np.int64)
+    waypoint, first, last = np.zeros(3, np.int64), np.zeros(3, np.int64), np.zeros(3, np.int64)
+    wps = np.array([[1000.0, 0.0, 0.0]])
+    args = (pos, swarm, waypoint, wps, first, last, np.zeros((3, 3)), np.full(3, 400.0), 1)
+    t = impl(*args, rejoin=np.full(3, 300.0))
+    # within the radius: parallel to P - centroid, as without one
+    np.testing.assert_allclose(t[0], pos[0] + [400.0, 0.0, 0.0], atol=1e-12)
+    # beyond it: aimed at P + 300 m of its offset, so the farther out, the steeper the way back
+    np.testing.assert_allclose(t[1], [400.0, 300.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(t[2], [400.0, -300.0, 0.0], atol=1e-9)
+    back = [np.degrees(np.arctan2(abs((t - pos)[i, 1]), (t - pos)[i, 0])) for i in (1, 2)]
+    assert 0 < back[0] < back[1] < 90
+    # without one (None or inf), every member keeps its offset
+    for rejoin in (None, np.full(3, np.inf)):
+        np.testing.assert_array_equal(
+            impl(*args, rejoin=rejoin) - pos, np.tile([400.0, 0, 0], (3, 1))
+        )
+
+
 def test_targets_without_any_route():
     for impl in (targets, targets_reference):
         t = impl(
@@ -107,6 +131,10 @@ def test_compiled_matches_reference_on_random_routes():
     look = rng.choice([0.0, 150.0, 5000.0], n_swarms)[swarm]
     args = (pos, swarm, waypoint, wps, first, last, origin, look, n_swarms)
     np.testing.assert_allclose(targets(*args), targets_reference(*args), atol=1e-9)
+    rejoin = rng.choice([np.inf, 50.0, 400.0], n_swarms)[swarm]
+    pulled = targets(*args, rejoin=rejoin)
+    np.testing.assert_allclose(pulled, targets_reference(*args, rejoin=rejoin), atol=1e-9)
+    assert (np.abs(pulled - targets(*args)) > 1e-6).any(axis=1).sum() > n // 10
     radius = rng.uniform(100, 1500, n)
     a = capture(pos, swarm, waypoint, wps, radius, last, n_swarms)
     b = capture_reference(pos, swarm, waypoint, wps, radius, last, n_swarms)
@@ -137,6 +165,15 @@ def test_route_is_capture_then_targets():
         tgt, targets(pos, swarm, wp, wps, first, last, origin, look, n_swarms), atol=1e-12
     )
     wr, tr = route_reference(pos, swarm, waypoint, wps, first, last, origin, look, radius, n_swarms)
+    np.testing.assert_array_equal(wp, wr)
+    np.testing.assert_allclose(tgt, tr, atol=1e-9)
+    rejoin = np.full(n, 120.0)
+    wp, tgt = route(
+        pos, swarm, waypoint, wps, first, last, origin, look, radius, n_swarms, None, rejoin
+    )
+    wr, tr = route_reference(
+        pos, swarm, waypoint, wps, first, last, origin, look, radius, n_swarms, None, rejoin
+    )
     np.testing.assert_array_equal(wp, wr)
     np.testing.assert_allclose(tgt, tr, atol=1e-9)
 
@@ -216,3 +253,34 @@ def test_a_spread_swarm_mills_beside_its_destination_on_point_homing_not_on_its_
     track = [_capture_time_from(clump, 400.0, seed) for seed in range(4)]
     assert max(track) < 5.0, track  # 16 m to go: 2.1-2.2 s measured
     assert min(point) > 10.0, point  # 14.9-56.1 s measured over 8 draws
+
+
+def _straggler_offsets(rejoin: float | None, t_end: float = 100.0) -> np.ndarray:
+    """A swarm of 30 on a track east with 4 members put 1,200 m to its north (beyond detection of
+    the rest, so cohesion cannot reach them): the 4 members' offsets [m] across the track from
+    the centroid after ``t_end`` s."""
+    import dataclasses
+
+    from swarmguard import build
+    from swarmguard.scenario import parse_scenario
+    from swarmguard.simulate import step
+
+    swarm = {"count": 30, "spread": 300.0, "center": [0.0, 0.0, 100.0],
+             "waypoints": [[5000.0, 0.0, 100.0]], "lookahead": 400.0, "rejoin_radius": rejoin}  # fmt: skip
+    sim = {"duration": t_end, "seed": 3, "planar": True}
+    state, params = build(parse_scenario({"simulation": sim, "swarms": [swarm]}))
+    pos = state.pos.copy()
+    pos[:4, 1] += 1200.0
+    state = dataclasses.replace(state, pos=pos, psi=np.zeros(30))
+    while state.t < t_end - 1e-9:
+        state = step(state, params)
+    return state.pos[:4, 1] - state.pos[:, 1].mean()
+
+
+def test_stragglers_rejoin_their_swarm_on_a_track_only_with_a_rejoin_radius():
+    # at constant speed a member that turns back toward its swarm falls behind it (measured: about
+    # 480 m here); across the track it closes up only with a rejoin radius
+    kept = _straggler_offsets(None)
+    back = _straggler_offsets(250.0)
+    assert (kept > 300.0).all()  # parallel to the centroid's line: most of the offset persists
+    assert (np.abs(back) < 150.0).all()

@@ -55,6 +55,9 @@ ALTITUDE = 300.0
 DETECTION = 500.0
 #: track following (docs/model.md "Returning to the planned track"), as the built-in encounters
 LOOKAHEAD = 400.0
+#: a member farther from its swarm's centroid than this many times the half-width of the swarm's
+#: initial formation (spread / 2) steers back toward it on the track (``rejoin_radius``)
+REJOIN = 1.5
 
 #: the stated ranges of every drawn parameter (uniform unless noted)
 RANGES = {
@@ -122,7 +125,7 @@ def _swarm(name, count, speed, start, waypoints, heading) -> dict:
         "name": name, "count": int(count), "spread": round(_spread(count), 3),
         "center": [float(v) for v in start], "heading_deg": math.degrees(heading),
         "waypoints": [[float(v) for v in w] for w in waypoints], "uav": {"speed": float(speed)},
-        "lookahead": LOOKAHEAD,
+        "lookahead": LOOKAHEAD, "rejoin_radius": round(REJOIN * _spread(count) / 2.0, 3),
         "hold": True,  # loiter at the destination: stragglers can find the swarm again
     }  # fmt: skip
 

@@ -64,6 +64,8 @@ class FlightParams:
             None: none does.
         route_hold: ``[N]`` bool, the UAV's swarm holds (loiters) on its last waypoint once its
             route is done (``waypoints.route``); None: no swarm holds.
+        rejoin_radius: ``[N]`` [m] on a track, a member farther than this from its swarm's
+            centroid steers back toward it (``waypoints`` module doc); None: no swarm has one.
     """
 
     dt: float
@@ -104,6 +106,7 @@ class FlightParams:
     safety_radius: np.ndarray | None = None
     guided: np.ndarray | None = None
     route_hold: np.ndarray | None = None
+    rejoin_radius: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -112,6 +115,13 @@ class FlightParams:
     def evolve(self, **changes) -> FlightParams:
         """A copy with some fields replaced (mechanisms change weights and intervals this way)."""
         return replace(self, **changes)
+
+    @cached_property
+    def rejoin(self) -> np.ndarray:
+        """``[N]`` the rejoin radius of every UAV [m], inf where there is none."""
+        from .waypoints import _rejoins
+
+        return _rejoins(self.rejoin_radius, self.n)
 
     @cached_property
     def any_mechanism(self) -> bool:

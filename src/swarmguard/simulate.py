@@ -342,7 +342,7 @@ def _step_body(
         waypoint, target = (route_reference if ref else route)(
             state.pos, state.swarm, state.waypoint, params.waypoints, params.waypoint_first,
             params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
-            params.n_swarms, params.route_hold,
+            params.n_swarms, params.route_hold, params.rejoin,
         )  # fmt: skip
     held = _held(params, waypoint)
     override = override_gamma = None
@@ -508,7 +508,7 @@ SMALL_STEP = True
 
 @jit
 def _small_step(
-    pos, swarm, detection, k, waypoint, waypoints, first, last, origin, lookahead,
+    pos, swarm, detection, k, waypoint, waypoints, first, last, origin, lookahead, rejoin,
     capture_radius, n_swarms, hold, speed, psi, gamma, partner, min_interval, collision_radius,
     evasion_d, gamma_max, common, silent, weights, k_psi, k_gamma, psi_rate_max, gamma_rate_max,
     dt, planar,
@@ -531,8 +531,8 @@ def _small_step(
     wp_out = np.empty_like(waypoint)
     target = np.empty((n, 3))
     _route_kernel(
-        pos, swarm, waypoint, waypoints, first, last, origin, lookahead, capture_radius, n_swarms,
-        hold, wp_out, target,
+        pos, swarm, waypoint, waypoints, first, last, origin, lookahead, rejoin, capture_radius,
+        n_swarms, hold, wp_out, target,
     )  # fmt: skip
     r_n = (weights.shape[1], n)
     psi_k, gamma_k, active_k, gain_k = (
@@ -587,8 +587,8 @@ def _small_plan(params: FlightParams) -> tuple:
         plan = _SMALL_PLANS[params] = (
             want, decision, float(params.dt),
             (params.waypoints.reshape(-1, 3), params.waypoint_first, params.waypoint_last,
-             params.route_origin, params.lookahead, params.capture_radius, int(params.n_swarms),
-             _holds(params.route_hold, n)),
+             params.route_origin, params.lookahead, params.rejoin, params.capture_radius,
+             int(params.n_swarms), _holds(params.route_hold, n)),
             np.zeros(len(RULES), np.bool_) if silent is None else silent,
             int(params.max_neighbors), bool(params.planar),
         )  # fmt: skip

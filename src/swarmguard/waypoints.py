@@ -15,6 +15,12 @@ The homing target comes in two kinds (``lookahead``, per swarm):
   swarm keeps its shape and returns to its planned track after an evasion. The member's target is
   ``p_i + (P - centroid)``.
 
+  A member pushed sideways keeps its offset that way, so a swarm the member mechanism scattered
+  stays scattered. With a *rejoin radius* ``R`` (``rejoin_radius``, per swarm; none: infinite) a
+  member farther than ``R`` from the centroid keeps only ``R`` of its offset: its target is
+  ``P + (R / r) (p_i - centroid)``, ``r = |p_i - centroid|``. It steers back toward the swarm,
+  more steeply the farther out it is; the members within ``R`` fly as before.
+
 Waypoint indices point into ``FlightParams.waypoints``; ``first``/``last`` bound each UAV's route
 (-1 for no route).
 """
@@ -57,16 +63,18 @@ def _centroids(pos, swarm, n_swarms):
 
 @jit
 def _targets_kernel(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, hold, out
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, rejoin, n_swarms, hold, out
 ):  # fmt: skip
     _target_rows(
-        pos, swarm, waypoint, waypoints, first, last, origin, lookahead, hold,
+        pos, swarm, waypoint, waypoints, first, last, origin, lookahead, rejoin, hold,
         _centroids(pos, swarm, n_swarms), out,
     )  # fmt: skip
 
 
 @jit
-def _target_rows(pos, swarm, waypoint, waypoints, first, last, origin, lookahead, hold, cen, out):
+def _target_rows(
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, rejoin, hold, cen, out
+):  # fmt: skip
     """:func:`_targets_kernel` from the swarms' centroids ``cen`` ``[S, 3]``."""
     for i in range(pos.shape[0]):
         w = waypoint[i]
@@ -95,6 +103,12 @@ def _target_rows(pos, swarm, waypoint, waypoints, first, last, origin, lookahead
         along = (cen[s, 0] - ax) * ux + (cen[s, 1] - ay) * uy + (cen[s, 2] - az) * uz
         along = min(max(along, 0.0) + lookahead[i], length)
         px, py, pz = ax + along * ux, ay + along * uy, az + along * uz
+        ox, oy, oz = pos[i, 0] - cen[s, 0], pos[i, 1] - cen[s, 1], pos[i, 2] - cen[s, 2]
+        r = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if r > rejoin[i]:  # a straggler: keep only the rejoin radius of its offset
+            f = rejoin[i] / r
+            out[i, 0], out[i, 1], out[i, 2] = px + f * ox, py + f * oy, pz + f * oz
+            continue
         out[i, 0] = pos[i, 0] + px - cen[s, 0]
         out[i, 1] = pos[i, 1] + py - cen[s, 1]
         out[i, 2] = pos[i, 2] + pz - cen[s, 2]
@@ -104,9 +118,17 @@ def _holds(hold, n: int) -> np.ndarray:
     return np.zeros(n, np.bool_) if hold is None else np.ascontiguousarray(hold, dtype=np.bool_)
 
 
+def _rejoins(rejoin, n: int) -> np.ndarray:
+    """``[N]`` rejoin radii [m] (None: no UAV has one, inf for all)."""
+    if rejoin is None:
+        return np.full(n, np.inf)
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(rejoin, dtype=float), (n,)))
+
+
 def targets(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms: int, hold=None
-):
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms: int, hold=None,
+    rejoin=None,
+):  # fmt: skip
     """Homing target ``[N, 3]`` [m] of every UAV; NaN rows where there is none (compiled).
 
     Args:
@@ -114,18 +136,21 @@ def targets(
         waypoints: ``[W, 3]`` [m]; origin: ``[N, 3]`` start of each route [m];
         lookahead: ``[N]`` [m] (0: home on the waypoint itself).
         hold: ``[N]`` bool, or None (no UAV holds): past its last waypoint the UAV homes on it.
+        rejoin: ``[N]`` rejoin radius on a track [m] (the module doc), or None (none: inf).
     """
-    out = np.empty((pos.shape[0], 3))
+    n = pos.shape[0]
+    out = np.empty((n, 3))
     _targets_kernel(
         pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead,
-        int(n_swarms), _holds(hold, pos.shape[0]), out,
+        _rejoins(rejoin, n), int(n_swarms), _holds(hold, n), out,
     )  # fmt: skip
     return out
 
 
 def targets_reference(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, hold=None
-):
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms, hold=None,
+    rejoin=None,
+):  # fmt: skip
     """NumPy oracle of :func:`targets`."""
     n = pos.shape[0]
     live = (waypoint >= 0) & (waypoint <= last)
@@ -142,7 +167,15 @@ def targets_reference(
     u = leg / np.where(length > 0, length, 1.0)[:, None]
     cen = swarm_centroids(pos, swarm, n_swarms)[swarm]
     along = np.minimum(np.maximum(np.einsum("ij,ij->i", cen - a, u), 0.0) + lookahead, length)
-    follow = pos + (a + along[:, None] * u) - cen
+    ahead = a + along[:, None] * u
+    follow = pos + ahead - cen
+    off = pos - cen
+    r = np.linalg.norm(off, axis=1)
+    radius = _rejoins(rejoin, n)
+    out_far = r > radius
+    if out_far.any():
+        f = np.where(out_far, radius / np.where(out_far, r, 1.0), 1.0)
+        follow = np.where(out_far[:, None], ahead + f[:, None] * off, follow)
     direct = (lookahead <= 0) | (length <= 0)
     out = np.where(direct[:, None], b, follow)
     out = np.where(live[:, None], out, np.nan)
@@ -199,17 +232,19 @@ def capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms: i
 
 @jit
 def _route_kernel(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, hold,
-    wp_out, tgt,
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, rejoin, radius, n_swarms,
+    hold, wp_out, tgt,
 ):  # fmt: skip
     cen = _centroids(pos, swarm, n_swarms)  # once: capture and targets use the same positions
     _capture_rows(pos, swarm, waypoint, waypoints, radius, last, cen, wp_out)
-    _target_rows(pos, swarm, wp_out, waypoints, first, last, origin, lookahead, hold, cen, tgt)
+    _target_rows(
+        pos, swarm, wp_out, waypoints, first, last, origin, lookahead, rejoin, hold, cen, tgt
+    )  # fmt: skip
 
 
 def route(
     pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms: int,
-    hold=None,
+    hold=None, rejoin=None,
 ):  # fmt: skip
     """Capture, then the homing targets of the (possibly advanced) waypoints, in one compiled call.
 
@@ -221,20 +256,22 @@ def route(
     """
     wp_out = np.empty_like(waypoint)
     tgt = np.empty((pos.shape[0], 3))
+    n = pos.shape[0]
     _route_kernel(
-        pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead, radius,
-        int(n_swarms), _holds(hold, pos.shape[0]), wp_out, tgt,
+        pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead,
+        _rejoins(rejoin, n), radius, int(n_swarms), _holds(hold, n), wp_out, tgt,
     )  # fmt: skip
     return wp_out, tgt
 
 
 def route_reference(
-    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, hold=None
-):
+    pos, swarm, waypoint, waypoints, first, last, origin, lookahead, radius, n_swarms, hold=None,
+    rejoin=None,
+):  # fmt: skip
     """NumPy oracle of :func:`route`."""
     wp = capture_reference(pos, swarm, waypoint, waypoints, radius, last, n_swarms)
     return wp, targets_reference(
-        pos, swarm, wp, waypoints, first, last, origin, lookahead, n_swarms, hold
+        pos, swarm, wp, waypoints, first, last, origin, lookahead, n_swarms, hold, rejoin
     )
 
 

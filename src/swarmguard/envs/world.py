@@ -303,7 +303,7 @@ class SwarmWorld:
             self.state.pos, self.state.swarm, self.state.waypoint, self.params.waypoints,
             self.params.waypoint_first, self.params.waypoint_last, self.params.route_origin,
             self.params.lookahead, self.params.capture_radius, self.params.n_swarms,
-            self.params.route_hold,
+            self.params.route_hold, self.params.rejoin,
         )  # fmt: skip
         self._routed = (self.state, self.params, wp_target)  # the first step's route too
         obs = self._observe(self.state, wp_target[1], mates.idx, threats.idx)
@@ -371,7 +371,7 @@ class SwarmWorld:
         wp_target = route(
             s1.pos, s1.swarm, s1.waypoint, params.waypoints, params.waypoint_first,
             params.waypoint_last, params.route_origin, params.lookahead, params.capture_radius,
-            params.n_swarms, params.route_hold,
+            params.n_swarms, params.route_hold, params.rejoin,
         )  # fmt: skip
         self._routed = (s1, params, wp_target)
         target = wp_target[1]

@@ -128,6 +128,7 @@ class SwarmConfig(_Model):
     waypoints: list[Vec3] = Field(default_factory=list)
     capture_radius: float = Field(100.0, gt=0, le=MAX_LENGTH)
     lookahead: float = Field(0.0, ge=0, le=MAX_LENGTH)
+    rejoin_radius: float | None = Field(None, gt=0, le=MAX_LENGTH)
     hold: bool = False
     mechanism: Literal["none", "overall", "member"] = "none"
     safety: Literal["off", "filter"] = "off"

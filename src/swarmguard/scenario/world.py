@@ -175,9 +175,21 @@ def build(sc: Scenario) -> tuple[SwarmState, FlightParams]:
         safety_radius=None if sim.safety_radius is None else np.full(n_total, sim.safety_radius),
         guided=np.concatenate(guided),
         route_hold=np.concatenate(hold) if any(s.hold for s in sc.swarms) else None,
+        rejoin_radius=_rejoin_radii(sc),
         **arr,
     )
     return state, params
+
+
+def _rejoin_radii(sc) -> np.ndarray | None:
+    """``[N]`` each UAV's rejoin radius [m] (inf: none; intruders none), or None if no swarm has
+    one."""
+    if all(s.rejoin_radius is None for s in sc.swarms):
+        return None
+    r = [
+        np.full(s.count, np.inf if s.rejoin_radius is None else s.rejoin_radius) for s in sc.swarms
+    ]
+    return np.concatenate([*r, np.full(len(sc.intruders), np.inf)])
 
 
 def _steps_of(interval: float, sim) -> int:
