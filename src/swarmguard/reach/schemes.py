@@ -27,6 +27,8 @@ __all__ = [
 ]
 
 _GHOST = 3
+#: the fused kernel's line loops run over a multiple of this many lanes (AVX2: four doubles)
+_LANES = 4
 
 
 def _pad(v: np.ndarray, axis: int, periodic: bool) -> np.ndarray:
@@ -206,7 +208,7 @@ def lax_friedrichs_compiled(terms, left, right, alpha_flat) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _pad3(v, periodic, out):
-    """Copy ``v`` [n0, n1, n2] into ``out`` [n0+6, n1+6, n2+6] with the ghost cells of :func:`_pad`
+    """Copy ``v`` [n0, n1, n2] into ``out`` [n0+6, n1+6, >= n2+6] with the ghost cells of :func:`_pad`
     along each axis (corners are left unset: no stencil reads them)."""
     n0, n1, n2 = v.shape
     g = _GHOST
@@ -310,16 +312,23 @@ def _weno_lf_3d(p, inv_h, data, table, su, sd, out):
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
     """One plane ``out[i]`` of :func:`_weno_lf_3d` (a plain function, so that the parallel loop
-    around it does not turn its inner loops into nested parallel regions)."""
+    around it does not turn its inner loops into nested parallel regions).
+
+    The line loops run over ``p.shape[2] - 6`` lanes, the line's length rounded up to a multiple
+    of the vector width (:data:`_LANES`): no scalar remainder iteration (about a seventh of the
+    kernel's time at 51 points a line). The lanes past the line read the buffer's extra columns
+    and ghost cells (finite values), and their results are dropped."""
     n1, n2 = out.shape[1], out.shape[2]
+    nv = p.shape[2] - 2 * _GHOST
     nu, nw = su.shape[0], sd.shape[0]
     h0, h1, h2 = inv_h[0], inv_h[1], inv_h[2]
-    buf = np.empty((6, n2))
-    line = np.empty((table.shape[0], n2))
+    buf = np.empty((6, nv))
+    line = np.zeros((table.shape[0], nv))
+    ham = np.empty(nv)
     a = i + 3
     for j in range(n1):
         b = j + 3
-        c = slice(3, n2 + 3)
+        c = slice(3, nv + 3)
         _weno_line(
             p[a - 3, b, c], p[a - 2, b, c], p[a - 1, b, c], p[a, b, c],
             p[a + 1, b, c], p[a + 2, b, c], p[a + 3, b, c], h0, buf[0], buf[1],
@@ -330,19 +339,18 @@ def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
         )  # fmt: skip
         row = p[a, b]
         _weno_line(
-            row[0:n2], row[1 : n2 + 1], row[2 : n2 + 2], row[3 : n2 + 3],
-            row[4 : n2 + 4], row[5 : n2 + 5], row[6 : n2 + 6], h2, buf[4], buf[5],
+            row[0:nv], row[1 : nv + 1], row[2 : nv + 2], row[3 : nv + 3],
+            row[4 : nv + 4], row[5 : nv + 5], row[6 : nv + 6], h2, buf[4], buf[5],
         )  # fmt: skip
         for q in range(table.shape[0]):  # each term along this line, from its compact store
             start = table[q, 0] + i * table[q, 1] + j * table[q, 2]
             if table[q, 3]:  # it varies along the line: stored contiguously along it
-                line[q] = data[start : start + n2]
+                line[q, :n2] = data[start : start + n2]
             else:
                 line[q] = data[start]
-        ham = out[i, j]
         # one loop per term, not the terms' loops inside one loop over the line: each is then a
         # plain elementwise loop the compiler vectorises
-        for k in range(n2):
+        for k in range(nv):
             m0, s0 = 0.5 * (buf[0, k] + buf[1, k]), 0.5 * (buf[1, k] - buf[0, k])
             m1, s1 = 0.5 * (buf[2, k] + buf[3, k]), 0.5 * (buf[3, k] - buf[2, k])
             m2, s2 = 0.5 * (buf[4, k] + buf[5, k]), 0.5 * (buf[5, k] - buf[4, k])
@@ -352,8 +360,9 @@ def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
         for q in range(nu + nw):
             sq = su[q] if q < nu else sd[q - nu]
             g0, g1, g2 = line[6 + 3 * q], line[7 + 3 * q], line[8 + 3 * q]
-            for k in range(n2):
+            for k in range(nv):
                 ham[k] += sq * abs(buf[0, k] * g0[k] + buf[2, k] * g1[k] + buf[4, k] * g2[k])
+        out[i, j] = ham[:n2]
 
 
 def _compact_terms(shape, terms) -> tuple[np.ndarray, np.ndarray]:
@@ -386,7 +395,11 @@ def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
     compactly (:func:`_compact_terms`)."""
     if grid.ndim != 3:
         raise ValueError(f"expected a 3-D grid, got {grid.ndim}-D")
-    buf = np.empty(tuple(n + 2 * _GHOST for n in grid.shape))
+    # the last axis rounded up to whole vectors (:func:`_weno_lf_plane`); zeros, so that the
+    # columns no ghost cell fills hold finite values
+    n0, n1, n2 = grid.shape
+    lanes = -(-n2 // _LANES) * _LANES
+    buf = np.zeros((n0 + 2 * _GHOST, n1 + 2 * _GHOST, lanes + 2 * _GHOST))
     f, gu, gd, su, sd = terms
     data, table = _compact_terms(grid.shape, (
         [f[:, d] for d in range(3)] + [alpha_flat[:, d] for d in range(3)]
