@@ -249,26 +249,35 @@ def _pad3(v, periodic, out):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _phi(a, b, c, d, eps):
-    """Jiang & Peng's (2000) WENO correction Φ(a, b, c, d) of second differences, its weights
-    over one common denominator (as :func:`_weno1`)."""
-    i0 = 13.0 * (a - b) * (a - b) + 3.0 * (a - 3.0 * b) * (a - 3.0 * b)
-    i1 = 13.0 * (b - c) * (b - c) + 3.0 * (b + c) * (b + c)
-    i2 = 13.0 * (c - d) * (c - d) + 3.0 * (3.0 * c - d) * (3.0 * c - d)
-    q0, q1, q2 = (i0 + eps) * (i0 + eps), (i1 + eps) * (i1 + eps), (i2 + eps) * (i2 + eps)
-    w0, w1, w2 = q1 * q2, 6.0 * q0 * q2, 3.0 * q0 * q1
-    return (w0 * (a - 2.0 * b + c) * (1 / 3) + (w2 - 0.5 * (w0 + w1 + w2)) * (b - 2.0 * c + d)
-            * (1 / 6)) / (w0 + w1 + w2)  # fmt: skip
+def _ratio(q0, q1, q2, a2, b2):
+    """Half the weighted part of Jiang & Peng's (2000) WENO correction Φ of one side: with the
+    weights ``w = (q1 q2, 6 q0 q2, 3 q0 q1) / S`` over one common denominator (as :func:`_weno1`),
+    ``Φ = (w0 A / 3 + w2 B / 6) / S − B / 12``; this returns the first term halved, ``a2`` and
+    ``b2`` being the two third differences ``A`` and ``B`` of the side."""
+    return q1 * (q2 * a2 * (1 / 6) + q0 * b2 * 0.25) / (q1 * q2 + q0 * (6.0 * q2 + 3.0 * q1))
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _weno_pair(d0, d1, d2, d3, d4, d5):
-    """The left and right WENO5 derivatives of one point from its six backward differences
-    ``d0 … d5`` (D⁻ at i−2 … i+3): ``_weno1(d0 … d4)`` and ``_weno1(d5 … d1)`` in Jiang & Peng's
-    form, which shares the central part and the second differences between the two (the same
-    values in exact arithmetic, ε scaled with the indicators: 12 × Osher & Fedkiw's)."""
+def _weno_ms(d0, d1, d2, d3, d4, d5, floor):
+    """Half the sum and half the difference of the left and right WENO5 derivatives of one point,
+    ``m = (left + right) / 2`` and ``s = (right − left) / 2``, times h, from its six undivided
+    backward differences ``d0 … d5`` (h · D⁻ at i−2 … i+3): :func:`_weno1` ``(d0 … d4)`` and
+    ``(d5 … d1)`` in Jiang & Peng's form ``central ∓ Φ(second differences)``, whose central part,
+    second differences and third difference ``B`` the two sides share (the same values in exact
+    arithmetic).
+
+    The two corrections are not formed: their weighted parts ``rL``, ``rR`` (:func:`_ratio`) give
+    ``m = central + rR − rL`` and ``s = rR + rL − B / 12``, the sum and difference the
+    Lax–Friedrichs Hamiltonian needs. The indicators are Jiang & Peng's divided by 3 (and ε with
+    them: the weights are the same), so that each is one multiply-add on its squares, and the two
+    sides share two of their six squares. Undivided differences: every indicator and ε scale by h²
+    (ε's floor ``floor`` = 4e-30 h²: 4 × 10⁻⁶ max d² + floor is Osher & Fedkiw's ε × 4 h²), the
+    derivatives by h, which the caller folds into the terms they multiply."""
     central = (7.0 * (d2 + d3) - d1 - d4) * (1 / 12)
     a, b, c, d, e = d1 - d0, d2 - d1, d3 - d2, d4 - d3, d5 - d4
+    b3 = b - 2.0 * c + d  # the third difference both sides use
+    x_ab, x_bc = (13 / 3) * (a - b) * (a - b), (13 / 3) * (b - c) * (b - c)
+    x_cd, x_de = (13 / 3) * (c - d) * (c - d), (13 / 3) * (d - e) * (d - e)
     s1, s2, s3, s4 = d1 * d1, d2 * d2, d3 * d3, d4 * d4
     mid = s1 if s1 > s2 else s2
     mid = mid if mid > s3 else s3
@@ -276,41 +285,49 @@ def _weno_pair(d0, d1, d2, d3, d4, d5):
     s0, s5 = d0 * d0, d5 * d5
     lo = mid if mid > s0 else s0
     hi = mid if mid > s5 else s5
-    return (
-        central - _phi(a, b, c, d, 12.0 * (1e-6 * lo + 1e-30)),
-        central + _phi(e, d, c, b, 12.0 * (1e-6 * hi + 1e-30)),
-    )
+    el, er = 4e-6 * lo + floor, 4e-6 * hi + floor
+    u0, u1, u2 = a - 3.0 * b, b + c, 3.0 * c - d  # left: Φ(a, b, c, d)
+    q0, q1, q2 = x_ab + u0 * u0 + el, x_bc + u1 * u1 + el, x_cd + u2 * u2 + el
+    rl = _ratio(q0 * q0, q1 * q1, q2 * q2, a - 2.0 * b + c, b3)
+    u0, u1, u2 = e - 3.0 * d, d + c, 3.0 * c - b  # right: Φ(e, d, c, b)
+    q0, q1, q2 = x_de + u0 * u0 + er, x_cd + u1 * u1 + er, x_bc + u2 * u2 + er
+    rr = _ratio(q0 * q0, q1 * q1, q2 * q2, e - 2.0 * d + c, b3)
+    return central + (rr - rl), (rr + rl) - b3 * (1 / 12)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _weno_line(am3, am2, am1, a0, ap1, ap2, ap3, h, lo, hi):
-    """WENO5 left and right derivatives along a line of points, from seven rows of padded values
-    shifted by −3 … +3 along the differenced axis (each ``[n]``). An elementwise loop, so the
-    compiler can vectorise it."""
-    for k in range(lo.shape[0]):
-        d0, d1, d2 = (am2[k] - am3[k]) * h, (am1[k] - am2[k]) * h, (a0[k] - am1[k]) * h
-        d3, d4, d5 = (ap1[k] - a0[k]) * h, (ap2[k] - ap1[k]) * h, (ap3[k] - ap2[k]) * h
-        lo[k], hi[k] = _weno_pair(d0, d1, d2, d3, d4, d5)
+def _weno_line(am3, am2, am1, a0, ap1, ap2, ap3, floor, m, s):
+    """:func:`_weno_ms` along a line of points, from seven rows of padded values shifted by
+    −3 … +3 along the differenced axis (each ``[n]``), into ``m`` and ``s``. An elementwise loop,
+    so the compiler can vectorise it."""
+    for k in range(m.shape[0]):
+        m[k], s[k] = _weno_ms(
+            am2[k] - am3[k], am1[k] - am2[k], a0[k] - am1[k],
+            ap1[k] - a0[k], ap2[k] - ap1[k], ap3[k] - ap2[k], floor,
+        )  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _weno_lf_3d(p, inv_h, data, table, su, sd, out):
+def _weno_lf_3d(p, floor, data, table, su, sd, out):
     """Fused WENO5 + Lax–Friedrichs right-hand side on a 3-D grid.
 
-    ``p`` is the padded value array (:func:`_pad3`); ``out`` ``[n0, n1, n2]``. The terms are
-    :func:`_compact_terms`' ``data`` and ``table``: term ``q`` at node ``(i, j, k)`` is
+    ``p`` is the padded value array (:func:`_pad3`); ``floor`` ``[3]`` ε's floor per axis
+    (:func:`_weno_ms`); ``out`` ``[n0, n1, n2]``. The terms are :func:`_compact_terms`' ``data``
+    and ``table``: term ``q`` at node ``(i, j, k)`` is
     ``data[table[q, 0] + i table[q, 1] + j table[q, 2] + k table[q, 3]]``, the terms in the
-    order f ``[D]``, alpha ``[D]``, G_u ``[U, D]``, G_d ``[W, D]``. Line by line along the last
-    axis, the left and right WENO5 derivatives of the three axes go into six short buffers and
-    the terms along the line into line buffers, and the numerical Hamiltonian of
-    :func:`lax_friedrichs` is formed from them; no derivative array of the grid's size is stored.
+    order f ``[D]``, alpha ``[D]``, G_u ``[U, D]``, G_d ``[W, D]``, each divided by the spacing
+    of its axis (the derivatives come undivided). Line by line along the last axis, the half sums
+    and half differences of the left and right WENO5 derivatives of the three axes go into six
+    short buffers and the terms along the line into line buffers, and the numerical Hamiltonian
+    of :func:`lax_friedrichs` is formed from them; no derivative array of the grid's size is
+    stored.
     """
     for i in numba.prange(out.shape[0]):
-        _weno_lf_plane(p, i, inv_h, data, table, su, sd, out)
+        _weno_lf_plane(p, i, floor, data, table, su, sd, out)
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
-def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
+def _weno_lf_plane(p, i, floor, data, table, su, sd, out):
     """One plane ``out[i]`` of :func:`_weno_lf_3d` (a plain function, so that the parallel loop
     around it does not turn its inner loops into nested parallel regions).
 
@@ -321,7 +338,6 @@ def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
     n1, n2 = out.shape[1], out.shape[2]
     nv = p.shape[2] - 2 * _GHOST
     nu, nw = su.shape[0], sd.shape[0]
-    h0, h1, h2 = inv_h[0], inv_h[1], inv_h[2]
     buf = np.empty((6, nv))
     line = np.zeros((table.shape[0], nv))
     ham = np.empty(nv)
@@ -331,16 +347,16 @@ def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
         c = slice(3, nv + 3)
         _weno_line(
             p[a - 3, b, c], p[a - 2, b, c], p[a - 1, b, c], p[a, b, c],
-            p[a + 1, b, c], p[a + 2, b, c], p[a + 3, b, c], h0, buf[0], buf[1],
+            p[a + 1, b, c], p[a + 2, b, c], p[a + 3, b, c], floor[0], buf[0], buf[1],
         )  # fmt: skip
         _weno_line(
             p[a, b - 3, c], p[a, b - 2, c], p[a, b - 1, c], p[a, b, c],
-            p[a, b + 1, c], p[a, b + 2, c], p[a, b + 3, c], h1, buf[2], buf[3],
+            p[a, b + 1, c], p[a, b + 2, c], p[a, b + 3, c], floor[1], buf[2], buf[3],
         )  # fmt: skip
         row = p[a, b]
         _weno_line(
             row[0:nv], row[1 : nv + 1], row[2 : nv + 2], row[3 : nv + 3],
-            row[4 : nv + 4], row[5 : nv + 5], row[6 : nv + 6], h2, buf[4], buf[5],
+            row[4 : nv + 4], row[5 : nv + 5], row[6 : nv + 6], floor[2], buf[4], buf[5],
         )  # fmt: skip
         for q in range(table.shape[0]):  # each term along this line, from its compact store
             start = table[q, 0] + i * table[q, 1] + j * table[q, 2]
@@ -351,12 +367,9 @@ def _weno_lf_plane(p, i, inv_h, data, table, su, sd, out):
         # one loop per term, not the terms' loops inside one loop over the line: each is then a
         # plain elementwise loop the compiler vectorises
         for k in range(nv):
-            m0, s0 = 0.5 * (buf[0, k] + buf[1, k]), 0.5 * (buf[1, k] - buf[0, k])
-            m1, s1 = 0.5 * (buf[2, k] + buf[3, k]), 0.5 * (buf[3, k] - buf[2, k])
-            m2, s2 = 0.5 * (buf[4, k] + buf[5, k]), 0.5 * (buf[5, k] - buf[4, k])
-            buf[0, k], buf[2, k], buf[4, k] = m0, m1, m2
-            ham[k] = (m0 * line[0, k] + m1 * line[1, k] + m2 * line[2, k]
-                      + (line[3, k] * s0 + line[4, k] * s1 + line[5, k] * s2))  # fmt: skip
+            ham[k] = (buf[0, k] * line[0, k] + buf[2, k] * line[1, k] + buf[4, k] * line[2, k]
+                      + (line[3, k] * buf[1, k] + line[4, k] * buf[3, k]
+                         + line[5, k] * buf[5, k]))  # fmt: skip
         for q in range(nu + nw):
             sq = su[q] if q < nu else sd[q - nu]
             g0, g1, g2 = line[6 + 3 * q], line[7 + 3 * q], line[8 + 3 * q]
@@ -401,19 +414,22 @@ def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
     lanes = -(-n2 // _LANES) * _LANES
     buf = np.zeros((n0 + 2 * _GHOST, n1 + 2 * _GHOST, lanes + 2 * _GHOST))
     f, gu, gd, su, sd = terms
+    # each term divided by the spacing of the axis whose derivative it multiplies: the kernel's
+    # derivatives are undivided (:func:`_weno_ms`)
+    inv_h = 1.0 / np.asarray(grid.spacing, dtype=float)
     data, table = _compact_terms(grid.shape, (
-        [f[:, d] for d in range(3)] + [alpha_flat[:, d] for d in range(3)]
-        + [gu[:, d, q] for q in range(gu.shape[2]) for d in range(3)]
-        + [gd[:, d, q] for q in range(gd.shape[2]) for d in range(3)]
+        [f[:, d] * inv_h[d] for d in range(3)] + [alpha_flat[:, d] * inv_h[d] for d in range(3)]
+        + [gu[:, d, q] * inv_h[d] for q in range(gu.shape[2]) for d in range(3)]
+        + [gd[:, d, q] * inv_h[d] for q in range(gd.shape[2]) for d in range(3)]
     ))  # fmt: skip
     su, sd = np.ascontiguousarray(su, dtype=float), np.ascontiguousarray(sd, dtype=float)
     periodic = np.array(grid.periodic, dtype=np.bool_)
-    inv_h = 1.0 / np.asarray(grid.spacing, dtype=float)
+    floor = 4e-30 * np.asarray(grid.spacing, dtype=float) ** 2
 
     def rhs(v: np.ndarray) -> np.ndarray:
         _pad3(np.ascontiguousarray(v), periodic, buf)
         out = np.empty(grid.shape)
-        _weno_lf_3d(buf, inv_h, data, table, su, sd, out)
+        _weno_lf_3d(buf, floor, data, table, su, sd, out)
         return out
 
     return rhs
