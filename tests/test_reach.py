@@ -253,21 +253,23 @@ def test_the_generic_no_manoeuvre_system_matches_air3d_own():
     assert HeldControl(dyn).u_max.tolist() == [0.0] and HeldControl(dyn).d_max.tolist() == [1.0]
 
 
-def test_compact_terms_store_each_term_once_per_axis_it_varies_on():
-    from swarmguard.reach.schemes import _compact_terms
+def test_line_terms_store_each_term_once_per_axis_it_varies_on():
+    from swarmguard.reach.schemes import _line_terms
 
-    shape = (4, 5, 6)
+    shape, lanes = (4, 5, 6), 8
     rng = np.random.default_rng(2)
     i, j, k = np.meshgrid(*(np.arange(n) for n in shape), indexing="ij")
     terms = [
         rng.normal(size=shape),  # varies everywhere: stored whole
         np.cos(0.3 * k) + 0 * i,  # on the last axis only
-        2.0 * i - j,  # on the first two
-        np.full(shape, -1.0),  # constant: one value
+        2.0 * i - j,  # on the first two (and in full along the last)
+        np.full(shape, -1.0),  # constant: one line
     ]
-    data, table = _compact_terms(shape, [t.reshape(-1) for t in terms])
-    assert data.size == 120 + 6 + 20 + 1
-    assert (table[3, 1:] == 0).all() and (table[1, 1:3] == 0).all() and table[2, 3] == 0
-    for q, t in enumerate(terms):  # every node reads back its exact value
-        got = data[table[q, 0] + i * table[q, 1] + j * table[q, 2] + k * table[q, 3]]
-        assert np.array_equal(got, t), q
+    data, table = _line_terms(shape, [t.reshape(-1) for t in terms], lanes)
+    assert data.size == (20 + 1 + 20 + 1) * lanes
+    assert (table[3, 1:] == 0).all() and (table[1, 1:] == 0).all() and (table[2, 1:] > 0).all()
+    for q, t in enumerate(terms):  # every node reads back its exact value, the padding is zero
+        start = table[q, 0] + i[..., :1] * table[q, 1] + j[..., :1] * table[q, 2]
+        got = data[start + np.arange(lanes)]
+        assert np.array_equal(got[..., : shape[2]], t), q
+        assert (got[..., shape[2] :] == 0).all(), q

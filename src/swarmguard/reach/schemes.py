@@ -307,20 +307,27 @@ def _weno_line(am3, am2, am1, a0, ap1, ap2, ap3, floor, m, s):
         )  # fmt: skip
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _term(data, table, q, i, j, n):
+    """Term ``q`` along the line ``(i, j)``: a view of ``n`` values of its store
+    (:func:`_line_terms`)."""
+    start = table[q, 0] + i * table[q, 1] + j * table[q, 2]
+    return data[start : start + n]
+
+
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _weno_lf_3d(p, floor, data, table, su, sd, out):
     """Fused WENO5 + Lax–Friedrichs right-hand side on a 3-D grid.
 
     ``p`` is the padded value array (:func:`_pad3`); ``floor`` ``[3]`` ε's floor per axis
-    (:func:`_weno_ms`); ``out`` ``[n0, n1, n2]``. The terms are :func:`_compact_terms`' ``data``
+    (:func:`_weno_ms`); ``out`` ``[n0, n1, n2]``. The terms are :func:`_line_terms`' ``data``
     and ``table``: term ``q`` at node ``(i, j, k)`` is
-    ``data[table[q, 0] + i table[q, 1] + j table[q, 2] + k table[q, 3]]``, the terms in the
-    order f ``[D]``, alpha ``[D]``, G_u ``[U, D]``, G_d ``[W, D]``, each divided by the spacing
-    of its axis (the derivatives come undivided). Line by line along the last axis, the half sums
-    and half differences of the left and right WENO5 derivatives of the three axes go into six
-    short buffers and the terms along the line into line buffers, and the numerical Hamiltonian
-    of :func:`lax_friedrichs` is formed from them; no derivative array of the grid's size is
-    stored.
+    ``data[table[q, 0] + i table[q, 1] + j table[q, 2] + k]``, the terms in the order
+    f ``[D]``, alpha ``[D]``, G_u ``[U, D]``, G_d ``[W, D]``, each divided by the spacing of its
+    axis (the derivatives come undivided). Line by line along the last axis, the half sums and
+    half differences of the left and right WENO5 derivatives of the three axes go into six short
+    buffers, and the numerical Hamiltonian of :func:`lax_friedrichs` is formed from them and the
+    terms' lines; no derivative array of the grid's size is stored.
     """
     for i in numba.prange(out.shape[0]):
         _weno_lf_plane(p, i, floor, data, table, su, sd, out)
@@ -339,7 +346,6 @@ def _weno_lf_plane(p, i, floor, data, table, su, sd, out):
     nv = p.shape[2] - 2 * _GHOST
     nu, nw = su.shape[0], sd.shape[0]
     buf = np.empty((6, nv))
-    line = np.zeros((table.shape[0], nv))
     ham = np.empty(nv)
     a = i + 3
     for j in range(n1):
@@ -358,46 +364,52 @@ def _weno_lf_plane(p, i, floor, data, table, su, sd, out):
             row[0:nv], row[1 : nv + 1], row[2 : nv + 2], row[3 : nv + 3],
             row[4 : nv + 4], row[5 : nv + 5], row[6 : nv + 6], floor[2], buf[4], buf[5],
         )  # fmt: skip
-        for q in range(table.shape[0]):  # each term along this line, from its compact store
-            start = table[q, 0] + i * table[q, 1] + j * table[q, 2]
-            if table[q, 3]:  # it varies along the line: stored contiguously along it
-                line[q, :n2] = data[start : start + n2]
-            else:
-                line[q] = data[start]
+        # the terms along this line are views of their store (:func:`_line_terms`), not copies;
         # one loop per term, not the terms' loops inside one loop over the line: each is then a
         # plain elementwise loop the compiler vectorises
+        f0, f1 = _term(data, table, 0, i, j, nv), _term(data, table, 1, i, j, nv)
+        f2, c0 = _term(data, table, 2, i, j, nv), _term(data, table, 3, i, j, nv)
+        c1, c2 = _term(data, table, 4, i, j, nv), _term(data, table, 5, i, j, nv)
         for k in range(nv):
-            ham[k] = (buf[0, k] * line[0, k] + buf[2, k] * line[1, k] + buf[4, k] * line[2, k]
-                      + (line[3, k] * buf[1, k] + line[4, k] * buf[3, k]
-                         + line[5, k] * buf[5, k]))  # fmt: skip
+            ham[k] = (buf[0, k] * f0[k] + buf[2, k] * f1[k] + buf[4, k] * f2[k]
+                      + (c0[k] * buf[1, k] + c1[k] * buf[3, k] + c2[k] * buf[5, k]))  # fmt: skip
         for q in range(nu + nw):
             sq = su[q] if q < nu else sd[q - nu]
-            g0, g1, g2 = line[6 + 3 * q], line[7 + 3 * q], line[8 + 3 * q]
+            g0 = _term(data, table, 6 + 3 * q, i, j, nv)
+            g1 = _term(data, table, 7 + 3 * q, i, j, nv)
+            g2 = _term(data, table, 8 + 3 * q, i, j, nv)
             for k in range(nv):
                 ham[k] += sq * abs(buf[0, k] * g0[k] + buf[2, k] * g1[k] + buf[4, k] * g2[k])
-        out[i, j] = ham[:n2]
+        row_out = out[i, j]
+        for k in range(n2):
+            row_out[k] = ham[k]
 
 
-def _compact_terms(shape, terms) -> tuple[np.ndarray, np.ndarray]:
-    """Each term (an array over the grid, ``shape``) stored once along every axis it does not
-    vary on (exactly equal values), for :func:`_weno_lf_3d`: ``(data, table)``, term ``q``
-    at ``data[table[q] · (1, i, j, k)]``.
+def _line_terms(shape, terms, lanes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each term (an array over the grid, ``shape`` [n0, n1, n2]) stored for
+    :func:`_weno_lf_3d` once along each of the first two axes it does not vary on (exactly
+    equal values), always in full along the last one, and padded there with zeros to ``lanes``
+    values: ``(data, table)``, term ``q``'s line ``(i, j)`` is ``data[s : s + lanes]``,
+    ``s = table[q] · (1, i, j)``.
 
     Air3D's terms depend on one or two of the three coordinates (f on the heading, G_u on x or
     y, G_d on none): read in full, the twelve ``[M]`` arrays were about a tenth of the fused
-    kernel's time in memory traffic. The values read are the same, so the result is too."""
-    parts, table, off = [], np.zeros((len(terms), 4), np.int64), 0
+    kernel's time in memory traffic. The kernel reads the lines as views, without copying them
+    (copies into line buffers were a sixth of its time). The values read are the same, so the
+    result is too."""
+    parts, table, off = [], np.zeros((len(terms), 3), np.int64), 0
     for q, term in enumerate(terms):
         c = np.asarray(term, dtype=float).reshape(shape)
-        for ax in range(c.ndim):
+        for ax in range(c.ndim - 1):
             first = np.take(c, [0], axis=ax)
             if c.shape[ax] > 1 and np.array_equal(c, np.broadcast_to(first, c.shape)):
                 c = first
-        c = np.ascontiguousarray(c)
-        steps = [st // c.itemsize if c.shape[ax] > 1 else 0 for ax, st in enumerate(c.strides)]
+        padded = np.zeros((*c.shape[:-1], lanes))
+        padded[..., : c.shape[-1]] = c
+        steps = [padded.strides[ax] // padded.itemsize if c.shape[ax] > 1 else 0 for ax in (0, 1)]
         table[q] = [off, *steps]
-        parts.append(c.reshape(-1))
-        off += c.size
+        parts.append(padded.reshape(-1))
+        off += padded.size
     return np.concatenate(parts), table
 
 
@@ -405,7 +417,7 @@ def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
     """A right-hand side ``rhs(v)`` for 3-D grids that fuses :func:`weno5` along the three axes with
     :func:`lax_friedrichs_compiled` in one parallel pass (same numbers to rounding; the tests compare
     the two). The padded buffer is allocated once and reused by every call; the terms are stored
-    compactly (:func:`_compact_terms`)."""
+    compactly (:func:`_line_terms`)."""
     if grid.ndim != 3:
         raise ValueError(f"expected a 3-D grid, got {grid.ndim}-D")
     # the last axis rounded up to whole vectors (:func:`_weno_lf_plane`); zeros, so that the
@@ -417,11 +429,11 @@ def weno5_lax_friedrichs_3d(grid: Grid, terms, alpha_flat):
     # each term divided by the spacing of the axis whose derivative it multiplies: the kernel's
     # derivatives are undivided (:func:`_weno_ms`)
     inv_h = 1.0 / np.asarray(grid.spacing, dtype=float)
-    data, table = _compact_terms(grid.shape, (
+    data, table = _line_terms(grid.shape, (
         [f[:, d] * inv_h[d] for d in range(3)] + [alpha_flat[:, d] * inv_h[d] for d in range(3)]
         + [gu[:, d, q] * inv_h[d] for q in range(gu.shape[2]) for d in range(3)]
         + [gd[:, d, q] * inv_h[d] for q in range(gd.shape[2]) for d in range(3)]
-    ))  # fmt: skip
+    ), lanes)  # fmt: skip
     su, sd = np.ascontiguousarray(su, dtype=float), np.ascontiguousarray(sd, dtype=float)
     periodic = np.array(grid.periodic, dtype=np.bool_)
     floor = 4e-30 * np.asarray(grid.spacing, dtype=float) ** 2
