@@ -163,6 +163,34 @@ def test_fused_right_hand_side_matches_the_per_axis_path(periodic):
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
 
 
+@pytest.mark.parametrize(
+    ("shape", "periodic"),
+    [
+        ((9, 10, 12), (False, False, True)),  # whole vectors along the line
+        ((8, 9, 3), (True, False, False)),  # a line shorter than one vector
+        ((7, 5, 13), (False, True, False)),  # padding lanes, unequal spacings
+        ((6, 11, 6), (True, True, True)),
+    ],
+)
+def test_fused_kernel_matches_the_numpy_oracle_on_rough_and_flat_fields(shape, periodic):
+    """The fused kernel (whole vectors along the line, undivided differences, the spacing folded
+    into the terms) against Lax–Friedrichs of the per-axis NumPy oracle, on noise and on a field
+    with flat parts (ε's floor), to rounding."""
+    g = Grid.from_bounds([-6.0, -10.0, 0.0], [20.0, 10.0, 2 * np.pi], shape, periodic)
+    x = g.states
+    rng = np.random.default_rng(11)
+    dyn = Air3D(va=3.0, vb=7.0, u_bound=0.5, d_bound=1.5)
+    alpha = np.ascontiguousarray(dyn.partial_max(x).reshape(-1, 3))
+    rhs = FUSED[("weno5", 3)](g, dyn.on_grid_terms(x), alpha)
+    for v in (rng.normal(size=g.shape), np.maximum(collision(g), 0.0), np.zeros(g.shape)):
+        pairs = [weno5_reference(v, a, float(g.spacing[a]), g.periodic[a]) for a in range(3)]
+        want = lax_friedrichs(
+            dyn.on_grid(x), [p[0] for p in pairs], [p[1] for p in pairs], alpha.reshape(*shape, 3)
+        )
+        got = rhs(v)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(np.abs(want).max(), 1.0))
+
+
 def test_library_closed_form_matches_the_independent_one():
     from swarmguard.reach import straight_line_conflict
 
