@@ -119,9 +119,9 @@ class FlightParams:
     @cached_property
     def rejoin(self) -> np.ndarray:
         """``[N]`` the rejoin radius of every UAV [m], inf where there is none."""
-        from .waypoints import _rejoins
-
-        return _rejoins(self.rejoin_radius, self.n)
+        if self.rejoin_radius is None:
+            return np.full(self.n, np.inf)
+        return np.ascontiguousarray(self.rejoin_radius, dtype=float)
 
     @cached_property
     def any_mechanism(self) -> bool:
