@@ -331,6 +331,24 @@ def test_sigint_mid_run_writes_nothing_and_keeps_the_old_run(tmp_path, sig):
     assert (out / MARKER).read_text() == stamp
 
 
+def test_an_interrupt_inside_llvmlite_is_delivered_again_once_out():
+    # the CI flake of test_sigint_mid_run...: the signal came while Numba compiled, inside one of
+    # llvmlite's ctypes callbacks, which swallowed the KeyboardInterrupt; the run went on
+    from swarmguard import cli
+
+    with cli._terminate_as_interrupt():
+        with pytest.raises(KeyboardInterrupt):  # anywhere else: at once
+            cli._interrupt(signal.SIGTERM, sys._getframe())
+        ns: dict = {}
+        exec(
+            compile("import sys\nframe = sys._getframe()", "/x/llvmlite/binding/fake.py", "exec"),
+            ns,
+        )
+        cli._interrupt(signal.SIGTERM, ns["frame"])  # inside llvmlite: no raise there
+        with pytest.raises(KeyboardInterrupt):  # but again a moment later
+            time.sleep(10.0)
+
+
 def test_a_crash_between_the_renames_is_repaired(tmp_path, capsys):
     # what a kill between "rename old aside" and "rename new in" leaves: no NAME, both hidden
     out = tmp_path / "run"

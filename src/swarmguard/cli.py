@@ -1133,25 +1133,46 @@ def _cmd_scenarios(args, claim) -> int:
     return 0
 
 
+#: seconds before an interrupt that arrived inside llvmlite is delivered again
+REDELIVER_S = 0.05
+
+
+def _interrupt(signum, frame):
+    """SIGINT and SIGTERM: raise KeyboardInterrupt, unless the signal arrived inside llvmlite
+    (Numba compiling or loading a kernel). Its object-cache hooks are ctypes callbacks, and ctypes
+    swallows an exception raised in one ("Exception ignored on calling ctypes callback"): the run
+    went on as if never interrupted. There the signal is sent again a moment later, until it
+    lands outside."""
+    import os
+    import threading
+
+    f = frame
+    while f is not None:
+        if "llvmlite" in f.f_code.co_filename:
+            threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum)).start()
+            return
+        f = f.f_back
+    raise KeyboardInterrupt
+
+
 @contextlib.contextmanager
 def _terminate_as_interrupt():
     """SIGTERM (``kill``, ``timeout``) unwinds like Ctrl-C, so locks and half-written folders are
-    removed on the way out."""
+    removed on the way out; both go through :func:`_interrupt`."""
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, _interrupt)}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not an inherited ignore
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def main(argv: list[str] | None = None) -> int:
