@@ -17,6 +17,14 @@ __all__ = ["GRAVITY", "FlightParams"]
 GRAVITY = 9.80665
 
 
+def rejoin_radii(rejoin, n: int) -> np.ndarray:
+    """``[N]`` rejoin radii [m] from ``rejoin`` (one value or ``[N]``; None: no UAV has one, inf
+    for all)."""
+    if rejoin is None:
+        return np.full(n, np.inf)
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(rejoin, dtype=float), (n,)))
+
+
 @dataclass(frozen=True, eq=False)
 class FlightParams:
     """Everything one simulator step needs besides the state.
@@ -119,9 +127,7 @@ class FlightParams:
     @cached_property
     def rejoin(self) -> np.ndarray:
         """``[N]`` the rejoin radius of every UAV [m], inf where there is none."""
-        if self.rejoin_radius is None:
-            return np.full(self.n, np.inf)
-        return np.ascontiguousarray(self.rejoin_radius, dtype=float)
+        return rejoin_radii(self.rejoin_radius, self.n)
 
     @cached_property
     def any_mechanism(self) -> bool:

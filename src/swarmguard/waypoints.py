@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from ._jit import jit
+from .params import rejoin_radii
 from .state import swarm_centroids
 
 __all__ = [
@@ -118,13 +119,6 @@ def _holds(hold, n: int) -> np.ndarray:
     return np.zeros(n, np.bool_) if hold is None else np.ascontiguousarray(hold, dtype=np.bool_)
 
 
-def _rejoins(rejoin, n: int) -> np.ndarray:
-    """``[N]`` rejoin radii [m] (None: no UAV has one, inf for all)."""
-    if rejoin is None:
-        return np.full(n, np.inf)
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(rejoin, dtype=float), (n,)))
-
-
 def targets(
     pos, swarm, waypoint, waypoints, first, last, origin, lookahead, n_swarms: int, hold=None,
     rejoin=None,
@@ -142,7 +136,7 @@ def targets(
     out = np.empty((n, 3))
     _targets_kernel(
         pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead,
-        _rejoins(rejoin, n), int(n_swarms), _holds(hold, n), out,
+        rejoin_radii(rejoin, n), int(n_swarms), _holds(hold, n), out,
     )  # fmt: skip
     return out
 
@@ -171,7 +165,7 @@ def targets_reference(
     follow = pos + ahead - cen
     off = pos - cen
     r = np.linalg.norm(off, axis=1)
-    radius = _rejoins(rejoin, n)
+    radius = rejoin_radii(rejoin, n)
     out_far = r > radius
     if out_far.any():
         f = np.where(out_far, radius / np.where(out_far, r, 1.0), 1.0)
@@ -259,7 +253,7 @@ def route(
     n = pos.shape[0]
     _route_kernel(
         pos, swarm, waypoint, waypoints.reshape(-1, 3), first, last, origin, lookahead,
-        _rejoins(rejoin, n), radius, int(n_swarms), _holds(hold, n), wp_out, tgt,
+        rejoin_radii(rejoin, n), radius, int(n_swarms), _holds(hold, n), wp_out, tgt,
     )  # fmt: skip
     return wp_out, tgt
 
