@@ -53,6 +53,9 @@ T_BIG_N, T_SPEEDUP, T_PEAK_MIB = 100_000, 2.0, 1024.0
 T_GROW_LO, T_GROW_HI, T_GROW_SLACK = 10_000, 100_000, 1.25
 #: issue 15: N = 1,000,000 within 11x the time of N = 100,000, under 2 GB (max RSS)
 T_MILLION_N, T_MILLION_RATIO, T_MILLION_MIB = 1_000_000, 11.0, 2048.0
+#: the growth ratio is also timed paired, in one process: GROWTH_PAIRS rounds, each
+#: GROWTH_SMALL_STEPS steps at 100,000 then one at 1,000,000 (see _growth_worker)
+DEFAULT_GROWTH_PAIRS, GROWTH_SMALL_STEPS = 15, 3
 #: the reference backend is timed up to this N (a cKDTree step at 1,000,000 takes ~10 s)
 DEFAULT_REFERENCE_MAX = 100_000
 
@@ -129,12 +132,7 @@ def worker(n: int, repeats: int, warmup: int, reference_max: int = DEFAULT_REFER
     # above the work threshold on 2+ threads the tuner's first trial (its 2 x trial steps,
     # serial and parallel alternating) would be most of the timed steps at large N (7 at
     # 100,000): warm up through it and time what it chose (as threads.py does)
-    trial = 0
-    if (
-        threads.STATE.tune and threads.get_threads() > 1
-        and n * (int(params.max_neighbors) + 4) >= threads.STATE.min_work
-    ):  # fmt: skip
-        trial = 2 * threads.TUNER.trial
+    trial = _trial_steps(n, params)
     state, c_times = _time_steps(first_c, params, "compiled", max(warmup - 1, 0) + trial, steps)
 
     # peak Python/NumPy allocations over a few more steps (tracing slows small-N steps, so it is
@@ -175,6 +173,73 @@ def worker(n: int, repeats: int, warmup: int, reference_max: int = DEFAULT_REFER
     }
 
 
+def _trial_steps(n: int, params) -> int:
+    """Steps the thread tuner's first trial takes at size ``n`` (0 below its work threshold)."""
+    from swarmguard import threads
+
+    if (
+        threads.STATE.tune and threads.get_threads() > 1
+        and n * (int(params.max_neighbors) + 4) >= threads.STATE.min_work
+    ):  # fmt: skip
+        return 2 * threads.TUNER.trial
+    return 0
+
+
+def _warm(state, params, n: int, warmup: int):
+    """Warm-up steps at size ``n``, through the thread tuner's first trial (see ``worker``)."""
+    from swarmguard import step
+
+    for _ in range(warmup + _trial_steps(n, params)):
+        state = step(state, params, backend="compiled")
+    return state
+
+
+def growth_worker(small: int, big: int, pairs: int, warmup: int) -> dict:
+    """The growth ratio t(big)/t(small), timed pair by pair in one process.
+
+    The VM's speed drifts by 10-25 % within a minute, and the per-N workers time 100,000 and
+    1,000,000 minutes apart, so their ratio carries that drift. Here each round times
+    ``GROWTH_SMALL_STEPS`` steps at ``small`` and then one step at ``big``, back to back; the
+    round's ratio is the big step over the median small step, and the result is the median of the
+    rounds' ratios (as farm-bench pairs its commands). Both states live in the process, so its
+    RSS is not the million-UAV figure (that one comes from the per-N worker).
+    """
+    from swarmguard import step, threads
+
+    load_before = _loadavg()
+    s_small, p_small = _build(small)
+    s_big, p_big = _build(big)
+    s_small = _warm(s_small, p_small, small, warmup)
+    s_big = _warm(s_big, p_big, big, warmup)
+    rounds = []
+    for _ in range(pairs):
+        ts = []
+        for _ in range(GROWTH_SMALL_STEPS):
+            t0 = time.perf_counter()
+            s_small = step(s_small, p_small, backend="compiled")
+            ts.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        s_big = step(s_big, p_big, backend="compiled")
+        tb = time.perf_counter() - t0
+        rounds.append({"small_ms": float(np.median(ts)) * 1e3, "big_ms": tb * 1e3})
+    ratios = [r["big_ms"] / r["small_ms"] for r in rounds]
+    q25, q50, q75 = np.percentile(ratios, [25, 50, 75])
+    return {
+        "small_n": small,
+        "big_n": big,
+        "pairs": pairs,
+        "small_steps_per_round": GROWTH_SMALL_STEPS,
+        "rounds": rounds,
+        "ratio_median": float(q50),
+        "ratio_q25": float(q25),
+        "ratio_q75": float(q75),
+        "small_median_ms": float(np.median([r["small_ms"] for r in rounds])),
+        "big_median_ms": float(np.median([r["big_ms"] for r in rounds])),
+        "loadavg_before": load_before,
+        "thread_settings": threads.settings().as_dict(),
+    }
+
+
 def _threading_layer(numba) -> str | None:
     """Numba's threading layer, or None if no parallel kernel has run in this process."""
     try:
@@ -183,12 +248,14 @@ def _threading_layer(numba) -> str | None:
         return None
 
 
-def _run_worker(n: int, args: argparse.Namespace) -> dict:
+def _run_worker(n: int, args: argparse.Namespace, role: str = "--worker") -> dict:
     cmd = [
         sys.executable,
         os.path.abspath(__file__),
-        "--worker",
+        role,
         str(n),
+        "--growth-pairs",
+        str(args.growth_pairs),
         "--repeats",
         str(args.repeats),
         "--warmup",
@@ -276,7 +343,12 @@ def _check(name: str, ok: bool | None, detail: str) -> dict:
     return {"check": name, "result": verdict, "detail": detail}
 
 
-def checks(by_n: dict[int, dict]) -> list[dict]:
+def checks(by_n: dict[int, dict], growth: dict | None = None) -> list[dict]:
+    """PASS/FAIL/SKIP rows for the targets. ``growth`` is ``growth_worker``'s record, or None.
+
+    The million-UAV ratio is checked on the paired timing when there is one (the per-N workers'
+    ratio, timed minutes apart, is given beside it), else on the per-N medians.
+    """
     out = []
     r = by_n.get(T_SMALL_N)
     name = f"N={T_SMALL_N:,} compiled < {T_SMALL_MS} ms/step"
@@ -330,14 +402,17 @@ def checks(by_n: dict[int, dict]) -> list[dict]:
         out.append(_check(name, None, f"N={T_GROW_HI} and N={T_MILLION_N} both needed"))
     else:
         ratio = big["compiled"]["median_ms"] / hi["compiled"]["median_ms"]
-        out.append(
-            _check(
-                name,
-                ratio <= T_MILLION_RATIO,
-                f"{big['compiled']['median_ms']:.0f} / {hi['compiled']['median_ms']:.1f} ms "
-                f"= {ratio:.2f}x",
-            )
+        apart = (
+            f"{big['compiled']['median_ms']:.0f} / {hi['compiled']['median_ms']:.1f} ms "
+            f"= {ratio:.2f}x"
         )
+        if growth is not None:
+            ratio = growth["ratio_median"]
+            apart = (
+                f"paired median {ratio:.2f}x (IQR {growth['ratio_q25']:.2f}-"
+                f"{growth['ratio_q75']:.2f}) over {growth['pairs']} rounds; timed apart {apart}"
+            )
+        out.append(_check(name, ratio <= T_MILLION_RATIO, apart))
     name = f"N={T_MILLION_N:,} compiled max RSS < 2 GB"
     if big is None:
         out.append(_check(name, None, f"N={T_MILLION_N} not measured"))
@@ -351,7 +426,9 @@ def _fmt(v: float) -> str:
     return f"{v:.4f}" if v < 1 else (f"{v:.3f}" if v < 100 else f"{v:.1f}")
 
 
-def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str:
+def report(
+    info: dict, results: list[dict], check_rows: list[dict], args, growth: dict | None = None
+) -> str:
     layers = sorted({r["threading_layer"] for r in results if r["threading_layer"]})
     layer = ", ".join(layers) or "none used"
     lines = [
@@ -403,6 +480,16 @@ def report(info: dict, results: list[dict], check_rows: list[dict], args) -> str
             f"{r['loadavg_before']}, threads {r['thread_settings']['threads']} "
             f"({r['thread_settings']['layer_loaded']})"
         )
+    if growth is not None:
+        lines += [
+            "",
+            f"Paired growth ({growth['pairs']} rounds in one process, each "
+            f"{growth['small_steps_per_round']} steps at N={growth['small_n']:,} then one at "
+            f"N={growth['big_n']:,}; load before {growth['loadavg_before']}): median step "
+            f"{growth['small_median_ms']:.1f} ms and {growth['big_median_ms']:.0f} ms, ratio "
+            f"median {growth['ratio_median']:.2f}x (IQR {growth['ratio_q25']:.2f}-"
+            f"{growth['ratio_q75']:.2f}).",
+        ]
     lines += ["", "## Checks", "", *_lines(check_rows)]
     return "\n".join(lines)
 
@@ -452,13 +539,28 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_REFERENCE_MAX,
         help=f"time the reference backend up to this N (default {DEFAULT_REFERENCE_MAX:,})",
     )
+    ap.add_argument(
+        "--growth-pairs",
+        type=int,
+        default=DEFAULT_GROWTH_PAIRS,
+        help=f"when N={T_GROW_HI:,} and N={T_MILLION_N:,} are both measured, also time their "
+        f"ratio pair by pair in one process over this many rounds (default "
+        f"{DEFAULT_GROWTH_PAIRS}; 0 = off)",
+    )
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--growth-worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.repeats < 1 or args.warmup < 1:
         ap.error("--repeats and --warmup must be >= 1")
+    if args.growth_pairs < 0:
+        ap.error("--growth-pairs must be >= 0")
 
     if args.worker is not None:
         rec = worker(args.worker, args.repeats, args.warmup, args.reference_max)
+        print(_MARK + json.dumps(rec), flush=True)
+        return 0
+    if args.growth_worker is not None:
+        rec = growth_worker(T_GROW_HI, args.growth_worker, args.growth_pairs, args.warmup)
         print(_MARK + json.dumps(rec), flush=True)
         return 0
 
@@ -470,9 +572,16 @@ def main(argv: list[str] | None = None) -> int:
             results.append(worker(n, args.repeats, args.warmup, args.reference_max))
         else:
             results.append(_run_worker(n, args))
+    growth = None
+    if args.growth_pairs and {T_GROW_HI, T_MILLION_N} <= set(args.sizes):
+        print(f"timing N={T_GROW_HI:,} and N={T_MILLION_N:,} pair by pair ...", file=sys.stderr)
+        if args.in_process:
+            growth = growth_worker(T_GROW_HI, T_MILLION_N, args.growth_pairs, args.warmup)
+        else:
+            growth = _run_worker(T_MILLION_N, args, role="--growth-worker")
     info["loadavg_end"] = _loadavg()
-    check_rows = checks({r["n"]: r for r in results})
-    print(report(info, results, check_rows, args))
+    check_rows = checks({r["n"]: r for r in results}, growth)
+    print(report(info, results, check_rows, args, growth))
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as f:
@@ -484,10 +593,12 @@ def main(argv: list[str] | None = None) -> int:
                         "repeats": args.repeats,
                         "warmup": args.warmup,
                         "in_process": args.in_process,
+                        "growth_pairs": args.growth_pairs,
                         "spacing_m": SPACING,
                         "trace_steps": TRACE_STEPS,
                     },
                     "results": results,
+                    "growth_paired": growth,
                     "checks": check_rows,
                 },
                 f,

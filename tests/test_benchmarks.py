@@ -134,6 +134,34 @@ def test_step_benchmark_checks_the_million():
     assert any(x.startswith("- SKIP: N=100,000 compiled >= 2x") for x in lines)  # no reference
 
 
+def test_step_benchmark_checks_the_paired_growth_ratio_when_there_is_one():
+    step = pytest.importorskip("step")
+    rec = lambda n, ms: {  # noqa: E731
+        "n": n, "compiled": {"median_ms": ms}, "max_rss_mib": 900.0, "reference": None,
+        "speedup": None, "tracemalloc_peak_mib": 50.0,
+    }  # fmt: skip
+    by_n = {100_000: rec(100_000, 100.0), 1_000_000: rec(1_000_000, 1200.0)}
+    paired = {"ratio_median": 10.4, "ratio_q25": 10.1, "ratio_q75": 10.9, "pairs": 15}
+    row = [x for x in step._lines(step.checks(by_n, paired)) if "within 11x" in x]
+    assert row == [
+        "- PASS: N=1,000,000 within 11x the time of N=100,000: paired median 10.40x "
+        "(IQR 10.10-10.90) over 15 rounds; timed apart 1200 / 100.0 ms = 12.00x"
+    ]
+    paired["ratio_median"] = 11.2  # the paired ratio decides, whatever the per-N medians say
+    by_n[1_000_000]["compiled"]["median_ms"] = 900.0
+    row = [x for x in step._lines(step.checks(by_n, paired)) if "within 11x" in x]
+    assert row[0].startswith("- FAIL: N=1,000,000 within 11x")
+
+
+def test_step_benchmark_pairs_its_growth_rounds():
+    step = pytest.importorskip("step")
+    rec = step.growth_worker(100, 400, pairs=3, warmup=1)
+    assert len(rec["rounds"]) == 3 and rec["small_n"] == 100 and rec["big_n"] == 400
+    ratios = sorted(r["big_ms"] / r["small_ms"] for r in rec["rounds"])
+    assert rec["ratio_median"] == pytest.approx(ratios[1])
+    assert all(r["small_ms"] > 0 and r["big_ms"] > 0 for r in rec["rounds"])
+
+
 def test_hji_checks_against_hj_reachability():
     hji = pytest.importorskip("hji")
     rows = [{"n": 51, "preset": "high", "fused": True, "wall_s": 2.0}]
