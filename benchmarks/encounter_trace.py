@@ -1,6 +1,7 @@
 """Trace one generated encounter inside its packed world: each swarm's centroid, waypoint, spread,
 mechanism modes, the members farther than ``--far`` from the centroid and (with the filter) the
-decision layer's classes every few seconds.
+decision layer's classes every few seconds. A far member's offset is given as (along, across)
+the swarm's mean heading [m]: (-600,+20) is 600 m behind.
 
 Issue 11 (docs/results.md, "Late swarms in `turns`"). The encounter is flown inside the packed world
 of the draw's first ``idx + 1`` encounters, so its swarms keep the ids, and therefore the follow
@@ -66,9 +67,18 @@ def main() -> None:
                 if state.safety is not None:
                     cls = np.bincount(state.safety[m], minlength=3)
                     modes += f" free/conflict/emergency {cls[0]}/{cls[1]}/{cls[2]}"
+                where = ""
+                if far:  # each far member's offset along and across the swarm's mean heading
+                    v = np.array([np.cos(state.psi[m]).mean(), np.sin(state.psi[m]).mean()])
+                    u = v / max(float(np.linalg.norm(v)), 1e-9)
+                    off = state.pos[m][dist > a.far] - c
+                    where = " at " + " ".join(
+                        f"({o[0] * u[0] + o[1] * u[1]:+.0f},{-o[0] * u[1] + o[1] * u[0]:+.0f})"
+                        for o in off
+                    )
                 c = c - origin
                 parts.append(f"s{g} n={int(m.sum())} wp={int(state.waypoint[m][0])} "
-                             f"c=({c[0]:.0f},{c[1]:.0f}) spread={spread:.0f} far={far} "
+                             f"c=({c[0]:.0f},{c[1]:.0f}) spread={spread:.0f} far={far}{where} "
                              f"{modes}")  # fmt: skip
             print(" | ".join(parts), flush=True)
         if k < steps:
