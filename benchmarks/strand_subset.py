@@ -14,6 +14,8 @@ stranded members (the experiment's own measure) and the late swarms. Not part of
 ``--largest M`` keeps instead the encounters whose largest swarm has at least M members (the
 `sizes` family's stranding, tenth session), ``--limit K`` the first K of those kept.
 
+``--after S`` (with ``--own-end``) measures S seconds after each encounter's own end instead.
+
 ``--own-end`` measures each encounter at its own end (as ``experiment encounters`` does since the
 eighth session); ``--no-hold-case`` flies the member mechanism without its hold case (a holding
 member opens the swarm as on its route, as before the ninth session), for the side-by-side in
@@ -67,13 +69,22 @@ def main() -> None:
         action="store_true",
         help="holding members open the swarm too (the mechanism before its hold case)",
     )
+    ap.add_argument(
+        "--after",
+        type=float,
+        default=0.0,
+        help="with --own-end: measure this many seconds after each encounter's own end (the "
+        "world flies that much longer), to see whether the members counted are still closing in",
+    )
     a = ap.parse_args()
+    if a.after < 0 or (a.after and not a.own_end):
+        ap.error("--after: expected seconds >= 0, with --own-end")
     if a.no_hold_case:  # the step's decision without the held members (simulate imports decide)
         sim = importlib.import_module("swarmguard.simulate")
         decide = sim.decide
         sim.decide = lambda swarm, threats, params, held=None: decide(swarm, threats, params)
     units = generate(a.family, a.n, a.seed)
-    duration = max(e.duration for e in units)
+    duration = max(e.duration for e in units) + a.after
     if a.first:
         keep = list(range(a.first))
     elif a.largest:
@@ -85,10 +96,11 @@ def main() -> None:
     sub = [units[i] for i in keep]
     t0 = time.perf_counter()
     sc, groups, _ = pack(sub, "none", "off", alone=True, duration=duration)
-    ends_alone = [e.duration for e in sub for _ in e.swarms] if a.own_end else None
+    ends_alone = [e.duration + a.after for e in sub for _ in e.swarms] if a.own_end else None
     alone = fly(sc, groups, groups.size, ends=ends_alone)
     sc, groups, offsets = pack(sub, a.mechanism, a.safety, duration=duration)
-    f = fly(sc, groups, len(sub), offsets, ends=[e.duration for e in sub] if a.own_end else None)
+    ends = [e.duration + a.after for e in sub] if a.own_end else None
+    f = fly(sc, groups, len(sub), offsets, ends=ends)
     f.family, f.undisturbed_t = a.family, alone.done_t
     f.stranded = stranded_against(f, alone)
     f.stranded_arrival = stranded_against(f, alone, arrival=True)
