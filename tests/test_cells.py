@@ -63,6 +63,9 @@ def test_the_search_in_cells_gives_the_pictures_and_their_cell_order(two_threads
         # row q: UAV order[q]'s row, each neighbour as its slot
         relabelled = np.where(got.idx >= 0, rank[np.maximum(got.idx, 0)], -1)
         np.testing.assert_array_equal(slots, relabelled[order])
+        # the labels in cell order are int32 (the rows the search and rules stream), the
+        # pictures in UAV order int64 as every other picture
+        assert slots.dtype == np.int32 and got.idx.dtype == np.int64
     for p, want in enumerate((want_s, want_o)):  # the distances in cell order
         np.testing.assert_array_equal(where.dist[p], want.dist[order])
     np.testing.assert_array_equal(where.pos, f["pos"][order])

@@ -59,7 +59,7 @@ class CellOrder:
         rank: ``[N]`` int64, UAV index -> slot (``rank[order] = arange(N)``); worked out on
             first use (a scattered write per UAV that the step needs only for the overall
             mechanism's shared choice), into ``rank_buffer``.
-        idx: per picture searched, ``[N, k]`` int64: row q is the picture's row of UAV
+        idx: per picture searched, ``[N, k]`` int32: row q is the picture's row of UAV
             ``order[q]`` with each neighbour j given as its slot ``rank[j]`` (same entries, same
             order; -1 padding).
         dist: per picture, ``[N, k]`` [m]: row q is the picture's ``dist`` row of UAV
@@ -524,14 +524,18 @@ class _Workspace:
 
     @classmethod
     def cells(cls, n: int, k: int, pictures: int) -> tuple:
-        """``(rank [N], ((slots, idx [N, k] int64, dist [N, k], count [N] int64), ...) one per
+        """``(rank [N], ((slots, idx [N, k] int32, dist [N, k], count [N] int64), ...) one per
         picture)`` for :func:`search_in_cells`, kept like :meth:`get`'s arrays: fresh pages for
         them every step cost about 10 % of the search at N = 100,000 and at 1,000,000 (page
-        faults; benchmarks/README.md, "Issue 15: the rules in cell order")."""
+        faults; benchmarks/README.md, "Issue 15: the rules in cell order"). The labels are int32
+        (int64 from 2^31 UAVs): a row of k labels and k distances is then 16 k bytes, not 24 k,
+        and the search and the rules stream these rows (benchmarks/README.md, "int32 labels in
+        cell order (fourteenth session)")."""
         c = getattr(cls._local, "cells", None)
         if c is None or c[0].shape[0] != n or len(c[1]) < pictures or c[1][0][0].shape[1] != k:
+            label = np.int32 if n < 2**31 else np.int64
             c = np.empty(n, np.int64), tuple(
-                (np.empty((n, k), np.int64), np.empty((n, k), np.int64), np.empty((n, k)),
+                (np.empty((n, k), label), np.empty((n, k), label), np.empty((n, k)),
                  np.empty(n, np.int64))
                 for _ in range(pictures)
             )  # fmt: skip
@@ -614,8 +618,8 @@ def search_in_cells(
     order are a scatter of those (:func:`_rows_to_uav`), skipped where not wanted: that
     picture's ``idx``, ``dist`` and ``count`` are then None (its ``truncated`` is always there).
 
-    The cell-order arrays live in the thread's search workspace (``_Workspace``: 8 + k x 24 + 8
-    bytes per UAV and picture, 304 at k = 12 with one picture) and are overwritten by the
+    The cell-order arrays live in the thread's search workspace (``_Workspace``: 8 + k x 16 + 8
+    bytes per UAV and picture, 208 at k = 12 with one picture) and are overwritten by the
     thread's next search of as many UAVs (the order and positions by any, the rest by the next
     :func:`search_in_cells`): use them before, or copy them. The pictures in UAV order are
     fresh arrays."""
