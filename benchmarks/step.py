@@ -49,7 +49,8 @@ _MARK = "@@STEP-BENCH-RESULT@@ "
 
 # targets
 T_SMALL_N, T_SMALL_MS = 10, 0.1
-T_BIG_N, T_SPEEDUP, T_PEAK_MIB = 100_000, 2.0, 1024.0
+#: issue 15 raised the speed-up over the NumPy + cKDTree reference at 100,000 from 2x to 5x
+T_BIG_N, T_SPEEDUP, T_PEAK_MIB = 100_000, 5.0, 1024.0
 T_GROW_LO, T_GROW_HI, T_GROW_SLACK = 10_000, 100_000, 1.25
 #: issue 15: N = 1,000,000 within 11x the time of N = 100,000, under 2 GB (max RSS)
 T_MILLION_N, T_MILLION_RATIO, T_MILLION_MIB = 1_000_000, 11.0, 2048.0

@@ -131,7 +131,19 @@ def test_step_benchmark_checks_the_million():
         "- FAIL: N=1,000,000 within 11x the time of N=100,000: 1200 / 100.0 ms = 12.00x",
         "- PASS: N=1,000,000 compiled max RSS < 2 GB: process max RSS 1500 MB",
     ]
-    assert any(x.startswith("- SKIP: N=100,000 compiled >= 2x") for x in lines)  # no reference
+    assert any(x.startswith("- SKIP: N=100,000 compiled >= 5x") for x in lines)  # no reference
+
+
+def test_step_benchmark_checks_issue_15s_speedup_over_the_reference():
+    step = pytest.importorskip("step")
+    rec = lambda ref: {  # noqa: E731
+        "n": 100_000, "compiled": {"median_ms": 100.0}, "max_rss_mib": 300.0,
+        "reference": {"median_ms": ref}, "speedup": ref / 100.0, "tracemalloc_peak_mib": 50.0,
+    }  # fmt: skip
+    for ref, verdict in ((400.0, "FAIL"), (520.0, "PASS")):  # 4x fails, 5.2x passes
+        row = [x for x in step._lines(step.checks({100_000: rec(ref)})) if "reference" in x]
+        assert row == [f"- {verdict}: N=100,000 compiled >= 5x faster than reference: "
+                       f"{ref:.1f} / 100.0 ms = {ref / 100:.2f}x"]  # fmt: skip
 
 
 def test_step_benchmark_checks_the_paired_growth_ratio_when_there_is_one():
