@@ -147,6 +147,34 @@ def test_decide_switches_weights_and_interval():
     assert d.common.all() and (d.mode == 1).all()
 
 
+def test_a_threat_that_holds_does_not_open_the_swarm():
+    # (34) opens a swarm so that a threat can pass through it; a swarm that holds on its
+    # destination passes through nobody (turns encounter 478, fifteenth session: a swarm kept open
+    # for 45 s by one holding within its extended distance arrived after its encounter's end)
+    from swarmguard.mechanisms import decide_reference
+
+    state, params = _crossing("member")
+    pos = state.pos.copy()
+    two = state.swarm == 1
+    pos[two] += pos[~two].mean(axis=0) - pos[two].mean(axis=0) + [0.0, 200.0, 0.0]
+    near = knn(pos, state.swarm, params.detection, 12, OTHER)
+    one = ~two
+    assert (near.dist[one, 0] < params.extended[one]).any()
+    for decide_fn in (decide, decide_reference):
+        d = decide_fn(state.swarm, near, params, two)  # swarm 2 holds
+        assert (d.mode[one] == 2).all()  # member weights, evading, but not opened
+        np.testing.assert_array_equal(d.weights[one], params.weights_member[one])
+        np.testing.assert_array_equal(d.min_interval[one], params.min_interval[one])
+        # one member of swarm 2 still on its way, the nearest threat of a member of swarm 1
+        # inside the extended distance: swarm 1 opens again
+        i = int(np.flatnonzero(one & (near.dist[:, 0] < params.extended))[0])
+        flying = two.copy()
+        flying[near.idx[i, 0]] = False
+        d = decide_fn(state.swarm, near, params, flying)
+        assert (d.mode[one] == 3).all()
+        np.testing.assert_array_equal(d.min_interval[one], params.expanded_interval[one])
+
+
 def test_compiled_decide_matches_its_numpy_twin():
     from swarmguard.mechanisms import decide_reference
 

@@ -11,7 +11,9 @@ Per swarm, each step, from the threats its members sense within the detection di
   through. Each member evades its own threats inside the evasion distance. A member that holds
   on its destination keeps the normal interval: there is no route left to open the swarm for,
   and two swarms holding in sight of each other would otherwise stay open for as long as they
-  hold (docs/model.md, "At a hold, the member mechanism does not open the swarm").
+  hold (docs/model.md, "At a hold, the member mechanism does not open the swarm"). Nor does
+  a threat that holds open another swarm: it passes through nobody (it is still evaded inside
+  the evasion distance, and filtered). Each member looks at its nearest threat only.
 
 When no member senses a threat any more, the normal weights and interval return and the swarm
 re-forms. The mode in force is kept in ``SwarmState.mode`` (see :data:`MODES`).
@@ -78,7 +80,9 @@ def _decide_kernel(swarm, idx, dist, mech, extended_d, w_normal, w_overall, w_me
     for i in range(n):
         if idx[i] >= 0:
             detected[swarm[i]] = True
-            if dist[i] < extended_d[i]:
+            # a threat that holds on its destination is passing through nobody: it does not
+            # open the swarm (it is still evaded inside D_e, and filtered)
+            if dist[i] < extended_d[i] and not (held.shape[0] > 0 and held[idx[i]]):
                 extended[swarm[i]] = True
     for i in range(n):
         s = swarm[i]
@@ -97,8 +101,9 @@ def decide(
     swarm: np.ndarray, threats: Neighbors, params: FlightParams, held: np.ndarray | None = None
 ) -> Decision:
     """Apply every swarm's mechanism to this step's threat picture: one compiled pass over the
-    UAVs (:func:`decide_reference` is its NumPy oracle). ``held``: ``[N]`` bool, the members
-    that hold on their destination (they keep the normal interval), or None (nobody holds)."""
+    UAVs (:func:`decide_reference` is its NumPy oracle). ``held``: ``[N]`` bool, the UAVs that
+    hold on their destination (they keep the normal interval, and as a member's nearest threat
+    they do not open its swarm), or None (nobody holds)."""
     if not params.any_mechanism:
         return normal_decision(params)
     n = swarm.shape[0]
@@ -129,6 +134,8 @@ def decide_reference(
     sensed = threats.idx[:, 0] >= 0
     detected = np.bincount(swarm, weights=sensed, minlength=s)[swarm] > 0
     inside = sensed & (threats.dist[:, 0] < params.extended)
+    if held is not None:
+        inside &= ~held[np.where(sensed, threats.idx[:, 0], 0)]
     extended = np.bincount(swarm, weights=inside, minlength=s)[swarm] > 0
     overall = (mech == 1) & detected
     member = (mech == 2) & detected
