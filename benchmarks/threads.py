@@ -17,6 +17,14 @@ steps at 2 threads, half of them serial) runs in the warm-up: timed, its serial 
 among the 2-thread ones and pull their median toward the 1-thread time. The timed steps are the
 setting it chose. The load average is recorded before each block.
 
+At every N >= 100,000 each block also times two plain Numba kernels the same way, one call per
+thread count in turn, as a control for the host: ``compute`` (arithmetic on 200,000 numbers, no
+memory traffic) and ``gather`` (random reads from a 64 MB table, as a k-NN search makes from a
+large state). On a VM whose host shares its caches and memory bus with other tenants, the gather
+can scale well below 2x while the compute kernel scales 2x; the step at large N is bound the same
+way, and the control says whether a low step speed-up is the step's or the host's. The control is
+reported beside the check; it does not change it.
+
 Targets (checked for the layer the package picks by default, the first of ``--layers``):
 
 - busy: the 2-thread step at most 10 % slower than the 1-thread step, at every N;
@@ -60,6 +68,55 @@ def steps_for(n: int, repeats: int) -> int:
     """Steps per thread count: ``repeats`` at N = 1,000, fewer for larger N, at least 20 (the
     tuner's trial takes 12 of them)."""
     return max(20, repeats * 1_000 // max(n, 1))
+
+
+def _control_kernels():
+    import numba as nb
+
+    @nb.njit(parallel=True, cache=False)
+    def compute(x, reps):
+        out = np.empty_like(x)
+        for i in nb.prange(x.size):
+            v = x[i]
+            for _ in range(reps):
+                v = np.sqrt(v * v + 0.5) * 0.7
+            out[i] = v
+        return out
+
+    @nb.njit(parallel=True, cache=False)
+    def gather(table, idx):
+        s = 0.0
+        for i in nb.prange(idx.size):
+            s += table[idx[i]]
+        return s
+
+    return compute, gather
+
+
+def _control(calls: int) -> dict:
+    """The host control: 1-thread and 2-thread medians of a compute and a gather kernel, the
+    calls alternating between thread counts as the steps do. ~0.1 s a call at 1 thread."""
+    import numba as nb
+
+    compute, gather = _control_kernels()
+    rng = np.random.default_rng(0)
+    x = rng.random(200_000)
+    table = rng.random(8_000_000)  # 64 MB: far above any cache
+    idx = rng.integers(0, table.size, 6_000_000)
+    work = {"compute": lambda: compute(x, 60), "gather": lambda: gather(table, idx)}
+    out = {}
+    for name, f in work.items():
+        f()  # compile and touch
+        times: dict[int, list[float]] = {1: [], 2: []}
+        for _ in range(calls):
+            for th in (1, 2):
+                nb.set_num_threads(th)
+                t0 = time.perf_counter()
+                f()
+                times[th].append(time.perf_counter() - t0)
+        one, two = float(np.median(times[1])) * 1e3, float(np.median(times[2])) * 1e3
+        out[name] = {"one_ms": one, "two_ms": two, "speedup": one / two}
+    return out
 
 
 def _measure(n: int, repeats: int, warmup: int) -> dict:
@@ -110,6 +167,9 @@ def worker(sizes: list[int], repeats: int, warmup: int, tune: bool) -> dict:
             for n in sizes:
                 print(f"  {block} N={n:,} ...", file=sys.stderr, flush=True)
                 rows.append(_measure(n, repeats, warmup))
+                if n >= T_IDLE_N:
+                    rows[-1]["control"] = _control(rows[-1]["steps"])
+                    sg.set_threads(None)
             blocks[block] = {"loadavg_before": load, "rows": rows}
         finally:
             if rival is not None:
@@ -152,10 +212,17 @@ def checks(res: dict) -> list[str]:
         )
     big = [r for r in res["blocks"]["idle"]["rows"] if r["n"] >= T_IDLE_N]
     for row in big:
+        ctl = row.get("control")
+        host = (
+            f" (host control in the same block: plain gather {ctl['gather']['speedup']:.2f}x, "
+            f"plain compute {ctl['compute']['speedup']:.2f}x)"
+            if ctl
+            else ""
+        )
         out.append(
             check_line(
                 f"idle, N={row['n']:,}: 2 threads >= {T_IDLE_SPEEDUP}x faster than 1: "
-                f"{row['one_ms']:.1f} / {row['two_ms']:.1f} ms = {row['speedup']:.2f}x",
+                f"{row['one_ms']:.1f} / {row['two_ms']:.1f} ms = {row['speedup']:.2f}x{host}",
                 row["speedup"] >= T_IDLE_SPEEDUP,
             )
         )
@@ -174,17 +241,24 @@ def report(info: dict, results: dict[str, dict], check_rows: list[str], args) ->
         f"- python {info['python']}, numpy {info['numpy']}, numba {info['numba']}; "
         f"tuner {'off' if args.no_tune else 'on'}",
         "",
-        "| layer | block | load before | N | 1 thread ms | 2 threads ms | 1/2 | steps |",
-        "|---|---|---|---:|---:|---:|---:|---:|",
+        "| layer | block | load before | N | 1 thread ms | 2 threads ms | 1/2 | steps "
+        "| plain gather 1/2 | plain compute 1/2 |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for layer, res in results.items():
         got = res["settings"]["layer_loaded"]
         for block, b in res["blocks"].items():
             for row in b["rows"]:
+                ctl = row.get("control")
+                c = (
+                    f"{ctl['gather']['speedup']:.2f} | {ctl['compute']['speedup']:.2f}"
+                    if ctl
+                    else "- | -"
+                )
                 lines.append(
                     f"| {layer} ({got}) | {block} | {b['loadavg_before']} | {row['n']:,} "
                     f"| {row['one_ms']:.3f} | {row['two_ms']:.3f} | {row['speedup']:.2f} "
-                    f"| {row['steps']} |"
+                    f"| {row['steps']} | {c} |"
                 )
     lines += ["", "Thread settings per layer:", ""]
     for layer, res in results.items():

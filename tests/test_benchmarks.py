@@ -103,6 +103,11 @@ def test_threads_benchmark_checks_busy_and_idle():
     assert [line.split(":")[0] for line in lines] == ["- PASS", "- FAIL", "- PASS"]  # idle 1.82x
     res["blocks"]["idle"]["rows"] = [row(100_000, 100.0, 70.0)]  # 1.43x < 1.6x
     assert "idle, N=100,000" in _status(bench.checks(res))[1]
+    # the host control is reported beside the verdict and does not change it
+    ctl = {"gather": {"speedup": 1.41}, "compute": {"speedup": 1.98}}
+    res["blocks"]["idle"]["rows"][0]["control"] = ctl
+    status, err = _status(bench.checks(res))
+    assert status == 1 and "plain gather 1.41x, plain compute 1.98x" in err
 
 
 def test_orca_benchmark_checks_every_size_and_the_2x_from_10000():
