@@ -21,9 +21,11 @@ At every N >= 100,000 each block also times two plain Numba kernels the same way
 thread count in turn, as a control for the host: ``compute`` (arithmetic on 200,000 numbers, no
 memory traffic) and ``gather`` (random reads from a 64 MB table, as a k-NN search makes from a
 large state). On a VM whose host shares its caches and memory bus with other tenants, the gather
-can scale well below 2x while the compute kernel scales 2x; the step at large N is bound the same
-way, and the control says whether a low step speed-up is the step's or the host's. The control is
-reported beside the check; it does not change it.
+can scale well below 2x while the compute kernel scales 2x. The step at large N is memory-bound
+too, but reads memory in another pattern: the control says whether the host gave the block its
+two cores and its memory bandwidth, not what the step's ratio will be (in seven runs of the
+seventeenth session the two did not move together; benchmarks/README.md, "The host control").
+The control is reported beside the check; it does not change it.
 
 Targets (checked for the layer the package picks by default, the first of ``--layers``):
 
