@@ -16,6 +16,9 @@ stranded members (the experiment's own measure) and the late swarms. Not part of
 
 ``--after S`` (with ``--own-end``) measures S seconds after each encounter's own end instead.
 
+``--member-weights RULE=W,...`` flies every swarm with these member-mechanism weights (the rest
+the defaults), e.g. ``cohesion=0.5,alliance=1`` (eighteenth session's study).
+
 ``--own-end`` measures each encounter at its own end (as ``experiment encounters`` does since the
 eighth session); ``--no-hold-case`` flies the member mechanism without its hold case (a holding
 member opens the swarm as on its route, as before the ninth session), for the side-by-side in
@@ -76,7 +79,20 @@ def main() -> None:
         help="with --own-end: measure this many seconds after each encounter's own end (the "
         "world flies that much longer), to see whether the members counted are still closing in",
     )
+    ap.add_argument(
+        "--member-weights",
+        default="",
+        metavar="RULE=W,...",
+        help="set these member-mechanism weights on every swarm (e.g. cohesion=0.5,alliance=1)",
+    )
     a = ap.parse_args()
+    member_weights = {}
+    for item in filter(None, (x.strip() for x in a.member_weights.split(","))):
+        rule, _, w = item.partition("=")
+        try:
+            member_weights[rule.strip()] = float(w)
+        except ValueError:
+            ap.error(f"--member-weights: expected RULE=number, got {item!r}")
     if a.after < 0 or (a.after and not a.own_end):
         ap.error("--after: expected seconds >= 0, with --own-end")
     if a.no_hold_case:  # the step's decision without the held members (simulate imports decide)
@@ -84,6 +100,10 @@ def main() -> None:
         decide = sim.decide
         sim.decide = lambda swarm, threats, params, held=None: decide(swarm, threats, params)
     units = generate(a.family, a.n, a.seed)
+    if member_weights:  # the scenario checks the rule names and values when packed
+        for e in units:
+            for sw in e.swarms:
+                sw["weights_member"] = {**sw.get("weights_member", {}), **member_weights}
     duration = max(e.duration for e in units) + a.after
     if a.first:
         keep = list(range(a.first))

@@ -103,11 +103,41 @@ def test_threads_benchmark_checks_busy_and_idle():
     assert [line.split(":")[0] for line in lines] == ["- PASS", "- FAIL", "- PASS"]  # idle 1.82x
     res["blocks"]["idle"]["rows"] = [row(100_000, 100.0, 70.0)]  # 1.43x < 1.6x
     assert "idle, N=100,000" in _status(bench.checks(res))[1]
-    # the host control is reported beside the verdict and does not change it
-    ctl = {"gather": {"speedup": 1.41}, "compute": {"speedup": 1.98}}
-    res["blocks"]["idle"]["rows"][0]["control"] = ctl
+
+
+def test_threads_idle_check_uses_the_rounds_on_two_cores():
+    bench = pytest.importorskip("threads")
+    assert bench.host_bound([40.0, 40.0]) == 2.0
+    assert bench.host_bound([25.0, 45.0]) == pytest.approx(1 + 25 / 45)  # 1.56x at best
+    two = {"cpu_ms": [40.0, 41.0], "pair": [1.02, 0.95]}
+    assert bench.clean([two, {"cpu_ms": [39.0, 44.0], "pair": [1.0, 1.1]}])
+    assert not bench.clean([two, {"cpu_ms": [40.0, 22.0], "pair": [1.0, 1.0]}])  # one CPU fast
+    assert not bench.clean([two, {"cpu_ms": [40.0, 41.0], "pair": [1.3, 1.0]}])  # one core's ALUs
+    assert not bench.clean([{"cpu_ms": [40.0, 41.0], "pair": [1.0, 1.8]}])  # one core's reads
+
+    def rnd(probes, one, two):
+        return {"probes": probes, "one_ms": one, "two_ms": two, "clean": bench.clean(probes),
+                "bound": bench.host_bound(probes[0]["cpu_ms"])}  # fmt: skip
+
+    off = [{"cpu_ms": [40.0, 22.0], "pair": [1.0, 1.0]}] * 2
+    # 8 rounds on two cores (2.0x), 12 with one CPU fast (1.4x): the check is made on the first
+    rounds = [rnd([two, two], 200.0, 100.0)] * 8 + [rnd(off, 150.0, 107.0)] * 12
+    row = {"n": 100_000, **bench.summarize_rounds(rounds)}
+    assert row["clean_rounds"] == 8 and row["clean_speedup"] == pytest.approx(2.0)
+    assert row["speedup"] < 1.6  # all rounds: 150 / 107 ms
+    res = {"blocks": {"busy": {"rows": []}, "idle": {"rows": [row]}}}
+    (line,) = bench.checks(res)
+    assert line.startswith("- PASS") and "8 of 20 rounds" in line and "all 20 rounds" in line
+    # the clean rounds decide: slow there too and it fails
+    rounds = [rnd([two, two], 200.0, 140.0)] * 8 + [rnd(off, 150.0, 75.0)] * 12
+    res["blocks"]["idle"]["rows"] = [{"n": 100_000, **bench.summarize_rounds(rounds)}]
     status, err = _status(bench.checks(res))
-    assert status == 1 and "plain gather 1.41x, plain compute 1.98x" in err
+    assert status == 1 and "1.43x" in err
+    # too few clean rounds: not measured, shown, not passed
+    rounds = [rnd([two, two], 200.0, 100.0)] * (bench.MIN_CLEAN - 1) + [rnd(off, 150, 107)] * 20
+    res["blocks"]["idle"]["rows"] = [{"n": 100_000, **bench.summarize_rounds(rounds)}]
+    status, err = _status(bench.checks(res))
+    assert status == 0 and "TARGET NOT MEASURED" in err and f"only {bench.MIN_CLEAN - 1}" in err
 
 
 def test_orca_benchmark_checks_every_size_and_the_2x_from_10000():
