@@ -86,7 +86,7 @@ PAIR_ILP_REPS, PAIR_READS, PAIR_TABLE = 3_000_000, 1_000_000, 4_000_000
 HOST_MATCH = 1.2
 PAIR_MAX = 1.15
 MIN_CLEAN = 8
-IDLE_ROUNDS = 40
+IDLE_ROUNDS = 80
 
 
 def steps_for(n: int, repeats: int) -> int:
