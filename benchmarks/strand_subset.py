@@ -17,7 +17,8 @@ stranded members (the experiment's own measure) and the late swarms. Not part of
 ``--after S`` (with ``--own-end``) measures S seconds after each encounter's own end instead.
 
 ``--member-weights RULE=W,...`` flies every swarm with these member-mechanism weights (the rest
-the defaults), e.g. ``cohesion=0.5,alliance=1`` (eighteenth session's study).
+the defaults), e.g. ``cohesion=0.5,alliance=1`` (eighteenth session's study); ``--distances
+NAME=M,...`` the same for the distances, e.g. ``expanded_interval=60`` (no opening).
 
 ``--own-end`` measures each encounter at its own end (as ``experiment encounters`` does since the
 eighth session); ``--no-hold-case`` flies the member mechanism without its hold case (a holding
@@ -85,14 +86,26 @@ def main() -> None:
         metavar="RULE=W,...",
         help="set these member-mechanism weights on every swarm (e.g. cohesion=0.5,alliance=1)",
     )
+    ap.add_argument(
+        "--distances",
+        default="",
+        metavar="NAME=M,...",
+        help="set these distances [m] on every swarm (e.g. expanded_interval=60)",
+    )
     a = ap.parse_args()
-    member_weights = {}
-    for item in filter(None, (x.strip() for x in a.member_weights.split(","))):
-        rule, _, w = item.partition("=")
-        try:
-            member_weights[rule.strip()] = float(w)
-        except ValueError:
-            ap.error(f"--member-weights: expected RULE=number, got {item!r}")
+
+    def pairs(option: str, text: str) -> dict[str, float]:
+        out = {}
+        for item in filter(None, (x.strip() for x in text.split(","))):
+            name, _, value = item.partition("=")
+            try:
+                out[name.strip()] = float(value)
+            except ValueError:
+                ap.error(f"{option}: expected NAME=number, got {item!r}")
+        return out
+
+    member_weights = pairs("--member-weights", a.member_weights)
+    distances = pairs("--distances", a.distances)
     if a.after < 0 or (a.after and not a.own_end):
         ap.error("--after: expected seconds >= 0, with --own-end")
     if a.no_hold_case:  # the step's decision without the held members (simulate imports decide)
@@ -100,10 +113,12 @@ def main() -> None:
         decide = sim.decide
         sim.decide = lambda swarm, threats, params, held=None: decide(swarm, threats, params)
     units = generate(a.family, a.n, a.seed)
-    if member_weights:  # the scenario checks the rule names and values when packed
-        for e in units:
-            for sw in e.swarms:
+    for e in units:  # the scenario checks the names and values when packed
+        for sw in e.swarms:
+            if member_weights:
                 sw["weights_member"] = {**sw.get("weights_member", {}), **member_weights}
+            if distances:
+                sw["distances"] = {**sw.get("distances", {}), **distances}
     duration = max(e.duration for e in units) + a.after
     if a.first:
         keep = list(range(a.first))
