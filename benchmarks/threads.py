@@ -27,11 +27,11 @@ threads of independent multiply-add chains, or of random reads from a shared tab
 on twice the work than one thread on once the work. So at N >= 100,000 the idle block runs
 ``IDLE_ROUNDS`` rounds instead of alternating steps: each round probes the host, times one
 1-thread and one 2-thread step, and probes again. Probing is the loop pinned to each CPU in turn
-and the two pair kernels' weak scaling (:class:`_Host`). The check is made on the medians of the
+and the two pair kernels' weak scaling (:class:`_Host`). The check is made on the
 "clean" rounds, where both probes say two cores at one speed (:func:`clean`: the loop's times
-within ``HOST_MATCH``, the pair kernels' weak scaling at most ``PAIR_MAX``), with at least
-``MIN_CLEAN`` of them (else it is reported not measured): the median of those rounds' own
-1-thread / 2-thread ratios. The medians over all rounds and the
+within ``HOST_MATCH``, the pair kernels' weak scaling at most ``PAIR_MAX``): the median of those
+rounds' own 1-thread / 2-thread ratios, with at least ``MIN_CLEAN`` of them (else it is
+reported not measured). The medians over all rounds and the
 CPUs' bound (:func:`host_bound`) are reported beside it in the table and the check's line. The
 JSON keeps every round's probes and times. The probes are plain kernels, independent of the
 step's code, and their limits are fixed in this file.
@@ -198,18 +198,13 @@ def clean(probes: list[dict]) -> bool:
     return max(cpu) <= HOST_MATCH * min(cpu) and max(pair) <= PAIR_MAX
 
 
-def _rounds(n: int, rounds: int) -> list[dict]:
+def _rounds(n: int, rounds: int, warmup: int) -> list[dict]:
     """The idle check's measurement at large N: ``rounds`` rounds, each the host probes, one
     step at 1 thread and one at 2, the probes again (one record per round)."""
     import swarmguard as sg
 
     host = _Host()
-    state, params = _build(n)
-    for th in (1, 2):
-        sg.set_threads(th)
-        extra = 2 * sg.threads.TUNER.trial if th == 2 and sg.threads.STATE.tune else 0
-        for _ in range(3 + extra):
-            state = sg.step(state, params)
+    state, params = _warm(n, warmup)
     out = []
     for _ in range(rounds):
         before = host.probe()
@@ -249,18 +244,26 @@ def summarize_rounds(rounds: list[dict]) -> dict:
     }
 
 
-def _measure(n: int, repeats: int, warmup: int) -> dict:
+def _warm(n: int, warmup: int):
+    """step.py's workload at size ``n``, after ``warmup`` steps at 1 thread and at 2. At 2
+    threads, also the tuner's first trial at this size (``trial`` steps per setting, half of
+    them serial): timed, its serial steps would sit among the 2-thread ones and pull their
+    median toward the 1-thread time. Returns ``(state, params)``."""
     import swarmguard as sg
 
     state, params = _build(n)
     for th in (1, 2):
         sg.set_threads(th)
-        # at 2 threads, also the tuner's first trial at this size (``trial`` steps per setting,
-        # half of them serial): timed, its serial steps would sit among the 2-thread ones and
-        # pull their median toward the 1-thread time; the trial's cost is its own line below
         extra = 2 * sg.threads.TUNER.trial if th == 2 and sg.threads.STATE.tune else 0
         for _ in range(warmup + extra):
             state = sg.step(state, params)
+    return state, params
+
+
+def _measure(n: int, repeats: int, warmup: int) -> dict:
+    import swarmguard as sg
+
+    state, params = _warm(n, warmup)
     times: dict[int, list[float]] = {1: [], 2: []}
     for _ in range(steps_for(n, repeats)):
         for th in (1, 2):
@@ -297,7 +300,7 @@ def worker(sizes: list[int], repeats: int, warmup: int, tune: bool) -> dict:
             for n in sizes:
                 print(f"  {block} N={n:,} ...", file=sys.stderr, flush=True)
                 if block == "idle" and n >= T_IDLE_N:
-                    rounds = _rounds(n, max(IDLE_ROUNDS, steps_for(n, repeats)))
+                    rounds = _rounds(n, max(IDLE_ROUNDS, steps_for(n, repeats)), warmup)
                     rows.append({"n": n, **summarize_rounds(rounds), "rounds": rounds})
                 else:
                     rows.append(_measure(n, repeats, warmup))
