@@ -40,6 +40,7 @@ import numpy as np
 
 from swarmguard.encounters import generate
 from swarmguard.experiments.encounters import COMPLETION_FACTOR, fly, pack, rows, stranded_against
+from swarmguard.scenario.schema import DistancesConfig, MemberWeightsConfig
 
 
 def _gap(e) -> float:
@@ -94,18 +95,21 @@ def main() -> None:
     )
     a = ap.parse_args()
 
-    def pairs(option: str, text: str) -> dict[str, float]:
+    def pairs(option: str, text: str, names) -> dict[str, float]:
         out = {}
         for item in filter(None, (x.strip() for x in text.split(","))):
             name, _, value = item.partition("=")
+            name = name.strip()
+            if name not in names:
+                ap.error(f"{option}: expected a name in {sorted(names)}, got {name!r}")
             try:
-                out[name.strip()] = float(value)
+                out[name] = float(value)
             except ValueError:
                 ap.error(f"{option}: expected NAME=number, got {item!r}")
         return out
 
-    member_weights = pairs("--member-weights", a.member_weights)
-    distances = pairs("--distances", a.distances)
+    member_weights = pairs("--member-weights", a.member_weights, MemberWeightsConfig.model_fields)
+    distances = pairs("--distances", a.distances, DistancesConfig.model_fields)
     if a.after < 0 or (a.after and not a.own_end):
         ap.error("--after: expected seconds >= 0, with --own-end")
     if a.no_hold_case:  # the step's decision without the held members (simulate imports decide)
@@ -113,7 +117,7 @@ def main() -> None:
         decide = sim.decide
         sim.decide = lambda swarm, threats, params, held=None: decide(swarm, threats, params)
     units = generate(a.family, a.n, a.seed)
-    for e in units:  # the scenario checks the names and values when packed
+    for e in units:  # the scenario checks the values (ranges, order) when packed
         for sw in e.swarms:
             if member_weights:
                 sw["weights_member"] = {**sw.get("weights_member", {}), **member_weights}
